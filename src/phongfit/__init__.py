@@ -1,0 +1,20 @@
+"""phongfit: OpenGL's fixed-function lighting, exact and differentiable in JAX."""
+
+from ._camera import Camera as Camera
+from ._errors import SceneError as SceneError
+from ._image import Renderer as Renderer, prepare as prepare
+from ._io import read_image as read_image, write_image as write_image
+from ._lighting import (
+    Lighting as Lighting,
+    LightModel as LightModel,
+    ShadingPoints as ShadingPoints,
+    shade as shade,
+    to_jax as to_jax,
+)
+from ._lights import Light as Light
+from ._materials import Material as Material
+from ._meshes import Mesh as Mesh
+from ._render import render as render, shade_vertices as shade_vertices
+from ._scene import Scene as Scene, SceneObject as SceneObject, default_scene as default_scene, load_scene as load_scene
+
+__version__ = "0.1.0"

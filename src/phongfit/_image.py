@@ -1,0 +1,91 @@
+"""Image formation without a rasteriser: lit colours gathered through the fixed visibility."""
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+from ._geometry import mesh_in_eye_space, normalized
+from ._lighting import Lighting, ShadingPoints, to_jax, shade_objects
+from ._scene import Scene
+from ._visibility import Visibility, trace
+
+
+class Renderer(eqx.Module):
+    """`renderer(lighting) -> (H, W, 4)` for one scene's fixed geometry, camera and visibility.
+
+    Each pixel gathers the clamped colours of its triangle's three vertices with perspective-
+    correct barycentric weights (GL_SMOOTH), or takes the triangle's last vertex (GL_FLAT); a
+    clockwise triangle gives the back colour under TWO_SIDE. Objects with `lighting = "pixel"`
+    are lit at each pixel's own point and interpolated normal instead. Calling it again with
+    other lighting values re-uses all of this: nothing is re-traced or re-cast.
+    """
+
+    view: Float[Array, "4 4"]
+    points: tuple[ShadingPoints, ...]
+    pixel: Int[Array, "P"]
+    gather: Int[Array, "P 3"]
+    weights: Float[Array, "P 3"]
+    clear_color: Float[Array, "4"]
+    light_slots: tuple[tuple[int, ...], ...] = eqx.field(static=True)
+    shape: tuple[int, int] = eqx.field(static=True)
+
+    def __call__(self, lighting: Lighting) -> Float[Array, "H W 4"]:
+        shaded = shade_objects(lighting, self.view, self.light_slots, self.points)
+        table = jnp.concatenate([front for front, _ in shaded] + [back for _, back in shaded])
+        colours = jnp.clip(jnp.einsum("pk,pkc->pc", self.weights, table[self.gather]), 0.0, 1.0)
+        height, width = self.shape
+        image = jnp.broadcast_to(self.clear_color, (height * width, 4)).at[self.pixel].set(colours)
+        return image.reshape(height, width, 4)
+
+
+def vertex_points(scene: Scene) -> list[ShadingPoints]:
+    """Each object's vertices in eye space, as numpy, with the normals GL lights with."""
+    view = scene.camera.view_matrix()
+    return [
+        ShadingPoints(*mesh_in_eye_space(view, o.model_matrix, o.mesh, o.normalize)) for o in scene.objects
+    ]
+
+
+def prepare(scene: Scene) -> Renderer:
+    """Trace the scene's visibility once and build its `Renderer`."""
+    vertices = vertex_points(scene)
+    visibility = trace(scene.camera, [(p.position, o.mesh.faces) for p, o in zip(vertices, scene.objects)])
+    points, gather, weights = [], np.zeros((len(visibility.pixel), 3), np.int64), visibility.barycentric.copy()
+    flat = np.array([o.shade_model == "flat" for o in scene.objects], bool)[visibility.object]
+    weights[flat] = [0.0, 0.0, 1.0]
+    offset = 0
+    for k, (obj, vertex) in enumerate(zip(scene.objects, vertices)):
+        mine = visibility.object == k
+        if obj.lighting == "pixel":
+            points.append(_pixel_points(obj.normalize, vertex, visibility, mine, weights[mine]))
+            gather[mine] = offset + np.arange(mine.sum())[:, None]
+            weights[mine] = [1.0, 0.0, 0.0]
+        else:
+            points.append(vertex)
+            gather[mine] = offset + visibility.vertices[mine]
+        offset += len(points[-1].position)
+    back = visibility.clockwise & scene.light_model.two_side
+    gather[back] += offset
+    renderer = Renderer(
+        view=scene.camera.view_matrix(),
+        points=tuple(points),
+        pixel=visibility.pixel,
+        gather=gather,
+        weights=weights,
+        clear_color=scene.camera.clear_color,
+        light_slots=tuple(scene.light_slots(o) for o in scene.objects),
+        shape=(scene.camera.height, scene.camera.width),
+    )
+    return to_jax(renderer)
+
+
+def _pixel_points(
+    normalize, vertex: ShadingPoints, visibility: Visibility, mine: Bool[np.ndarray, "P"], weights
+) -> ShadingPoints:
+    """An object's covered pixels as shading points: the hit point, and the normal interpolated
+    with the same weights as colours (renormalised under GL_NORMALIZE)."""
+    normal = np.einsum("pk,pkc->pc", weights, vertex.normal[visibility.vertices[mine]])
+    if normalize is True:
+        normal = normalized(normal)
+    return ShadingPoints(visibility.point[mine], normal)

@@ -1,0 +1,81 @@
+"""Image files through OpenImageIO, with its error state checked on every call (it fails
+quietly otherwise), and writes that never leave half a file behind."""
+
+import os
+import pathlib
+import tempfile
+
+import numpy as np
+import OpenImageIO as oiio
+from jaxtyping import Float
+
+from ._errors import SceneError
+
+# suffix: (OpenImageIO pixel type, channels kept)
+FORMATS = {
+    ".png": (oiio.UINT8, 4),
+    ".exr": (oiio.FLOAT, 4),
+    ".tif": (oiio.FLOAT, 4),
+    ".tiff": (oiio.FLOAT, 4),
+    ".hdr": (oiio.FLOAT, 3),
+}
+MAX_IMAGE_PIXELS = 8192 * 8192
+
+
+def to_8bit(image: Float[np.ndarray, "H W C"]) -> np.ndarray:
+    """What an 8-bit framebuffer stores: round(255·c)."""
+    return np.round(255.0 * np.clip(image, 0.0, 1.0)).astype(np.uint8)
+
+
+def write_image(path: str | os.PathLike, image: Float[np.ndarray, "H W C"], force: bool = False) -> pathlib.Path:
+    """Write an (H, W, 3|4) image in [0, 1]: .png as 8-bit round(255·c); .exr, .tif and .hdr as
+    float. The file is written beside its destination and renamed into place, so a reader
+    sees the old file or the new one, never half of one. An existing file is kept unless
+    `force`."""
+    path = pathlib.Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in FORMATS:
+        raise SceneError(str(path), "", f"cannot write {suffix or 'a file without a suffix'}; use {', '.join(FORMATS)}")
+    if path.exists() and not force:
+        raise FileExistsError(f"{path}: exists; pass --force (force=True) to replace it")
+    pixel_type, channels = FORMATS[suffix]
+    image = np.asarray(image, dtype=np.float32)[..., :channels]
+    pixels = to_8bit(image) if pixel_type == oiio.UINT8 else np.ascontiguousarray(image)
+    height, width, c = pixels.shape
+    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent or ".")
+    os.close(descriptor)
+    try:
+        output = oiio.ImageOutput.create(temporary)
+        if output is None:
+            raise OSError(oiio.geterror())
+        ok = output.open(temporary, oiio.ImageSpec(width, height, c, pixel_type))
+        ok = ok and output.write_image(pixels)
+        ok = output.close() and ok
+        if not ok or output.has_error:
+            raise OSError(output.geterror() or oiio.geterror())
+        os.replace(temporary, path)
+    except BaseException:
+        pathlib.Path(temporary).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_image(path: str | os.PathLike, max_pixels: int = MAX_IMAGE_PIXELS) -> Float[np.ndarray, "H W C"]:
+    """An image file as float32 (H, W, C): 8-bit files as k/255, float files as stored."""
+    name = str(path)
+    image_input = oiio.ImageInput.open(name)
+    if image_input is None:
+        raise SceneError(name, "", f"cannot read the image ({oiio.geterror() or 'unknown error'})")
+    try:
+        spec = image_input.spec()
+        if spec.width * spec.height > max_pixels:
+            raise SceneError(name, "", f"{spec.width}x{spec.height} is over the limit of {max_pixels} pixels")
+        pixels = image_input.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
+        if pixels is None or image_input.has_error:
+            raise SceneError(name, "", f"cannot read the image ({image_input.geterror() or oiio.geterror()})")
+    finally:
+        image_input.close()
+    pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)
+    if not np.all(np.isfinite(pixels)):
+        raise SceneError(name, "", "the image has NaN or infinite pixels")
+    return pixels

@@ -1,0 +1,156 @@
+"""The lighting equation of OpenGL 2.1 (section 2.14.1) as Mesa evaluates it, per vertex in eye
+space. See ../shared/GL_LIGHTING.md; the notation here is the spec's:
+
+    c = e_cm + a_cm·a_cs
+        + Σ_i att_i·spot_i·[a_cm·a_cli + (n ⊙ L_i)·d_cm·d_cli + f_i·(n ⊙ h_i)^s_rm·s_cm·s_cli]
+
+with u ⊙ v = max(u·v, 0), every channel clamped to [0, 1], alpha the material's diffuse alpha.
+"""
+
+from collections.abc import Sequence
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+from . import _safe
+from ._lights import Light
+from ._materials import Material
+
+SpecularModel = Literal["blinn", "phong"]
+
+
+class LightModel(eqx.Module):
+    """glLightModel: GL_LIGHT_MODEL_AMBIENT (a_cs), LOCAL_VIEWER and TWO_SIDE, and which
+    specular term to use: GL's half vector ("blinn") or the lecture's mirror vector ("phong")."""
+
+    ambient: Float[Array, "4"]
+    local_viewer: bool = eqx.field(static=True)
+    two_side: bool = eqx.field(static=True)
+    specular: SpecularModel = eqx.field(static=True)
+
+
+class Lighting(eqx.Module):
+    """Everything a lighting fit can change, as one pytree: the light model, the lights in file
+    order, and each object's front (GL_FRONT) and back (GL_BACK) material in file order."""
+
+    light_model: LightModel
+    lights: tuple[Light, ...]
+    materials: tuple[Material, ...]
+    back_materials: tuple[Material, ...]
+
+
+class ShadingPoints(eqx.Module):
+    """Where the equation is evaluated: eye-space positions and the normals GL lights with
+    (after M^-T and GL_NORMALIZE or GL_RESCALE_NORMAL): an object's vertices, or its pixels."""
+
+    position: Float[Array, "N 3"]
+    normal: Float[Array, "N 3"]
+
+
+def half_vector(direction: Float[Array, "N 3"], viewer: Float[Array, "N 3"]) -> Float[Array, "N 3"]:
+    """h = (L + v)^, v = (0, 0, 1) for an infinite viewer, −V^ for a local one."""
+    return _safe.normalize(direction + viewer)
+
+
+def reflection(direction: Float[Array, "N 3"], normal: Float[Array, "N 3"]) -> Float[Array, "N 3"]:
+    """r = 2(n·L)n − L: L mirrored about n, for the lecture's (v·r)^α."""
+    return 2.0 * _safe.dot(normal, direction)[:, None] * normal - direction
+
+
+def specular_factor(
+    light_model: LightModel,
+    normal: Float[Array, "N 3"],
+    direction: Float[Array, "N 3"],
+    viewer: Float[Array, "N 3"],
+    shininess: Float[Array, ""],
+) -> Float[Array, "N"]:
+    """f_i·(n ⊙ h)^s (or f_i·(v ⊙ r)^s), f_i = [n·L > 0], with 0^0 = 1 as Mesa's LIT gives."""
+    if light_model.specular == "blinn":
+        cosine = _safe.dot(normal, half_vector(direction, viewer))
+    else:
+        cosine = _safe.dot(viewer, reflection(direction, normal))
+    lit = _safe.dot(normal, direction) > 0
+    positive = cosine > 0
+    lobe = jnp.where(positive, _safe.power(cosine, shininess, positive), shininess == 0)
+    return jnp.where(lit, lobe, 0.0)
+
+
+def shade_side(
+    light_model: LightModel,
+    lights: Sequence[Light],
+    material: Material,
+    points: ShadingPoints,
+) -> Float[Array, "N 4"]:
+    """The clamped RGBA colour of one side, for eye-space lights."""
+    vertex, normal = points.position, points.normal
+    if light_model.local_viewer:
+        viewer = -_safe.normalize(vertex)
+    else:
+        viewer = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0], vertex.dtype), vertex.shape)
+    colour = material.emission[:3] + material.ambient[:3] * light_model.ambient[:3]
+    colour = jnp.broadcast_to(colour, vertex.shape)
+    for light in lights:
+        direction, factor = light.incidence(vertex)
+        diffuse = jnp.maximum(_safe.dot(normal, direction), 0.0)
+        specular = specular_factor(light_model, normal, direction, viewer, material.shininess)
+        colour = colour + factor[:, None] * (
+            material.ambient[:3] * light.ambient[:3]
+            + diffuse[:, None] * (material.diffuse[:3] * light.diffuse[:3])
+            + specular[:, None] * (material.specular[:3] * light.specular[:3])
+        )
+    alpha = jnp.broadcast_to(material.diffuse[3], vertex.shape[:-1])
+    return jnp.clip(jnp.concatenate([colour, alpha[:, None]], axis=-1), 0.0, 1.0)
+
+
+def shade(
+    light_model: LightModel,
+    lights: Sequence[Light],
+    material: Material,
+    back_material: Material,
+    points: ShadingPoints,
+) -> tuple[Float[Array, "N 4"], Float[Array, "N 4"]]:
+    """(front, back) colours at `points` lit by eye-space `lights`. With TWO_SIDE the back colour
+    is lit with −n and the back material; without it, back faces take the front colour."""
+    front = shade_side(light_model, lights, material, points)
+    if not light_model.two_side:
+        return front, front
+    flipped = ShadingPoints(points.position, -points.normal)
+    return front, shade_side(light_model, lights, back_material, flipped)
+
+
+def to_jax(tree):
+    """A copy of `tree` with every array leaf a JAX array: floats in the default float dtype
+    (float32, or float64 under jax_enable_x64), integers as int32."""
+
+    def convert(x):
+        x = np.asarray(x)
+        if np.issubdtype(x.dtype, np.floating):
+            return jnp.asarray(x, dtype=jnp.result_type(float))
+        return jnp.asarray(x, dtype=jnp.int32 if np.issubdtype(x.dtype, np.integer) else x.dtype)
+
+    return jax.tree_util.tree_map(convert, tree)
+
+
+def shade_objects(
+    lighting: Lighting,
+    view: Float[Array, "4 4"],
+    light_slots: Sequence[tuple[int, ...]],
+    points: Sequence[ShadingPoints],
+) -> list[tuple[Float[Array, "N 4"], Float[Array, "N 4"]]]:
+    """(front, back) colours for each object: `points[k]` lit by the lights in `light_slots[k]`
+    (positions in `lighting.lights`) with the object's materials."""
+    eye_lights = [light.in_eye_space(view) for light in lighting.lights]
+    return [
+        shade(
+            lighting.light_model,
+            [eye_lights[s] for s in slots],
+            lighting.materials[k],
+            lighting.back_materials[k],
+            object_points,
+        )
+        for k, (slots, object_points) in enumerate(zip(light_slots, points))
+    ]

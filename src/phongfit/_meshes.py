@@ -1,0 +1,85 @@
+"""Meshes: the lecture's cylinder, trimesh's primitives, mesh files and inline arrays."""
+
+import dataclasses
+import pathlib
+
+import numpy as np
+import trimesh
+from jaxtyping import Float, Int
+
+
+@dataclasses.dataclass(frozen=True)
+class Mesh:
+    """Triangles with one normal per vertex, in object coordinates.
+
+    A face's last vertex is its provoking vertex: GL_FLAT shading takes the colour lit there.
+    Normals are kept exactly as given (not normalised), since GL lights them as delivered.
+    """
+
+    vertices: Float[np.ndarray, "V 3"]
+    normals: Float[np.ndarray, "V 3"]
+    faces: Int[np.ndarray, "F 3"]
+
+
+def cylinder(strips: int) -> Mesh:
+    """The lecture's drawCylinder: `strips` quads around the y axis, y from −1 to 1.
+
+    Edge k sits at θ_k = 2πk/strips, at (cos θ, y, −sin θ) with the normal (cos θ, 0, −sin θ).
+    Quad k is drawn (bottom k, bottom k+1, top k+1, top k), counter-clockwise seen from outside,
+    and split as GL splits a quad, into (0, 1, 3) and (1, 2, 3), so that both triangles keep the
+    quad's provoking vertex (its fourth) last.
+    """
+    theta = 2.0 * np.pi * np.arange(strips) / strips
+    ring = np.stack([np.cos(theta), np.zeros(strips), -np.sin(theta)], axis=1)
+    vertices = np.concatenate([ring + [0.0, -1.0, 0.0], ring + [0.0, 1.0, 0.0]])
+    normals = np.concatenate([ring, ring])
+    k = np.arange(strips)
+    quad = np.stack([k, (k + 1) % strips, (k + 1) % strips + strips, k + strips], axis=1)
+    faces = np.concatenate([quad[:, [0, 1, 3]], quad[:, [1, 2, 3]]])
+    return Mesh(vertices, normals, faces)
+
+
+def plane(size: tuple[float, float]) -> Mesh:
+    """A rectangle in the z = 0 plane, centred on the origin, facing +z (trimesh has none)."""
+    sx, sy = size[0] / 2.0, size[1] / 2.0
+    vertices = np.array([[-sx, -sy, 0.0], [sx, -sy, 0.0], [sx, sy, 0.0], [-sx, sy, 0.0]])
+    normals = np.tile([0.0, 0.0, 1.0], (4, 1))
+    return Mesh(vertices, normals, np.array([[0, 1, 3], [1, 2, 3]]))
+
+
+def from_trimesh(mesh: trimesh.Trimesh) -> Mesh:
+    """A trimesh mesh, with the normals its file carried, or trimesh's vertex normals."""
+    return Mesh(
+        np.asarray(mesh.vertices, dtype=np.float64),
+        np.asarray(mesh.vertex_normals, dtype=np.float64),
+        np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3),
+    )
+
+
+PRIMITIVES = {
+    # name: (defaults, builder)
+    "cylinder": ({"strips": 10}, lambda p: cylinder(p["strips"])),
+    "sphere": (
+        {"radius": 1.0, "subdivisions": 3},
+        lambda p: from_trimesh(trimesh.creation.icosphere(p["subdivisions"], p["radius"])),
+    ),
+    "torus": (
+        {"major_radius": 1.0, "minor_radius": 0.3, "major_sections": 32, "minor_sections": 16},
+        lambda p: from_trimesh(
+            trimesh.creation.torus(
+                p["major_radius"], p["minor_radius"], p["major_sections"], p["minor_sections"]
+            )
+        ),
+    ),
+    "box": ({"extents": [2.0, 2.0, 2.0]}, lambda p: from_trimesh(trimesh.creation.box(p["extents"]))),
+    "plane": ({"size": [2.0, 2.0]}, lambda p: plane(p["size"])),
+}
+
+
+def load_mesh_file(path: pathlib.Path) -> Mesh:
+    """A mesh file through trimesh (OBJ, PLY, STL, OFF, GLB, …), vertex order kept."""
+    loaded = trimesh.load(str(path), force="mesh", process=False)
+    if not isinstance(loaded, trimesh.Trimesh):
+        raise ValueError("holds no triangle mesh")
+    return from_trimesh(loaded)
+

@@ -1,0 +1,85 @@
+"""Visibility, computed once: which triangle each pixel centre sees, with float64 barycentric
+weights and the facing GL's rasteriser would give it. Geometry and camera stay fixed while
+lighting is fitted, so this is all the rasterisation a fit needs."""
+
+import dataclasses
+
+import numpy as np
+import trimesh
+from jaxtyping import Bool, Float, Int
+
+from ._camera import Camera
+
+
+@dataclasses.dataclass(frozen=True)
+class Visibility:
+    """Per pixel (row-major, row 0 at the top) that a triangle covers: the pixel, the object,
+    the triangle's vertex ids within that object, barycentric weights (w0, w1, w2) of the hit
+    point, the eye-space hit point, and whether the triangle is wound clockwise in window space."""
+
+    pixel: Int[np.ndarray, "P"]
+    object: Int[np.ndarray, "P"]
+    vertices: Int[np.ndarray, "P 3"]
+    barycentric: Float[np.ndarray, "P 3"]
+    point: Float[np.ndarray, "P 3"]
+    clockwise: Bool[np.ndarray, "P"]
+
+
+def trace(camera: Camera, meshes: list[tuple[np.ndarray, np.ndarray]]) -> Visibility:
+    """First hit of one ray per pixel centre over all eye-space meshes (vertices, faces).
+
+    Rays start on the near plane and hits beyond the far plane are dropped, as GL clips. Embree
+    finds the triangle; its float32 barycentrics can be off by 3e-3 at grazing angles, so the hit
+    is recomputed in float64 (Möller–Trumbore) on that triangle.
+    """
+    vertices = np.concatenate([v for v, _ in meshes]) if meshes else np.zeros((0, 3))
+    offsets = np.cumsum([0] + [len(v) for v, _ in meshes])
+    faces = np.concatenate([f + o for (_, f), o in zip(meshes, offsets)]) if meshes else np.zeros((0, 3), int)
+    face_object = np.repeat(np.arange(len(meshes)), [len(f) for _, f in meshes])
+
+    directions = camera.ray_directions().reshape(-1, 3)
+    origins = camera.near * directions
+    if len(faces):
+        intersector = trimesh.ray.ray_pyembree.RayMeshIntersector(
+            trimesh.Trimesh(vertices, faces, process=False)
+        )
+        unit = directions / np.linalg.norm(directions, axis=1, keepdims=True)
+        face = intersector.intersects_first(origins, unit)
+    else:
+        face = np.full(len(directions), -1)
+    pixel = np.flatnonzero(face >= 0)
+    face = face[pixel]
+    corners = vertices[faces[face]]
+    t, barycentric = _moller_trumbore(origins[pixel], directions[pixel], corners)
+    point = origins[pixel] + t[:, None] * directions[pixel]
+    keep = -point[:, 2] <= camera.far
+    v0, v1, v2 = corners[:, 0], corners[:, 1], corners[:, 2]
+    clockwise = np.einsum("ij,ij->i", v0, np.cross(v1 - v0, v2 - v0)) > 0
+    obj = face_object[face]
+    return Visibility(
+        pixel=pixel[keep],
+        object=obj[keep],
+        vertices=(faces[face] - offsets[obj][:, None])[keep],
+        barycentric=barycentric[keep],
+        point=point[keep],
+        clockwise=clockwise[keep],
+    )
+
+
+def _moller_trumbore(
+    origin: Float[np.ndarray, "P 3"], direction: Float[np.ndarray, "P 3"], corners: Float[np.ndarray, "P 3 3"]
+) -> tuple[Float[np.ndarray, "P"], Float[np.ndarray, "P 3"]]:
+    """Ray parameter t and barycentric weights of o + t·d on each triangle, in float64, clipped
+    to the triangle (a hit Embree placed on an edge may fall a rounding error outside)."""
+    e1 = corners[:, 1] - corners[:, 0]
+    e2 = corners[:, 2] - corners[:, 0]
+    p = np.cross(direction, e2)
+    det = np.einsum("ij,ij->i", e1, p)
+    s = origin - corners[:, 0]
+    q = np.cross(s, e1)
+    inv = 1.0 / det
+    b1 = np.einsum("ij,ij->i", s, p) * inv
+    b2 = np.einsum("ij,ij->i", direction, q) * inv
+    t = np.einsum("ij,ij->i", e2, q) * inv
+    weights = np.clip(np.stack([1.0 - b1 - b2, b1, b2], axis=1), 0.0, None)
+    return t, weights / weights.sum(axis=1, keepdims=True)
