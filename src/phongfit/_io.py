@@ -53,11 +53,22 @@ def write_image(path: str | os.PathLike, image: Float[np.ndarray, "H W C"], forc
         ok = output.close() and ok
         if not ok or output.has_error:
             raise OSError(output.geterror() or oiio.geterror())
+        os.chmod(temporary, _mode_for(path))
         os.replace(temporary, path)
     except BaseException:
         pathlib.Path(temporary).unlink(missing_ok=True)
         raise
     return path
+
+
+def _mode_for(path: pathlib.Path) -> int:
+    """The replaced file's permissions, or what a plain open() would give a new one (mkstemp
+    makes its file private)."""
+    if path.exists():
+        return path.stat().st_mode & 0o777
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
 
 
 def read_image(path: str | os.PathLike, max_pixels: int = MAX_IMAGE_PIXELS) -> Float[np.ndarray, "H W C"]:

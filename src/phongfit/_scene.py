@@ -12,13 +12,14 @@ from collections.abc import Mapping, Sequence
 from typing import Any, Literal
 
 import numpy as np
+import trimesh
 
 from ._camera import Camera
 from ._errors import SceneError
 from ._lighting import LightModel, Lighting
 from ._lights import Light, default_light_colours, light_kind
 from ._materials import Material
-from ._meshes import PRIMITIVES, Mesh, load_mesh_file
+from ._meshes import PRIMITIVES, Mesh, from_trimesh, load_mesh_file
 
 Normalize = bool | Literal["rescale"]
 MAX_MESH_VERTICES = 10_000_000
@@ -330,9 +331,8 @@ class _Reader:
             if normals.shape != vertices.shape:
                 self.fail(f"{key}.normals", f"has {len(normals)} rows; one per vertex ({len(vertices)}) is needed")
         else:
-            import trimesh
-
-            normals = np.asarray(trimesh.Trimesh(vertices, faces, process=False).vertex_normals, dtype=np.float64)
+            self.checked_mesh(Mesh(vertices, vertices, faces), key)  # faces in range before trimesh reads them
+            normals = from_trimesh(trimesh.Trimesh(vertices, faces, process=False)).normals
         return self.checked_mesh(Mesh(vertices, normals, faces), key)
 
     def checked_mesh(self, mesh: Mesh, key: str) -> Mesh:

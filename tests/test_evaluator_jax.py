@@ -1,0 +1,132 @@
+"""The evaluator is a pure JAX function of the lighting pytree: jit, grad, vmap and jacfwd go
+through it; float32 by default, float64 under jax_enable_x64; finite at degenerate points."""
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import phongfit
+from conftest import one_vertex_scene
+
+
+@pytest.fixture(scope="module")
+def cylinder():
+    scene = phongfit.default_scene()
+    return scene, phongfit.prepare(scene), phongfit.to_jax(scene.lighting)
+
+
+def light_position(lighting):
+    return lighting.lights[0].position
+
+
+def test_float32_by_default(cylinder):
+    _, renderer, lighting = cylinder
+    assert renderer(lighting).dtype == jnp.float32
+
+
+def test_vmap_over_lightings_matches_one_by_one(cylinder):
+    _, renderer, lighting = cylinder
+    shininess = jnp.array([2.0, 10.0, 60.0])
+    batch = jax.vmap(lambda s: renderer(eqx.tree_at(lambda t: t.materials[0].shininess, lighting, s)))(shininess)
+    for k, s in enumerate(shininess):
+        one = renderer(eqx.tree_at(lambda t: t.materials[0].shininess, lighting, s))
+        assert np.allclose(batch[k], one, atol=1e-6)
+    assert not np.allclose(batch[0], batch[2])
+
+
+def test_jacfwd_and_grad_agree_and_are_finite(cylinder):
+    _, renderer, lighting = cylinder
+
+    def image_of(p):
+        return renderer(eqx.tree_at(light_position, lighting, p))
+
+    p0 = light_position(lighting)
+    jacobian = jax.jit(jax.jacfwd(image_of))(p0)
+    assert jacobian.shape == (256, 256, 4, 4)
+    assert np.all(np.isfinite(jacobian))
+    weights = jax.random.uniform(jax.random.PRNGKey(0), (256, 256, 4))
+    grad = jax.grad(lambda p: jnp.sum(weights * image_of(p)))(p0)
+    assert np.allclose(grad, jnp.einsum("hwc,hwcp->p", weights, jacobian), rtol=1e-4, atol=1e-7)
+    assert np.abs(grad[:3]).max() > 0
+
+
+X64_SCRIPT = textwrap.dedent(
+    """
+    import jax, jax.numpy as jnp, numpy as np, equinox as eqx
+    import phongfit
+    scene = phongfit.load_scene({**__import__("tomllib").loads(open(phongfit.__file__.replace("__init__.py", "scenes/shaded_cylinder.toml")).read()),
+                                "camera": {"eye": [0.0, 0.0, 10.0], "width": 32, "height": 32}})
+    renderer = phongfit.prepare(scene)
+    lighting = phongfit.to_jax(scene.lighting)
+    assert renderer(lighting).dtype == jnp.float64
+    # d(sum of the image)/d(each free quantity), autodiff against central differences
+    # (leaf, components): a colour's alpha of 1 sits on the clamp's kink, so only RGB vary
+    paths = {
+        "position": (lambda t: t.lights[0].position, range(4)),
+        "shininess": (lambda t: t.materials[0].shininess, range(1)),
+        "diffuse": (lambda t: t.materials[0].diffuse, range(3)),
+        "light_specular": (lambda t: t.lights[0].specular, range(3)),
+        "linear_attenuation": (lambda t: t.lights[0].linear_attenuation, range(1)),
+    }
+    worst = 0.0
+    for name, (where, components) in paths.items():
+        x0 = where(lighting)
+        f = lambda x: jnp.sum(renderer(eqx.tree_at(where, lighting, x)) ** 2)
+        g = np.ravel(jax.grad(f)(x0))
+        flat = np.ravel(np.asarray(x0))
+        for i in components:
+            h = 1e-6 * max(1.0, abs(flat[i]))
+            e = np.zeros(flat.size); e[i] = h
+            up = f(jnp.asarray((flat + e).reshape(np.shape(x0))))
+            down = f(jnp.asarray((flat - e).reshape(np.shape(x0))))
+            numeric = (up - down) / (2 * h)
+            if abs(numeric) > 1e-9:
+                worst = max(worst, abs(g[i] - numeric) / abs(numeric))
+    print("worst relative error", worst)
+    assert worst < 1e-6, worst
+    """
+)
+
+
+def test_float64_under_x64_and_gradients_match_central_differences(tmp_path):
+    script = tmp_path / "x64.py"
+    script.write_text(X64_SCRIPT)
+    env = dict(os.environ, JAX_ENABLE_X64="1")
+    result = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "worst relative error" in result.stdout
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        dict(vertex=(0.0, 0.0, 8.0), lights=[{"position": [0.0, 0.0, 8.0, 1.0], "frame": "world"}]),  # light on the vertex
+        dict(normal=(0.0, 0.0, 0.0), lights=[{}], normalize=True),  # zero normal, GL_NORMALIZE on
+        dict(lights=[{"position": [0.0, 0.0, -1.0, 0.0]}], light_model={"specular": "phong"}),  # L = −v: h = 0
+        dict(lights=[{"position": [1.0, 0.0, 0.0, 0.0]}]),  # n·L = 0, n·h > 0
+        dict(vertex=(0.0, 0.0, 10.0), lights=[{}], light_model={"local_viewer": True}),  # viewer at the vertex
+        dict(lights=[{"position": [0.0, 0.0, 2.0, 1.0], "spot_cutoff": 90.0, "spot_direction": [1.0, 0.0, 0.0]}]),
+    ],
+    ids=["light_on_vertex", "zero_normal", "zero_half_vector", "grazing", "viewer_at_vertex", "spot_edge"],
+)
+def test_degenerate_points_give_finite_values_and_gradients(case):
+    material = {"specular": [1.0, 1.0, 1.0, 1.0], "shininess": 0.0}
+    scene = phongfit.load_scene(one_vertex_scene(material=material, **case))
+    points = phongfit.to_jax(phongfit._image.vertex_points(scene))
+    lighting = phongfit.to_jax(scene.lighting)
+    view = jnp.asarray(scene.camera.view_matrix(), jnp.float32)
+
+    def total(lighting):
+        shaded = phongfit._lighting.shade_objects(lighting, view, ((0,),) if scene.lights else ((),), points)
+        return sum(jnp.sum(front) + jnp.sum(back) for front, back in shaded)
+
+    value, grads = jax.value_and_grad(total)(lighting)
+    assert np.isfinite(value)
+    assert all(np.all(np.isfinite(g)) for g in jax.tree_util.tree_leaves(grads))

@@ -1,0 +1,37 @@
+"""The example reproduces the lecture's program; the synthetic targets are what their script
+makes, bit for bit."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import numpy as np
+
+import phongfit
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_shaded_cylinder_example_renders_the_built_in_scene(tmp_path):
+    out = tmp_path / "cyl.png"
+    result = subprocess.run([sys.executable, str(ROOT / "examples" / "shaded_cylinder.py"), str(out)],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    expected = np.round(255 * phongfit.render(phongfit.default_scene()))
+    assert np.array_equal(np.round(255 * phongfit.read_image(out)), expected)
+
+
+def test_synthetic_targets_are_reproduced_by_their_script(tmp_path):
+    result = subprocess.run([sys.executable, str(ROOT / "data_synthetic" / "make_targets.py"), str(tmp_path)],
+                            capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    shipped = ROOT / "data_synthetic" / "shaded_cylinder"
+    manifest = json.loads((shipped / "manifest.json").read_text())
+    assert json.loads((tmp_path / "manifest.json").read_text()) == manifest
+    for name in manifest["targets"]:
+        for suffix in (".exr", ".png"):
+            ours, theirs = phongfit.read_image(tmp_path / f"{name}{suffix}"), phongfit.read_image(shipped / f"{name}{suffix}")
+            assert np.abs(ours - theirs).max() <= (1 / 255 if suffix == ".png" else 1e-6), (name, suffix)
+    base, moved = (phongfit.read_image(shipped / f"{n}.exr") for n in ("base", "light_moved"))
+    assert np.abs(base - moved).max() > 0.1

@@ -1,0 +1,116 @@
+"""Image formation: pixel-centre rays, Gouraud and flat gathering, facing, clear colour,
+per-pixel lighting, and re-use of the visibility."""
+
+import equinox as eqx
+import jax
+import numpy as np
+import pytest
+
+import phongfit
+
+BLACK = [0.0, 0.0, 0.0, 1.0]
+
+
+def plane_scene(*, width=16, height=16, normals=None, lights=(), material=None, two_side=False, **obj):
+    """The square x, y in [−1, 1] at z = 0, as two triangles, seen from (0, 0, 10) with a
+    field of view just wide enough for it to fill the middle half of the image."""
+    mesh = {
+        "vertices": [[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0], [-1.0, 1.0, 0.0]],
+        "normals": normals or [[0.0, 0.0, 1.0]] * 4,
+        "faces": [[0, 1, 3], [1, 2, 3]],
+    }
+    return {
+        "camera": {"eye": [0.0, 0.0, 10.0], "fovy": 2 * np.degrees(np.arctan(0.2)), "width": width, "height": height,
+                   "clear_color": [0.1, 0.2, 0.3, 0.0]},
+        "light_model": {"ambient": BLACK, "two_side": two_side},
+        "lights": list(lights),
+        "objects": [{"name": "plane", "mesh": mesh, "material": material or {"emission": [0.5, 0.25, 1.0, 1.0]}, **obj}],
+    }
+
+
+def test_covered_pixels_take_the_object_colour_others_the_clear_colour():
+    image = phongfit.render(plane_scene())
+    assert image.shape == (16, 16, 4)
+    # The plane spans NDC ±0.5: columns and rows 4..11.
+    inside = np.zeros((16, 16), bool)
+    inside[4:12, 4:12] = True
+    assert np.allclose(image[inside], [0.5, 0.25, 1.0, 1.0])
+    assert np.allclose(image[~inside], [0.1, 0.2, 0.3, 0.0])
+
+
+def test_row_zero_is_the_top():
+    scene = plane_scene()
+    scene["objects"][0]["model_matrix"] = [[1, 0, 0, 0], [0, 1, 0, 1.5], [0, 0, 1, 0], [0, 0, 0, 1]]
+    image = phongfit.render(scene)
+    covered = np.any(image[..., 3] > 0, axis=1)
+    assert covered[:4].all() and not covered[12:].any()
+
+
+def test_gouraud_interpolates_vertex_colours_and_flat_takes_the_last_vertex():
+    # A directional light along +x lights vertices whose normals lean to +x; the rightmost
+    # vertices get n·L > 0.
+    normals = [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
+    kw = dict(normals=normals, lights=[{"index": 0, "position": [1.0, 0.0, 0.0, 0.0]}],
+              material={"ambient": BLACK, "diffuse": [1.0, 1.0, 1.0, 1.0]}, width=64, height=64)
+    smooth = phongfit.render(plane_scene(**kw))
+    row = smooth[32, 16:48, 0]
+    # Along the middle row the colour rises linearly from 0 at x = −1 to 1 at x = 1.
+    x = (np.arange(16, 48) + 0.5 - 32) / 16
+    assert np.allclose(row, (x + 1) / 2, atol=1e-5)
+    flat = phongfit.render(plane_scene(**kw, shade_model="flat"))
+    # Both triangles end in vertex 3 (normal +z, unlit): the whole plane is black.
+    assert np.allclose(flat[16:48, 16:48, :3], 0.0)
+
+
+def test_back_faces_take_the_back_colour_only_under_two_side():
+    kw = dict(material={"emission": [1.0, 0.0, 0.0, 1.0]}, back_material={"emission": [0.0, 1.0, 0.0, 1.0]})
+    scene = plane_scene(two_side=True, **kw)
+    flipped = [[-1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]  # mirror x: now clockwise
+    front = phongfit.render(scene)[8, 8, :3]
+    back = phongfit.render(dict(scene, objects=[dict(scene["objects"][0], model_matrix=flipped)]))[8, 8, :3]
+    one_sided = plane_scene(two_side=False, **kw)
+    one_back = phongfit.render(dict(one_sided, objects=[dict(one_sided["objects"][0], model_matrix=flipped)]))[8, 8, :3]
+    assert front.tolist() == [1.0, 0.0, 0.0]
+    assert back.tolist() == [0.0, 1.0, 0.0]
+    assert one_back.tolist() == [1.0, 0.0, 0.0]
+
+
+def test_nearest_object_wins_and_far_plane_clips():
+    scene = plane_scene()
+    near_one = dict(scene["objects"][0], name="near", material={"emission": [0.0, 1.0, 0.0, 1.0]},
+                    model_matrix=[[0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1, 1.0], [0, 0, 0, 1]])
+    scene["objects"].append(near_one)
+    image = phongfit.render(scene)
+    assert image[8, 8, :3].tolist() == [0.0, 1.0, 0.0]
+    assert image[4, 4, :3].tolist() == [0.5, 0.25, 1.0]
+    scene["camera"]["far"] = 9.5  # the far plane now cuts the z = 0 plane but not the near one
+    image = phongfit.render(scene)
+    assert image[8, 8, :3].tolist() == [0.0, 1.0, 0.0]
+    assert image[4, 4, :3].tolist() == pytest.approx([0.1, 0.2, 0.3])
+
+
+def test_pixel_lighting_evaluates_the_equation_at_each_pixel():
+    # A close point light over the plane's centre: per vertex, all four corners are equally
+    # (dimly) lit and Gouraud spreads that; per pixel, the centre is much brighter.
+    kw = dict(lights=[{"index": 0, "position": [0.0, 0.0, -9.5, 1.0]}],
+              material={"ambient": BLACK, "diffuse": [1.0, 1.0, 1.0, 1.0]}, width=32, height=32)
+    vertex = phongfit.render(plane_scene(**kw))
+    pixel = phongfit.render(plane_scene(**kw, lighting="pixel"))
+    corner_n_dot_l = 0.5 / np.sqrt(0.25 + 2.0)
+    assert vertex[16, 16, 0] == pytest.approx(corner_n_dot_l, abs=1e-5)
+    # Pixel (16, 16) sees the plane at x = 1/16, y = −1/16; the light is 0.5 above the centre.
+    to_light = np.array([0.0, 0.0, 0.5]) - np.array([1 / 16, -1 / 16, 0.0])
+    assert pixel[16, 16, 0] == pytest.approx(to_light[2] / np.linalg.norm(to_light), abs=1e-5)
+
+
+def test_re_rendering_new_lighting_reuses_visibility_and_compiles_once():
+    scene = phongfit.load_scene(plane_scene(lights=[{"index": 0}], material={"ambient": BLACK}))
+    renderer = phongfit.prepare(scene)
+    calls = []
+    render_fn = jax.jit(lambda lighting: (calls.append(1), renderer(lighting))[1])
+    lighting = phongfit.to_jax(scene.lighting)
+    dim = eqx.tree_at(lambda t: t.materials[0].diffuse, lighting, lighting.materials[0].diffuse * 0.5)
+    a = render_fn(lighting)
+    b = render_fn(dim)
+    assert len(calls) == 1
+    assert float(a[8, 8, 0]) == pytest.approx(0.8) and float(b[8, 8, 0]) == pytest.approx(0.4)
