@@ -130,3 +130,12 @@ def test_degenerate_points_give_finite_values_and_gradients(case):
     value, grads = jax.value_and_grad(total)(lighting)
     assert np.isfinite(value)
     assert all(np.all(np.isfinite(g)) for g in jax.tree_util.tree_leaves(grads))
+
+
+def test_with_lighting_puts_new_values_back_into_the_scene(cylinder):
+    scene, renderer, lighting = cylinder
+    moved = eqx.tree_at(light_position, lighting, jnp.array([-30.0, 60.0, 40.0, 1.0]))
+    updated = scene.with_lighting(moved)
+    assert updated.lights[0].position.tolist() == [-30.0, 60.0, 40.0, 1.0]
+    assert scene.lights[0].position.tolist() == [50.0, 100.0, 30.0, 1.0]
+    assert np.allclose(phongfit.render(updated), renderer(moved), atol=1e-6)

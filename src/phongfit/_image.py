@@ -51,7 +51,9 @@ def prepare(scene: Scene) -> Renderer:
     """Trace the scene's visibility once and build its `Renderer`."""
     vertices = vertex_points(scene)
     visibility = trace(scene.camera, [(p.position, o.mesh.faces) for p, o in zip(vertices, scene.objects)])
-    points, gather, weights = [], np.zeros((len(visibility.pixel), 3), np.int64), visibility.barycentric.copy()
+    points = []
+    gather = np.zeros((len(visibility.pixel), 3), np.int64)
+    weights = visibility.barycentric.copy()
     flat = np.array([o.shade_model == "flat" for o in scene.objects], bool)[visibility.object]
     weights[flat] = [0.0, 0.0, 1.0]
     offset = 0
