@@ -399,3 +399,26 @@ def gl_triangle_ids(scene) -> tuple[np.ndarray, np.ndarray]:
     GL.glMatrixMode(GL.GL_MODELVIEW)
     GL.glLoadIdentity()
     return obj_id, face_id
+
+
+def glu_camera_matrices(camera) -> tuple[np.ndarray, np.ndarray]:
+    """GLU's own gluLookAt and gluPerspective for `camera`, as row-major (view, projection),
+    read back with glGetDoublev (float32 inside Mesa). Raises RuntimeError without libGLU."""
+    _require()
+    try:
+        from OpenGL import GLU
+    except Exception as error:  # no libGLU
+        raise RuntimeError(f"GLU unavailable: {error}") from None
+    _make_current(1, 1)
+    GL.glMatrixMode(GL.GL_MODELVIEW)
+    GL.glLoadIdentity()
+    GLU.gluLookAt(*map(float, camera.eye), *map(float, camera.center), *map(float, camera.up))
+    view = np.array(GL.glGetDoublev(GL.GL_MODELVIEW_MATRIX), dtype=np.float64).reshape(4, 4).T
+    GL.glLoadIdentity()
+    GL.glMatrixMode(GL.GL_PROJECTION)
+    GL.glLoadIdentity()
+    GLU.gluPerspective(float(camera.fovy), float(camera.aspect), float(camera.near), float(camera.far))
+    projection = np.array(GL.glGetDoublev(GL.GL_PROJECTION_MATRIX), dtype=np.float64).reshape(4, 4).T
+    GL.glLoadIdentity()
+    GL.glMatrixMode(GL.GL_MODELVIEW)
+    return view, projection

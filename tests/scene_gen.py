@@ -34,14 +34,18 @@ def _colour(rng, low=0.0, high=1.0, alpha=1.0) -> list:
     return [float(x) for x in rng.uniform(low, high, 3)] + [float(alpha)]
 
 
-def _light(rng, index: int, kind: str, *, frame=None, carried=None) -> dict:
+def _light(rng, index: int, kind: str, *, frame=None, carried=None, directional_spot=False) -> dict:
     light: dict = {"index": int(index), "frame": frame or str(rng.choice(["eye", "world"]))}
     if kind == "directional":
         light["position"] = [*(_unit(rng.normal(size=3)) * rng.uniform(0.5, 2.0)).tolist(), 0.0]
-        if rng.random() < 0.4:  # GL neither spotlights nor attenuates a directional light
-            light["spot_cutoff"] = float(rng.uniform(5.0, 60.0))
-            light["spot_exponent"] = float(rng.uniform(0.0, 20.0))
+        if rng.random() < 0.4:  # GL does not attenuate a directional light
+            light["constant_attenuation"] = float(rng.uniform(0.2, 2.0))
             light["linear_attenuation"] = float(rng.uniform(0.0, 1.0))
+            light["quadratic_attenuation"] = float(rng.uniform(0.0, 0.2))
+        if directional_spot:  # GL (and Mesa) spotlight it, with L the light's direction
+            light["spot_direction"] = (-np.asarray(light["position"][:3]) + rng.normal(scale=0.4, size=3)).tolist()
+            light["spot_cutoff"] = float(rng.uniform(20.0, 70.0))
+            light["spot_exponent"] = float(rng.uniform(0.0, 20.0))
     else:
         w = float(rng.choice([1.0, 1.0, 0.5, 2.0]))
         xyz = _unit(rng.normal(size=3)) * rng.uniform(2.5, 7.0)
@@ -62,10 +66,13 @@ def _light(rng, index: int, kind: str, *, frame=None, carried=None) -> dict:
         light["specular"] = _colour(rng, 0.0, 1.3)
     if rng.random() < 0.6:
         light["ambient"] = _colour(rng, 0.0, 0.5)
+    if rng.random() < 0.1:  # GL never clamps colours on input: a negative ambient subtracts
+        light["ambient"] = [-0.2, 0.1, -0.05, 1.0]
     if carried is not None:
         light["model_matrix"] = carried
     elif rng.random() < 0.35:
-        light["model_matrix"] = _affine(rng, translate=rng.normal(scale=0.5, size=3))
+        scale = rng.uniform(0.6, 1.6, 3) if rng.random() < 0.5 else np.ones(3)
+        light["model_matrix"] = _affine(rng, scale=scale, translate=rng.normal(scale=0.5, size=3))
     return light
 
 
@@ -135,6 +142,7 @@ def vertex_scene(seed: int, n_lights: int = 8, n_objects: int = 3) -> dict:
     scene["lights"] = lights
     defined = [int(i) for i in indices]
     objects = []
+    carrier = int(rng.integers(0, n_objects)) if rng.random() < 0.4 else -1
     for k in range(n_objects):
         choice = rng.choice(["inline", "inline", "sphere", "torus", "box", "cylinder", "plane"])
         mesh = _inline_mesh(rng, int(rng.integers(40, 80))) if choice == "inline" else _primitive(rng, str(choice))
@@ -159,9 +167,39 @@ def vertex_scene(seed: int, n_lights: int = 8, n_objects: int = 3) -> dict:
             obj["lights"] = [int(i) for i in rng.permutation(defined)[: int(rng.integers(0, len(defined) + 1))]]
         if scene["light_model"]["two_side"] or rng.random() < 0.3:
             obj["back_material"] = _material(rng)
+        if k == carrier:  # a lamp carried by this object (world frame, the object's transform)
+            lights[-1]["frame"] = "world"
+            lights[-1]["model_matrix"] = obj["model_matrix"]
         objects.append(obj)
     scene["objects"] = objects
     return scene
+
+
+def two_sided_scene(size: int = 128) -> dict:
+    """Back faces in view: the lecture's open cylinder seen from above (its inside shows through
+    the top), and a plane turned away from the camera, with distinct back materials."""
+    turn = np.radians(160.0)
+    plane = np.eye(4)
+    plane[:3, :3] = [[np.cos(turn), 0.0, np.sin(turn)], [0.0, 1.0, 0.0], [-np.sin(turn), 0.0, np.cos(turn)]]
+    plane[:3, 3] = [2.4, -0.3, -0.5]
+    back = {"ambient_and_diffuse": [0.2, 0.5, 0.9, 1.0], "specular": [0.8, 0.8, 0.8, 1.0], "shininess": 30.0}
+    return {
+        "camera": {"eye": [0.0, 5.5, 5.5], "center": [0.6, 0.0, 0.0], "up": [0.0, 1.0, 0.0], "fovy": 40.0,
+                   "width": size, "height": size, "clear_color": [0.3, 0.3, 0.3, 1.0]},
+        "light_model": {"ambient": [0.3, 0.3, 0.3, 1.0], "two_side": True, "local_viewer": True},
+        "lights": [
+            {"index": 0, "frame": "eye", "position": [3.0, 6.0, 4.0, 1.0], "specular": [1.0, 1.0, 1.0, 1.0]},
+            {"index": 1, "frame": "world", "position": [-1.0, 1.0, -0.5, 0.0], "diffuse": [0.5, 0.4, 0.3, 1.0],
+             "specular": [0.3, 0.3, 0.3, 1.0]},
+        ],
+        "objects": [
+            {"name": "cylinder", "mesh": {"primitive": "cylinder", "strips": 24},
+             "material": {"ambient_and_diffuse": [0.8, 0.3, 0.2, 1.0], "specular": [1.0, 1.0, 1.0, 1.0], "shininess": 10.0},
+             "back_material": back},
+            {"name": "plane", "mesh": {"primitive": "plane", "size": [2.0, 2.5]}, "model_matrix": plane.tolist(),
+             "material": {"ambient_and_diffuse": [0.9, 0.9, 0.2, 1.0]}, "back_material": back},
+        ],
+    }
 
 
 def image_scene(seed: int, size: int = 96) -> dict:
@@ -224,19 +262,34 @@ def lit_normals(scene, obj) -> tuple[np.ndarray, np.ndarray]:
     return eye, n
 
 
-def comparable_vertices(scene, obj, *, dot_margin=1e-4, spot_margin=1e-4) -> tuple[np.ndarray, dict]:
-    """(V,) bool: vertices away from every kink for this object's lights, with |n| ≤ 1 unless
-    GL_NORMALIZE is on; and a dict counting why the others were left out."""
+def comparable_vertices(scene, obj, *, dot_margin=1e-4, spot_margin=1e-4, mesa_quirks=True):
+    """Which vertices to compare: (front (V,) bool, back (V,) bool, reasons), leaving out the
+    vertices within a margin of a kink of the equation (n·L = 0, s = cos(cutoff), n·h = 0 for
+    shininess < 1), and those with |n| > 1 unless GL_NORMALIZE is on; `reasons` counts why.
+
+    With `mesa_quirks`, also leaves out where Mesa 22.3's fixed-function vertex program
+    (ffvertex_prog.c) departs from GL at shininess 0, where GL's (n ⊙ h)^0 is 1 wherever n·L > 0:
+    - "mesa_zero_shininess": when the other side (two-sided) has a non-zero shininess, the
+      program uses LIT, whose pow(max(n·h, 0), 0) is 0 where n·h <= 0;
+    - "mesa_degenerate_lit": when no side has a non-zero shininess, a light with attenuation
+      (k != (1, 0, 0)) or a spot cutoff runs LIT on (n·L, n·L, n·L, n·L), so its specular term is
+      att·spot·(n·L)^(n·L) instead of att·spot (n·L > 0 only).
+    """
     eye, n = lit_normals(scene, obj)
     length = np.linalg.norm(n, axis=1)
     ok = np.ones(len(eye), bool)
-    why = {"long_normal": 0, "n_dot_L": 0, "spot_edge": 0, "n_dot_h": 0}
+    side_ok = [np.ones(len(eye), bool), np.ones(len(eye), bool)]
+    why = {"long_normal": 0, "n_dot_L": 0, "spot_edge": 0, "n_dot_h": 0,
+           "mesa_zero_shininess": 0, "mesa_degenerate_lit": 0}
     if obj.normalize is not True:
         bad = length > 1.0 + 1e-6
         why["long_normal"] = int(bad.sum())
         ok &= ~bad
     by_index = {light.index: light for light in scene.lights}
     unit_n = n / np.maximum(length, 1e-30)[:, None]
+    two_side = scene.light_model.two_side
+    materials = (obj.material, obj.back_material)
+    uses_lit = obj.material.shininess != 0 or (two_side and obj.back_material.shininess != 0)
     for i in obj.lights:
         light = by_index[i]
         p, s = _eye_light(scene, light)
@@ -255,13 +308,30 @@ def comparable_vertices(scene, obj, *, dot_margin=1e-4, spot_margin=1e-4) -> tup
         bad = np.abs(nl) < dot_margin
         why["n_dot_L"] += int((bad & ok).sum())
         ok &= ~bad
-        viewer = -eye / np.linalg.norm(eye, axis=1, keepdims=True) if scene.light_model.local_viewer else np.array([0.0, 0.0, 1.0])
+        if scene.light_model.local_viewer:
+            viewer = -eye / np.linalg.norm(eye, axis=1, keepdims=True)
+        else:
+            viewer = np.array([0.0, 0.0, 1.0])
         h = L + viewer
         h = h / np.maximum(np.linalg.norm(h, axis=1, keepdims=True), 1e-30)
         nh = np.einsum("ij,ij->i", unit_n, h)
-        for material in (obj.material, obj.back_material):
+        for side, (sign, material) in enumerate(zip((1.0, -1.0), materials)):
+            if side == 1 and not two_side:
+                continue
             if 0.0 < material.shininess < 1.0:  # (n·h)^s is steep at 0 for s < 1
                 bad = np.abs(nh) < 1e-3
-                why["n_dot_h"] += int((bad & ok).sum())
-                ok &= ~bad
-    return ok, why
+                why["n_dot_h"] += int((bad & ok & side_ok[side]).sum())
+                side_ok[side] &= ~bad
+            if mesa_quirks and material.shininess == 0 and uses_lit:
+                bad = (sign * nl > -dot_margin) & (sign * nh < 1e-4)
+                why["mesa_zero_shininess"] += int((bad & ok & side_ok[side]).sum())
+                side_ok[side] &= ~bad
+            attenuated = (light.constant_attenuation, light.linear_attenuation, light.quadratic_attenuation) != (1.0, 0.0, 0.0)
+            if mesa_quirks and not uses_lit and ((attenuated and p[3] != 0) or light.spot_cutoff != 180.0):
+                bad = sign * nl > -dot_margin
+                why["mesa_degenerate_lit"] += int((bad & ok & side_ok[side]).sum())
+                side_ok[side] &= ~bad
+    front, back = ok & side_ok[0], ok & side_ok[1]
+    if not two_side:
+        back = front.copy()
+    return front, back, why

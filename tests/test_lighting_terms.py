@@ -100,6 +100,16 @@ def test_spot_cutoff_and_exponent(x, expected, approx):
     assert lit(scene)[:3] == approx([0.1 + 0.5 * expected] * 3)
 
 
+def test_directional_light_is_spotlit_with_l_along_its_direction(approx):
+    # s = (−L)·ŝ with L = P^ = z and ŝ at 20° from −z: inside a 30° cone, spot = cos(20°)^4.
+    spot_direction = [math.sin(math.radians(20)), 0.0, -math.cos(math.radians(20))]
+    scene = one_vertex_scene(
+        lights=[light(position=[0.0, 0.0, 5.0, 0.0], spot_direction=spot_direction, spot_cutoff=30.0, spot_exponent=4.0)],
+        material={"ambient": BLACK},
+    )
+    assert lit(scene)[0] == pytest.approx(0.8 * math.cos(math.radians(20)) ** 4, abs=2e-6)
+
+
 def test_no_highlight_on_the_unlit_side_even_with_shininess_zero(approx):
     material = {"ambient": BLACK, "diffuse": BLACK, "specular": WHITE, "shininess": 0.0}
     behind = one_vertex_scene(lights=[light(position=[0.0, 0.3, -1.0, 0.0])], material=material)

@@ -9,16 +9,7 @@ from jaxtyping import Array, Float
 
 from . import _safe
 
-LightKind = Literal["directional", "point", "spot"]
 Frame = Literal["eye", "world"]
-
-
-def light_kind(position_w: float, spot_cutoff: float) -> LightKind:
-    """w = 0 makes a directional light, which GL neither attenuates nor spotlights; a positional
-    light is a spot when its cutoff is not 180."""
-    if position_w == 0:
-        return "directional"
-    return "point" if spot_cutoff == 180 else "spot"
 
 
 class Light(eqx.Module):
@@ -26,8 +17,11 @@ class Light(eqx.Module):
 
     `position` and `spot_direction` are in the light's own frame: `model_matrix` (a lamp carried
     by an object) and then, for `frame = "world"`, the viewing matrix take them to eye space, as
-    the modelview current when GL_POSITION and GL_SPOT_DIRECTION are set does. `kind` is fixed
-    when the light is made, from w and the cutoff.
+    the modelview current when GL_POSITION and GL_SPOT_DIRECTION are set does.
+
+    What kind of light it is stays fixed once it is made: `directional` when w = 0 (GL does not
+    attenuate it), `spot` when the cutoff is not 180 (GL spotlights directional lights too, with
+    L = P^, as Mesa does).
     """
 
     position: Float[Array, "4"]
@@ -44,7 +38,14 @@ class Light(eqx.Module):
     index: int = eqx.field(static=True)
     frame: Frame = eqx.field(static=True)
     enabled: bool = eqx.field(static=True)
-    kind: LightKind = eqx.field(static=True)
+    directional: bool = eqx.field(static=True)
+    spot: bool = eqx.field(static=True)
+
+    @property
+    def kind(self) -> str:
+        """"directional", "point", "spot" or "directional spot"."""
+        words = (["directional"] if self.directional else []) + (["spot"] if self.spot else [])
+        return " ".join(words) or "point"
 
     def in_eye_space(self, view: Float[Array, "4 4"]) -> "Light":
         """The same light with its position and spot direction in eye space:
@@ -61,20 +62,20 @@ class Light(eqx.Module):
     def incidence(self, vertex: Float[Array, "N 3"]) -> tuple[Float[Array, "N 3"], Float[Array, "N"]]:
         """For an eye-space light: the unit vector L from each vertex towards the light, and the
         factor att·spot that scales the light's ambient, diffuse and specular terms."""
-        if self.kind == "directional":
-            direction = _safe.normalize(self.position[:3])
-            return jnp.broadcast_to(direction, vertex.shape), jnp.ones(vertex.shape[:-1], vertex.dtype)
-        to_light = self.position[:3] / self.position[3] - vertex
-        distance = _safe.length(to_light)
-        direction = _safe.normalize(to_light)
-        factor = attenuation(self, distance)
-        if self.kind == "spot":
+        if self.directional:
+            direction = jnp.broadcast_to(_safe.normalize(self.position[:3]), vertex.shape)
+            factor = jnp.ones(vertex.shape[:-1], vertex.dtype)
+        else:
+            to_light = self.position[:3] / self.position[3] - vertex
+            direction = _safe.normalize(to_light)
+            factor = attenuation(self, _safe.length(to_light))
+        if self.spot:
             factor = factor * spot_factor(self, direction)
         return direction, factor
 
 
 def attenuation(light: Light, distance: Float[Array, "N"]) -> Float[Array, "N"]:
-    """att = 1 / (k0 + k1·d + k2·d²) for a positional light."""
+    """att = 1 / (k0 + k1·d + k2·d²) for a positional light (a directional one has att = 1)."""
     return _safe.reciprocal(
         light.constant_attenuation
         + light.linear_attenuation * distance

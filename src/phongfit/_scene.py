@@ -17,7 +17,7 @@ import trimesh
 from ._camera import Camera
 from ._errors import SceneError
 from ._lighting import LightModel, Lighting
-from ._lights import Light, default_light_colours, light_kind
+from ._lights import Light, default_light_colours
 from ._materials import Material
 from ._meshes import PRIMITIVES, Mesh, from_trimesh, load_mesh_file
 
@@ -41,6 +41,7 @@ class SceneObject:
     lighting: Literal["vertex", "pixel"]
     material: Material
     back_material: Material
+    back_keys: tuple[str, ...] = ()  # what back_material sets; the rest follows `material`
 
 
 @dataclasses.dataclass(frozen=True)
@@ -240,7 +241,8 @@ class _Reader:
             index=index,
             frame=self.choice(t.get("frame", "eye"), f"{key}.frame", ("eye", "world")),
             enabled=self.boolean(t.get("enabled", True), f"{key}.enabled"),
-            kind=light_kind(position[3], cutoff),
+            directional=bool(position[3] == 0),
+            spot=cutoff != 180.0,
         )
 
     def object(self, item: Any, key: str, k: int, defined: dict[int, int], enabled: tuple[int, ...]) -> SceneObject:
@@ -262,10 +264,12 @@ class _Reader:
         if normalize != "rescale" and not isinstance(normalize, bool):
             self.fail(f"{key}.normalize", f'must be true, false or "rescale"; got {normalize!r}')
         material = self.material(t.get("material", {}), f"{key}.material", _MATERIAL_DEFAULTS)
-        back = material
+        back, back_keys = material, ()
         if "back_material" in t:
-            front_values = {n: getattr(material, n) for n in ("ambient", "diffuse", "specular", "emission", "shininess")}
+            front_values = {n: getattr(material, n) for n in _MATERIAL_DEFAULTS}
             back = self.material(t["back_material"], f"{key}.back_material", front_values)
+            given = set(t["back_material"]) | ({"ambient", "diffuse"} if "ambient_and_diffuse" in t["back_material"] else set())
+            back_keys = tuple(n for n in _MATERIAL_DEFAULTS if n in given)
         return SceneObject(
             name=name,
             mesh=self.mesh(t["mesh"], f"{key}.mesh"),
@@ -276,6 +280,7 @@ class _Reader:
             lighting=self.choice(t.get("lighting", "vertex"), f"{key}.lighting", ("vertex", "pixel")),
             material=material,
             back_material=back,
+            back_keys=back_keys,
         )
 
     def material(self, item: Any, key: str, defaults: Mapping[str, Any]) -> Material:
@@ -290,7 +295,7 @@ class _Reader:
             names = {"ambient": "ambient_and_diffuse", "diffuse": "ambient_and_diffuse"}
         else:
             names = {}
-        values.update({n: t[n] for n in ("ambient", "diffuse", "specular", "emission", "shininess") if n in t})
+        values.update({n: t[n] for n in _MATERIAL_DEFAULTS if n in t})
         colour = {n: self.colour(values[n], f"{key}.{names.get(n, n)}") for n in ("ambient", "diffuse", "specular", "emission")}
         shininess = self.number(values["shininess"], f"{key}.shininess", 0.0, 128.0)
         return Material(**colour, shininess=np.float64(shininess))
