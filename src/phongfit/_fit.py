@@ -1,0 +1,388 @@
+"""Fitting: free lighting values recovered from target images by second-order least squares
+(optimistix), with multi-start over light positions, standard errors from the Gauss–Newton
+covariance and a plain-words account of what the images cannot determine."""
+
+import dataclasses
+import pathlib
+import time
+from collections.abc import Mapping, Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Float
+
+from ._errors import SceneError
+from ._io import read_image
+from ._params import ImageModel, Parameter, flatten, parametrize, scene_scale
+from ._scene import Scene, load_scene
+
+SOLVERS = {
+    "lm": optx.LevenbergMarquardt,
+    "dogleg": optx.Dogleg,
+    "gauss-newton": optx.GaussNewton,
+    "bfgs": optx.BFGS,
+}
+LOSSES = ("linear", "huber", "cauchy")
+QUANTUM = 1.0 / 255.0
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """What a fit found, and how well the images determine it.
+
+    `values` and `stderr` map each free path to its fitted value and standard error in the scene
+    file's units; `cost` is ½Σr² over the fitted pixels (RGB, [0, 1] units); `entangled` lists,
+    in words, what the images could not separate.
+    """
+
+    scene: Scene
+    values: dict[str, np.ndarray]
+    stderr: dict[str, np.ndarray]
+    start: dict[str, np.ndarray]
+    converged: bool
+    message: str
+    num_steps: int
+    cost: float
+    start_cost: float
+    residuals: int
+    starts: int
+    compile_time: float
+    run_time: float
+    psnr: float
+    ssim: float
+    saturated: dict[str, int]
+    entangled: list[str]
+    eight_bit: bool
+
+    def report(self) -> str:
+        """A Ceres-style summary: parameters, then the solve, then what to watch."""
+        lines = [f"{'parameter':<44} {'start':>24} {'fitted':>24} {'± stderr':>22}"]
+        for path, value in self.values.items():
+            lines.append(f"{path:<44} {_fmt(self.start[path]):>24} {_fmt(value):>24} {_fmt(self.stderr[path]):>22}")
+        lines += [
+            "",
+            f"solver: {self.message}; {'converged' if self.converged else 'NOT converged'} in {self.num_steps} steps "
+            f"(best of {self.starts} start{'s' if self.starts > 1 else ''})",
+            f"cost ½Σr²: {self.start_cost:.6g} -> {self.cost:.6g} over {self.residuals} residuals"
+            + (" (8-bit target: errors include the quantisation floor)" if self.eight_bit else ""),
+            f"time: compile {self.compile_time:.2f} s, solve {self.run_time:.3f} s",
+            f"fitted render vs target: PSNR {self.psnr:.2f} dB, SSIM {self.ssim:.4f}",
+        ]
+        if self.saturated["target"] or self.saturated["stuck"]:
+            lines.append(
+                f"saturated: {self.saturated['target']} target pixels at 1.0; {self.saturated['stuck']} pixels clamped "
+                "in the fit but not in the target carry no gradient"
+            )
+        lines += [f"not determined: {e}" for e in self.entangled]
+        return "\n".join(lines)
+
+
+def _fmt(value) -> str:
+    value = np.asarray(value)
+    if value.ndim == 0:
+        return f"{float(value):.6g}"
+    return "[" + ", ".join(f"{x:.4g}" for x in value) + "]"
+
+
+def _load_target(target, scene: Scene) -> tuple[np.ndarray, bool]:
+    """(H, W, 3) float target and whether it is 8-bit."""
+    name = str(target) if isinstance(target, (str, pathlib.Path)) else "target array"
+    if isinstance(target, (str, pathlib.Path)):
+        image = read_image(target)
+        eight_bit = pathlib.Path(target).suffix.lower() == ".png"
+    else:
+        image = np.asarray(target, dtype=np.float32)
+        eight_bit = bool(np.all(np.abs(image * 255 - np.round(image * 255)) < 1e-4))
+    shape = (scene.camera.height, scene.camera.width)
+    if image.ndim != 3 or image.shape[:2] != shape or image.shape[2] not in (3, 4):
+        raise SceneError(name, "", f"is {image.shape}; the scene renders ({shape[0]}, {shape[1]}, 3 or 4)")
+    if not np.all(np.isfinite(image)):
+        raise SceneError(name, "", "has NaN or infinite pixels")
+    return image[..., :3], eight_bit
+
+
+def _robust(loss: str, scale: float):
+    """r ↦ r̃ with Σr̃² = Σ c²·ρ((r/c)²): Huber's ρ(s) = s (s ≤ 1), 2√s − 1; Cauchy's log(1 + s)."""
+    if loss == "linear":
+        return lambda r: r
+
+    def rho(s):
+        if loss == "huber":
+            return jnp.where(s <= 1, s, 2 * jnp.sqrt(jnp.where(s <= 1, 1.0, s)) - 1)
+        return jnp.log1p(s)
+
+    def transform(r):
+        s = (r / scale) ** 2
+        positive = s > 0
+        factor = jnp.where(positive, jnp.sqrt(rho(jnp.where(positive, s, 1.0)) / jnp.where(positive, s, 1.0)), 1.0)
+        return r * factor
+
+    return transform
+
+
+class _Problem(eqx.Module):
+    """Residuals of all views as a function of the flat unknowns z."""
+
+    models: tuple[ImageModel, ...]
+    targets: tuple[Float[Array, "P 3"], ...]
+    pixels: tuple[Array, ...]
+    parameters: tuple[Parameter, ...] = eqx.field(static=True)
+    loss: str = eqx.field(static=True)
+    loss_scale: float = eqx.field(static=True)
+
+    def decode(self, z):
+        return flatten(self.parameters)[1](z)
+
+    def renders(self, z):
+        params = self.decode(z)
+        return [m(params).reshape(-1, 4)[p, :3] for m, p in zip(self.models, self.pixels)]
+
+    def __call__(self, z, args=None):
+        robust = _robust(self.loss, self.loss_scale)
+        return jnp.concatenate([robust(r - t).ravel() for r, t in zip(self.renders(z), self.targets)])
+
+
+def _starts(parameters: Sequence[Parameter], scenes: Sequence[Scene], z0: np.ndarray, count: int, seed: int) -> np.ndarray:
+    """`count` starting points: the scene's own first, then light positions spread over a box
+    around the scene (half-width: the start's distance from the scene's centre), other values
+    as given."""
+    rng = np.random.default_rng(seed)
+    starts = np.tile(z0, (count, 1))
+    offset = 0
+    centre, radius = scene_scale(scenes[0])
+    for p in parameters:
+        size = p.transform.size
+        if p.path.endswith(".position") and size == 3:
+            start = np.asarray(p.transform.decode(jnp.asarray(z0[offset:offset + 3])))
+            half = max(float(np.linalg.norm(start - centre)), 2 * radius)
+            for k in range(1, count):
+                starts[k, offset:offset + 3] = p.transform.encode(centre + rng.uniform(-half, half, 3))
+        offset += size
+    return starts
+
+
+def fit(
+    scene: Scene | str | Sequence,
+    target,
+    free: Sequence[str],
+    solver: str = "lm",
+    *,
+    mask=None,
+    include_background: bool = False,
+    loss: str = "linear",
+    loss_scale: float = 0.05,
+    rtol: float = 1e-7,
+    atol: float = 1e-9,
+    max_steps: int = 100,
+    starts: int | None = None,
+    seed: int = 0,
+    verbose: bool = False,
+) -> FitResult:
+    """Fit the `free` paths of `scene` so that its render matches `target`.
+
+    `scene` and `target` may be lists of equal length (views or lighting conditions sharing the
+    free values). Targets are image files (EXR/TIFF/HDR float, PNG 8-bit) or (H, W, 3|4)
+    arrays; `mask` (one boolean (H, W) per view) picks the pixels to fit, which by default are
+    those an object covers. The residuals are the RGB differences, optionally through a robust
+    `loss` ("huber" or "cauchy", with `loss_scale` in colour units).
+
+    `starts`: with a light position free, the fit starts from the scene and `starts − 1` more
+    positions spread around the scene (8 by default), all solved at once with vmap, and keeps
+    the best.
+    """
+    if solver not in SOLVERS:
+        raise SceneError("--solver", "", f"must be one of {', '.join(SOLVERS)}; got {solver!r}")
+    if loss not in LOSSES:
+        raise SceneError("--loss", "", f"must be one of {', '.join(LOSSES)}; got {loss!r}")
+    if not free:
+        raise SceneError("--free", "", "name at least one parameter to fit")
+    scenes = list(scene) if isinstance(scene, (list, tuple)) else [scene]
+    targets = list(target) if isinstance(target, (list, tuple)) else [target]
+    masks = list(mask) if isinstance(mask, (list, tuple)) else [mask] * len(scenes)
+    if len(scenes) != len(targets):
+        raise SceneError("--target", "", f"{len(targets)} targets for {len(scenes)} scenes; give one per scene")
+    scenes = [s if isinstance(s, Scene) else load_scene(s) for s in scenes]
+
+    models, images, pixels, eight_bit = [], [], [], True
+    for s, t, m in zip(scenes, targets, masks):
+        start_params, render_fn = parametrize(s, free)
+        image, is_8bit = _load_target(t, s)
+        eight_bit &= is_8bit
+        covered = np.zeros(s.camera.height * s.camera.width, bool)
+        covered[np.asarray(render_fn.model.renderer.pixel)] = True
+        keep = np.ones_like(covered) if include_background else covered
+        if m is not None:
+            keep &= np.asarray(m, bool).reshape(-1)
+        models.append(render_fn.model)
+        pixels.append(np.flatnonzero(keep))
+        images.append(image.reshape(-1, 3)[keep])
+    parameters = models[0].parameters
+    encode, decode, n = flatten(parameters)
+    start_values = {k: np.asarray(v) for k, v in parametrize(scenes[0], free)[0].items()}
+    problem = _Problem(tuple(models), tuple(map(jnp.asarray, images)), tuple(map(jnp.asarray, pixels)),
+                       parameters, loss, loss_scale)
+    z0 = encode(start_values)
+    if starts is None:
+        starts = 8 if any(p.path.endswith(".position") and p.transform.size == 3 for p in parameters) else 1
+    z_starts = jnp.asarray(_starts(parameters, scenes, z0, max(starts, 1), seed), dtype=jnp.result_type(float))
+
+    optimiser = SOLVERS[solver](rtol=rtol, atol=atol, verbose=verbose)
+
+    def solve(problem, z):
+        solution = optx.least_squares(problem, optimiser, z, max_steps=max_steps, throw=False)
+        r = problem(solution.value)
+        return solution.value, 0.5 * jnp.sum(r * r), solution.result._value, solution.stats["num_steps"]
+
+    batched = eqx.filter_jit(jax.vmap(solve, in_axes=(None, 0)))
+    t0 = time.perf_counter()
+    compiled = batched.lower(problem, z_starts).compile()
+    compile_time = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    zs, costs, results, steps = jax.block_until_ready(compiled(problem, z_starts))
+    run_time = time.perf_counter() - t0
+
+    best = int(jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf)))
+    z = zs[best]
+    result = optx.RESULTS._index_to_message[int(results[best])] if hasattr(optx.RESULTS, "_index_to_message") else ""
+    converged = int(results[best]) == 0
+    values = {k: np.asarray(v) for k, v in decode(z).items()}
+    r0 = problem(jnp.asarray(z0, dtype=z.dtype))
+    stderr, entangled = _uncertainty(problem, z, decode, n, eight_bit, scenes[0])
+    fitted_scene = scenes[0].with_lighting(models[0].with_params(decode(z)))
+    psnr, ssim, saturated = _quality(problem, z, scenes, models, targets=images, pixels=pixels)
+    return FitResult(
+        scene=fitted_scene,
+        values=values,
+        stderr=stderr,
+        start=start_values,
+        converged=converged,
+        message=f"{type(optimiser).__name__}" + (f" ({result})" if result and not converged else ""),
+        num_steps=int(steps[best]),
+        cost=float(costs[best]),
+        start_cost=float(0.5 * jnp.sum(r0 * r0)),
+        residuals=int(sum(i.size for i in images)),
+        starts=int(len(z_starts)),
+        compile_time=compile_time,
+        run_time=run_time,
+        psnr=psnr,
+        ssim=ssim,
+        saturated=saturated,
+        entangled=entangled,
+        eight_bit=eight_bit,
+    )
+
+
+def _uncertainty(problem: _Problem, z, decode, n: int, eight_bit: bool, scene: Scene):
+    """Standard errors from σ²(JᵀJ)⁻¹ (σ² = Σr²/(m − n)), mapped to the file's units through the
+    reparameterisation's Jacobian D: Σ = D·Σ_z·Dᵀ.
+
+    On 8-bit targets the rounding error is not white noise: a region whose pixels all round to
+    the same value has errors that move together, and no number of its pixels averages them out.
+    So the rounding errors e are modelled as fully correlated inside each connected region of
+    equal 8-bit value (per channel) and independent between regions, each of variance q²/12
+    (q = 1/255); the unknowns move by J⁺e, which adds (q²/12)·Σ_regions (J⁺1_region)(J⁺1_region)ᵀ.
+    """
+    J = np.asarray(jax.jacfwd(problem)(z), dtype=np.float64)
+    r = np.asarray(problem(z), dtype=np.float64)
+    m = r.size
+    JtJ = J.T @ J
+    sigma2 = float(r @ r) / max(m - n, 1)
+    cov = sigma2 * np.linalg.pinv(JtJ, rcond=1e-12, hermitian=True)
+    if eight_bit:
+        regions = _equal_value_regions(problem)
+        moved = np.zeros((regions.max() + 1, n))
+        np.add.at(moved, regions, np.linalg.pinv(J).T)
+        cov = cov + (QUANTUM**2 / 12) * moved.T @ moved
+    owners = [p for p in problem.parameters for _ in range(p.transform.size)]
+    undetermined, entangled = _identifiability(JtJ, owners, scene)
+    cov[undetermined, :] = cov[:, undetermined] = 0.0
+    flat = lambda z: jnp.concatenate([jnp.ravel(v) for v in decode(z).values()])
+    D = np.asarray(jax.jacfwd(flat)(z), dtype=np.float64)
+    variance = np.einsum("ij,jk,ik->i", D, cov, D)
+    variance[np.abs(D[:, undetermined]).sum(axis=1) > 0] = np.inf
+    stderr, offset = {}, 0
+    for path, value in decode(z).items():
+        size = int(np.size(value))
+        stderr[path] = np.sqrt(np.maximum(variance[offset:offset + size], 0.0)).reshape(np.shape(value))
+        offset += size
+    return stderr, entangled
+
+
+def _equal_value_regions(problem: _Problem) -> np.ndarray:
+    """For each residual (view, pixel, channel), a label of its connected region of equal 8-bit
+    target value within that view and channel."""
+    from skimage.measure import label
+
+    labels, first = [], 0
+    for model, target, pixels in zip(problem.models, problem.targets, problem.pixels):
+        height, width = model.renderer.shape
+        full = np.full((height * width, 3), -1, np.int64)
+        full[np.asarray(pixels)] = np.round(255 * np.asarray(target))
+        per_channel = []
+        for c in range(3):
+            regions = label(full[:, c].reshape(height, width), background=-1, connectivity=1).reshape(-1)
+            per_channel.append(regions[np.asarray(pixels)] + first)
+            first += int(regions.max()) + 1
+        labels.append(np.stack(per_channel, axis=1).ravel())
+    return np.concatenate(labels)
+
+
+def _identifiability(JtJ: np.ndarray, owners: Sequence[Parameter], scene: Scene) -> tuple[np.ndarray, list[str]]:
+    """Unknowns the images do not determine, and why in words: a value with no effect on any
+    fitted pixel, or a combination of values whose effects cancel (an eigenvector of the
+    column-normalised JᵀJ whose eigenvalue is under 1e-6 of the largest)."""
+    norms = np.sqrt(np.diag(JtJ))
+    dead = norms <= 1e-12 * max(norms.max(), 1e-300)
+    messages = [f"{path} does not change any fitted pixel (hidden, outside a spot, saturated, or multiplied by zero)"
+                for path in dict.fromkeys(owners[i].path for i in np.flatnonzero(dead))]
+    live = np.flatnonzero(~dead)
+    undetermined = set(np.flatnonzero(dead))
+    if len(live) > 1:
+        normalised = JtJ[np.ix_(live, live)] / np.outer(norms[live], norms[live])
+        eigenvalues, vectors = np.linalg.eigh(normalised)
+        for value, vector in zip(eigenvalues, vectors.T):
+            if value > 1e-6 * eigenvalues[-1]:
+                break
+            involved = live[np.abs(vector) > 0.2]
+            undetermined |= set(involved)
+            paths = list(dict.fromkeys(owners[i].path for i in involved))
+            messages.append(_explain(paths, [owners[i] for i in involved], scene))
+    return np.array(sorted(undetermined), dtype=int), list(dict.fromkeys(messages))
+
+
+def _explain(paths: list[str], owners: list[Parameter], scene: Scene) -> str:
+    groups = {p.group for p in owners}
+    terms = {p.split(".")[-1] for p in paths}
+    if all(g.endswith("attenuation") for g in groups):
+        light = scene.lights[[f"GL_LIGHT{l.index} attenuation" for l in scene.lights].index(next(iter(groups)))]
+        centre, radius = scene_scale(scene)
+        distance = np.linalg.norm(light.position[:3] / light.position[3] - centre) if not light.directional else np.inf
+        return (f"{' and '.join(paths)} cannot be separated: the light is {distance:.3g} units from objects "
+                f"{2 * radius:.3g} across, so 1/(k0 + k1·d + k2·d²) barely changes over them and only its value "
+                "there is determined; fix all but one, or move the light closer")
+    if all(g.endswith("colours") or g == "light model ambient" for g in groups) and len(groups) > 1 and len(terms) <= 2:
+        return (f"{' and '.join(paths)} appear only as a product (GL multiplies light and material colours "
+                "channel by channel); fix one of them")
+    return (f"{' and '.join(paths)} change the image in the same way, so the images do not tell them apart; "
+            "fix all but one, or add a view or a light that separates them")
+
+
+def _quality(problem: _Problem, z, scenes, models, targets, pixels):
+    """PSNR and SSIM (scikit-image) of view 0's fitted pixels, and saturation counts."""
+    from skimage.metrics import peak_signal_noise_ratio, structural_similarity
+
+    fitted = [np.asarray(r) for r in problem.renders(z)]
+    camera = scenes[0].camera
+    full_target = np.zeros((camera.height * camera.width, 3), np.float32)
+    full_fit = full_target.copy()
+    full_target[pixels[0]] = targets[0]
+    full_fit[pixels[0]] = fitted[0]
+    shape = (camera.height, camera.width, 3)
+    psnr = float(peak_signal_noise_ratio(targets[0], fitted[0], data_range=1.0))
+    ssim = float(structural_similarity(full_target.reshape(shape), full_fit.reshape(shape), data_range=1.0, channel_axis=-1))
+    target_saturated = sum(int(np.any(t >= 1.0, axis=1).sum()) for t in targets)
+    stuck = sum(int(np.any((f >= 1.0) & (t < 1.0 - QUANTUM), axis=1).sum()) for f, t in zip(fitted, targets))
+    return psnr, ssim, {"target": target_saturated, "stuck": stuck}

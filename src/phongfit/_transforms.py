@@ -1,0 +1,112 @@
+"""Bounded reparameterisations: each free value is `decode(z)` of an unconstrained, well-scaled
+unknown z, so that every value a solver can reach is one GL accepts (not clipping, which would
+hide the boundary from the solver's derivatives)."""
+
+import abc
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+_SHARPNESS = 20.0  # softplus(k·z)/k is the identity to within e^-k above z = 1
+
+
+class AbstractTransform(eqx.Module):
+    """value = decode(z); encode is its inverse (clamped inside open bounds)."""
+
+    @property
+    @abc.abstractmethod
+    def size(self) -> int:
+        """How many unknowns."""
+
+    @abc.abstractmethod
+    def decode(self, z: Float[Array, " n"]) -> Float[Array, "..."]: ...
+
+    @abc.abstractmethod
+    def encode(self, value) -> Float[np.ndarray, " n"]: ...
+
+
+class Scaled(AbstractTransform):
+    """value = scale·z: unbounded (light positions), z of order one."""
+
+    scale: float = eqx.field(static=True)
+    shape: tuple[int, ...] = eqx.field(static=True)
+
+    @property
+    def size(self):
+        return int(np.prod(self.shape))
+
+    def decode(self, z):
+        return (self.scale * z).reshape(self.shape)
+
+    def encode(self, value):
+        return np.ravel(np.asarray(value, dtype=np.float64)) / self.scale
+
+
+class NonNegative(AbstractTransform):
+    """value = scale·softplus(k·z)/k ≥ 0 (colours, attenuation): linear away from 0, so colours
+    keep their meaning as a solver moves them. A start at 0 is moved to scale·5e-3, where the
+    derivative is still a tenth of its full size."""
+
+    scale: float = eqx.field(static=True)
+    shape: tuple[int, ...] = eqx.field(static=True)
+
+    @property
+    def size(self):
+        return int(np.prod(self.shape))
+
+    def decode(self, z):
+        return (self.scale * jax.nn.softplus(_SHARPNESS * z) / _SHARPNESS).reshape(self.shape)
+
+    def encode(self, value):
+        v = np.maximum(np.ravel(np.asarray(value, dtype=np.float64)) / self.scale, 5e-3)
+        return np.log(np.expm1(_SHARPNESS * v)) / _SHARPNESS
+
+
+class Interval(AbstractTransform):
+    """value = low + (high − low)·sigmoid(z), inside the open interval (shininess, exponent,
+    cutoff); a start on a bound is moved 1e-4 of the width inside."""
+
+    low: float = eqx.field(static=True)
+    high: float = eqx.field(static=True)
+
+    size = 1
+
+    def decode(self, z):
+        return (self.low + (self.high - self.low) * jax.nn.sigmoid(z)).reshape(())
+
+    def encode(self, value):
+        u = (np.ravel(np.asarray(value, dtype=np.float64)) - self.low) / (self.high - self.low)
+        u = np.clip(u, 1e-4, 1 - 1e-4)
+        return np.log(u) - np.log1p(-u)
+
+
+class UnitVector(AbstractTransform):
+    """A direction on the unit sphere by two tangent coordinates about the start d0:
+    value = (d0 + a·t1 + b·t2)^ (gnomonic), so no radial freedom is left for JᵀJ to be singular in."""
+
+    basis: np.ndarray = eqx.field(static=True, converter=lambda b: tuple(map(tuple, np.asarray(b))))
+
+    size = 2
+
+    @staticmethod
+    def about(direction) -> "UnitVector":
+        d0 = np.asarray(direction, dtype=np.float64)
+        d0 = d0 / np.linalg.norm(d0)
+        helper = np.eye(3)[np.argmin(np.abs(d0))]
+        t1 = np.cross(d0, helper)
+        t1 /= np.linalg.norm(t1)
+        return UnitVector(np.stack([d0, t1, np.cross(d0, t1)]))
+
+    def decode(self, z):
+        d0, t1, t2 = jnp.asarray(self.basis, dtype=z.dtype)
+        v = d0 + z[0] * t1 + z[1] * t2
+        return v / jnp.sqrt(jnp.sum(v * v))
+
+    def encode(self, value):
+        d0, t1, t2 = np.asarray(self.basis)
+        v = np.asarray(value, dtype=np.float64)
+        v = v / np.dot(v, d0)
+        return np.array([np.dot(v, t1), np.dot(v, t2)])
