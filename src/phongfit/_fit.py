@@ -164,6 +164,31 @@ def _starts(parameters: Sequence[Parameter], scenes: Sequence[Scene], z0: np.nda
     return starts
 
 
+_COMPILED: dict = {}
+
+
+def _compiled_solver(problem: _Problem, z_starts, optimiser, max_steps: int):
+    """The whole multi-start solve as one compiled XLA program, compiled once per structure
+    (parameters, scene layout, shapes, solver): a new target or start re-uses it."""
+    dynamic, static = eqx.partition((problem, z_starts), eqx.is_array)
+    leaves = jax.tree_util.tree_leaves(dynamic)
+    key = (static, jax.tree_util.tree_structure(dynamic), tuple((x.shape, x.dtype) for x in leaves), optimiser, max_steps)
+    if key not in _COMPILED:
+
+        def solve_all(dynamic):
+            problem, z_starts = eqx.combine(dynamic, static)
+
+            def solve(z):
+                solution = optx.least_squares(problem, optimiser, z, max_steps=max_steps, throw=False)
+                r = problem(solution.value)
+                return solution.value, 0.5 * jnp.sum(r * r), solution.result._value, solution.stats["num_steps"]
+
+            return jax.vmap(solve)(z_starts)
+
+        _COMPILED[key] = jax.jit(solve_all).lower(dynamic).compile()
+    return _COMPILED[key], dynamic
+
+
 def fit(
     scene: Scene | str | Sequence,
     target,
@@ -230,18 +255,11 @@ def fit(
     z_starts = jnp.asarray(_starts(parameters, scenes, z0, max(starts, 1), seed), dtype=jnp.result_type(float))
 
     optimiser = SOLVERS[solver](rtol=rtol, atol=atol, verbose=verbose)
-
-    def solve(problem, z):
-        solution = optx.least_squares(problem, optimiser, z, max_steps=max_steps, throw=False)
-        r = problem(solution.value)
-        return solution.value, 0.5 * jnp.sum(r * r), solution.result._value, solution.stats["num_steps"]
-
-    batched = eqx.filter_jit(jax.vmap(solve, in_axes=(None, 0)))
     t0 = time.perf_counter()
-    compiled = batched.lower(problem, z_starts).compile()
+    compiled, dynamic = _compiled_solver(problem, z_starts, optimiser, max_steps)
     compile_time = time.perf_counter() - t0
     t0 = time.perf_counter()
-    zs, costs, results, steps = jax.block_until_ready(compiled(problem, z_starts))
+    zs, costs, results, steps = jax.block_until_ready(compiled(dynamic))
     run_time = time.perf_counter() - t0
 
     best = int(jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf)))
@@ -284,6 +302,10 @@ def _uncertainty(problem: _Problem, z, decode, n: int, eight_bit: bool, scene: S
     So the rounding errors e are modelled as fully correlated inside each connected region of
     equal 8-bit value (per channel) and independent between regions, each of variance q²/12
     (q = 1/255); the unknowns move by J⁺e, which adds (q²/12)·Σ_regions (J⁺1_region)(J⁺1_region)ᵀ.
+
+    Where the solver stopped short of the optimum (a tolerance met along a weakly determined
+    direction, or float32 rounding in the residuals), the Gauss–Newton step δ = J⁺r that would
+    remain is added too, as δδᵀ: a noise-free fit is then not claimed to be exact.
     """
     J = np.asarray(jax.jacfwd(problem)(z), dtype=np.float64)
     r = np.asarray(problem(z), dtype=np.float64)
@@ -291,10 +313,13 @@ def _uncertainty(problem: _Problem, z, decode, n: int, eight_bit: bool, scene: S
     JtJ = J.T @ J
     sigma2 = float(r @ r) / max(m - n, 1)
     cov = sigma2 * np.linalg.pinv(JtJ, rcond=1e-12, hermitian=True)
+    pseudo_inverse = np.linalg.pinv(J)
+    step = pseudo_inverse @ r
+    cov = cov + np.outer(step, step)
     if eight_bit:
         regions = _equal_value_regions(problem)
         moved = np.zeros((regions.max() + 1, n))
-        np.add.at(moved, regions, np.linalg.pinv(J).T)
+        np.add.at(moved, regions, pseudo_inverse.T)
         cov = cov + (QUANTUM**2 / 12) * moved.T @ moved
     owners = [p for p in problem.parameters for _ in range(p.transform.size)]
     undetermined, entangled = _identifiability(JtJ, owners, scene)

@@ -27,6 +27,28 @@ def to_8bit(image: Float[np.ndarray, "H W C"]) -> np.ndarray:
     return np.round(255.0 * np.clip(image, 0.0, 1.0)).astype(np.uint8)
 
 
+def _replace_atomically(path: pathlib.Path, force: bool, write) -> pathlib.Path:
+    """Run `write(temporary_path)` on a file beside `path`, then rename it into place: a reader
+    sees the old file or the new one, never half of one. An existing file is kept unless
+    `force`."""
+    if path.exists() and not force:
+        raise FileExistsError(f"{path}: exists; pass --force (force=True) to replace it")
+    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent or ".")
+    os.close(descriptor)
+    try:
+        write(temporary)
+        os.chmod(temporary, _mode_for(path))
+        os.replace(temporary, path)
+    except BaseException:
+        pathlib.Path(temporary).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def atomic_write_text(path: str | os.PathLike, text: str, force: bool = False) -> pathlib.Path:
+    return _replace_atomically(pathlib.Path(path), force, lambda t: pathlib.Path(t).write_text(text, encoding="utf-8"))
+
+
 def write_image(path: str | os.PathLike, image: Float[np.ndarray, "H W C"], force: bool = False) -> pathlib.Path:
     """Write an (H, W, 3|4) image in [0, 1]: .png as 8-bit round(255·c); .exr, .tif and .hdr as
     float. The file is written beside its destination and renamed into place, so a reader
@@ -36,15 +58,12 @@ def write_image(path: str | os.PathLike, image: Float[np.ndarray, "H W C"], forc
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
         raise SceneError(str(path), "", f"cannot write {suffix or 'a file without a suffix'}; use {', '.join(FORMATS)}")
-    if path.exists() and not force:
-        raise FileExistsError(f"{path}: exists; pass --force (force=True) to replace it")
     pixel_type, channels = FORMATS[suffix]
     image = np.asarray(image, dtype=np.float32)[..., :channels]
     pixels = to_8bit(image) if pixel_type == oiio.UINT8 else np.ascontiguousarray(image)
     height, width, c = pixels.shape
-    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=suffix, dir=path.parent or ".")
-    os.close(descriptor)
-    try:
+
+    def write(temporary: str) -> None:
         output = oiio.ImageOutput.create(temporary)
         if output is None:
             raise OSError(oiio.geterror())
@@ -53,12 +72,8 @@ def write_image(path: str | os.PathLike, image: Float[np.ndarray, "H W C"], forc
         ok = output.close() and ok
         if not ok or output.has_error:
             raise OSError(output.geterror() or oiio.geterror())
-        os.chmod(temporary, _mode_for(path))
-        os.replace(temporary, path)
-    except BaseException:
-        pathlib.Path(temporary).unlink(missing_ok=True)
-        raise
-    return path
+
+    return _replace_atomically(path, force, write)
 
 
 def _mode_for(path: pathlib.Path) -> int:

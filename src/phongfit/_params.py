@@ -25,20 +25,31 @@ _MATERIAL_KEYS = ("ambient", "diffuse", "ambient_and_diffuse", "specular", "emis
 
 @dataclasses.dataclass(frozen=True)
 class Slot:
-    """Where a value lives in the lighting pytree: a leaf, and the components of it (RGB of an
-    RGBA colour, xyz of a homogeneous position), or all of it."""
+    """Where a value lives in the lighting pytree: `getattr(lighting.<field>[index], attr)` (or
+    `lighting.light_model.<attr>`), and the components of that leaf it fills (RGB of an RGBA
+    colour, xyz of a homogeneous position), or all of it. Compared by value, so that two fits of
+    the same structure share one compiled solver."""
 
-    where: Callable[[Lighting], Array]
-    components: slice | None = None
+    field: str
+    index: int
+    attr: str
+    components: tuple[int, int] | None = None
+
+    def where(self, lighting: Lighting) -> Array:
+        owner = lighting.light_model if self.field == "light_model" else getattr(lighting, self.field)[self.index]
+        return getattr(owner, self.attr)
 
     def get(self, lighting: Lighting) -> Array:
         leaf = self.where(lighting)
-        return leaf if self.components is None else leaf[self.components]
+        return leaf if self.components is None else leaf[slice(*self.components)]
 
     def set(self, lighting: Lighting, value: Array) -> Lighting:
         leaf = self.where(lighting)
-        new = value if self.components is None else leaf.at[self.components].set(value)
+        new = value if self.components is None else leaf.at[slice(*self.components)].set(value)
         return eqx.tree_at(self.where, lighting, new.astype(leaf.dtype))
+
+
+_RGB = (0, 3)  # RGB of RGBA, xyz of xyzw
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,7 +98,7 @@ def resolve(scene: Scene, path: str) -> Parameter:
     if head == "light_model":
         if tokens[1:] != ["ambient"]:
             _fail(path, "the light model's free value is light_model.ambient")
-        return Parameter(path, (Slot(lambda t: t.light_model.ambient, slice(0, 3)),), NonNegative(1.0, (3,)), "light model ambient")
+        return Parameter(path, (Slot("light_model", 0, "ambient", _RGB),), NonNegative(1.0, (3,)), "light model ambient")
     if len(tokens) < 3:
         _fail(path, f"name a {head[:-1]} and a value, e.g. lights.0.position or objects.0.material.shininess")
     if head == "lights":
@@ -105,31 +116,29 @@ def _light_parameter(scene: Scene, path: str, tokens: list[str]) -> Parameter:
     light = scene.lights[k]
     group = f"GL_LIGHT{light.index}"
 
-    def leaf(t, k=k, key=key):
-        return getattr(t.lights[k], key)
-
+    whole, first_three = Slot("lights", k, key), Slot("lights", k, key, _RGB)
     if key == "position":
         if light.directional:
             transform = UnitVector.about(light.position[:3])
-            return Parameter(path, (Slot(leaf, slice(0, 3)),), transform, f"{group} position")
+            return Parameter(path, (first_three,), transform, f"{group} position")
         centre, radius = scene_scale(scene)
         scale = max(float(np.linalg.norm(light.position[:3] / light.position[3])), radius)
-        return Parameter(path, (Slot(leaf, slice(0, 3)),), Scaled(scale, (3,)), f"{group} position")
+        return Parameter(path, (first_three,), Scaled(scale, (3,)), f"{group} position")
     if key in _COLOURS:
-        return Parameter(path, (Slot(leaf, slice(0, 3)),), NonNegative(1.0, (3,)), f"{group} colours")
+        return Parameter(path, (first_three,), NonNegative(1.0, (3,)), f"{group} colours")
     if key in _ATTENUATIONS:
         if light.directional:
             _fail(path, f"GL_LIGHT{light.index} is directional (w = 0): GL does not attenuate it")
         centre, radius = scene_scale(scene)
         distance = max(float(np.linalg.norm(light.position[:3] / light.position[3] - centre)), radius)
         scale = float(distance ** -_ATTENUATIONS.index(key))
-        return Parameter(path, (Slot(leaf),), NonNegative(scale, ()), f"{group} attenuation")
+        return Parameter(path, (whole,), NonNegative(scale, ()), f"{group} attenuation")
     if not light.spot:
         _fail(path, f"GL_LIGHT{light.index} is not a spot (its spot_cutoff is 180); give it a cutoff in [0, 90] first")
     if key == "spot_direction":
-        return Parameter(path, (Slot(leaf),), UnitVector.about(light.spot_direction), f"{group} spot")
+        return Parameter(path, (whole,), UnitVector.about(light.spot_direction), f"{group} spot")
     bounds = (0.0, 90.0) if key == "spot_cutoff" else (0.0, 128.0)
-    return Parameter(path, (Slot(leaf),), Interval(*bounds), f"{group} spot")
+    return Parameter(path, (whole,), Interval(*bounds), f"{group} spot")
 
 
 def _material_parameter(scene: Scene, path: str, tokens: list[str]) -> Parameter:
@@ -150,10 +159,11 @@ def _material_parameter(scene: Scene, path: str, tokens: list[str]) -> Parameter
     keys = ("diffuse", "ambient") if key == "ambient_and_diffuse" else (key,)  # starts from diffuse
     slots = []
     for name in keys:
+        components = None if name == "shininess" else _RGB
         if side == "material":
-            slots.append(Slot(lambda t, k=k, n=name: getattr(t.materials[k], n), None if name == "shininess" else slice(0, 3)))
+            slots.append(Slot("materials", k, name, components))
         if side == "back_material" or name not in obj.back_keys:
-            slots.append(Slot(lambda t, k=k, n=name: getattr(t.back_materials[k], n), None if name == "shininess" else slice(0, 3)))
+            slots.append(Slot("back_materials", k, name, components))
     group = f"{obj.name} {side.replace('_', ' ')}"
     if key == "shininess":
         return Parameter(path, tuple(slots), Interval(0.0, 128.0), f"{group} shininess")

@@ -42,6 +42,7 @@ class SceneObject:
     material: Material
     back_material: Material
     back_keys: tuple[str, ...] = ()  # what back_material sets; the rest follows `material`
+    mesh_source: Any = None  # the file's `mesh` value, a mesh file's path made absolute
 
 
 @dataclasses.dataclass(frozen=True)
@@ -273,6 +274,7 @@ class _Reader:
         return SceneObject(
             name=name,
             mesh=self.mesh(t["mesh"], f"{key}.mesh"),
+            mesh_source=str(self.base / t["mesh"]) if isinstance(t["mesh"], str) else t["mesh"],
             model_matrix=self.matrix(t.get("model_matrix", np.eye(4).tolist()), f"{key}.model_matrix"),
             lights=lights,
             normalize=normalize,

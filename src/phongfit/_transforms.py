@@ -87,7 +87,7 @@ class UnitVector(AbstractTransform):
     """A direction on the unit sphere by two tangent coordinates about the start d0:
     value = (d0 + a·t1 + b·t2)^ (gnomonic), so no radial freedom is left for JᵀJ to be singular in."""
 
-    basis: np.ndarray = eqx.field(static=True, converter=lambda b: tuple(map(tuple, np.asarray(b))))
+    basis: tuple[tuple[float, ...], ...] = eqx.field(static=True)  # d0, t1, t2
 
     size = 2
 
@@ -98,7 +98,7 @@ class UnitVector(AbstractTransform):
         helper = np.eye(3)[np.argmin(np.abs(d0))]
         t1 = np.cross(d0, helper)
         t1 /= np.linalg.norm(t1)
-        return UnitVector(np.stack([d0, t1, np.cross(d0, t1)]))
+        return UnitVector(tuple(map(tuple, np.stack([d0, t1, np.cross(d0, t1)]).tolist())))
 
     def decode(self, z):
         d0, t1, t2 = jnp.asarray(self.basis, dtype=z.dtype)

@@ -1,0 +1,142 @@
+"""Fitting: parametrize's render_fn, bounded values, the fitting problems' expected outcomes,
+honest standard errors on noisy 8-bit targets, and the CLI."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import phongfit
+from phongfit._problems import load_problem
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+PROBLEMS = sorted((ROOT / "fitting").glob("*.toml"))
+
+
+def test_render_fn_at_the_start_is_the_scene_render_and_transforms_compose():
+    scene = phongfit.default_scene()
+    params, render_fn = phongfit.parametrize(scene, ["lights.0.position", "objects.cylinder.material.shininess"])
+    assert params["lights.0.position"].tolist() == [50.0, 100.0, 30.0]
+    assert np.allclose(jax.jit(render_fn)(params), phongfit.render(scene), atol=1e-6)
+    shininess = jnp.array([5.0, 40.0])
+    batch = jax.vmap(lambda s: render_fn({**params, "objects.cylinder.material.shininess": s}))(shininess)
+    assert batch.shape == (2, 256, 256, 4) and not np.allclose(batch[0], batch[1])
+    jacobian = jax.jacfwd(render_fn)(params)
+    assert jacobian["lights.0.position"].shape == (256, 256, 4, 3)
+
+
+def test_tied_ambient_and_diffuse_and_back_material_following_front():
+    data = {"light_model": {"two_side": True}, "lights": [{}],
+            "objects": [{"mesh": {"primitive": "sphere"}, "back_material": {"diffuse": [0, 1, 0, 1]}}]}
+    scene = phongfit.load_scene(data)
+    params, render_fn = phongfit.parametrize(scene, ["objects.0.material.ambient_and_diffuse"])
+    lighting = render_fn.model.with_params({"objects.0.material.ambient_and_diffuse": jnp.array([0.1, 0.2, 0.3])})
+    assert lighting.materials[0].ambient[:3].tolist() == pytest.approx([0.1, 0.2, 0.3])
+    assert lighting.materials[0].diffuse[:3].tolist() == pytest.approx([0.1, 0.2, 0.3])
+    assert lighting.back_materials[0].ambient[:3].tolist() == pytest.approx([0.1, 0.2, 0.3])  # follows the front
+    assert lighting.back_materials[0].diffuse[:3].tolist() == [0.0, 1.0, 0.0]  # set by GL_BACK: kept
+
+
+@pytest.mark.parametrize("z", [-1e3, -30.0, 0.0, 30.0, 1e3])
+def test_reparameterised_values_stay_in_gl_ranges(z):
+    scene = phongfit.load_scene({"lights": [{"position": [0, 0, 5, 1], "spot_cutoff": 30.0}],
+                                 "objects": [{"mesh": {"primitive": "sphere"}}]})
+    paths = ["objects.0.material.shininess", "lights.0.spot_cutoff", "lights.0.spot_exponent",
+             "lights.0.linear_attenuation", "objects.0.material.specular", "lights.0.spot_direction"]
+    for path in paths:
+        p = phongfit._params.resolve(scene, path)
+        value = np.asarray(p.transform.decode(jnp.full(p.transform.size, z)))
+        assert np.all(np.isfinite(value)), path
+        if path.endswith(("shininess", "exponent")):
+            assert 0.0 <= value <= 128.0
+        elif path.endswith("cutoff"):
+            assert 0.0 <= value <= 90.0
+        elif path.endswith("direction"):
+            assert np.linalg.norm(value) == pytest.approx(1.0, abs=1e-6)
+        else:
+            assert np.all(value >= 0.0)
+
+
+@pytest.mark.parametrize("path, message", [
+    ("lights.3.position", "no GL_LIGHT3 in the scene"),
+    ("lights.0.positon", "did you mean 'position'?"),
+    ("objects.cylinder.material.shine", "is not one of"),
+    ("objects.teapot.material.shininess", "no object 'teapot'"),
+    ("objects.cylinder.back_material.diffuse", None),  # two_side is on in the ShadedCylinder: valid
+    ("lights.0.spot_cutoff", "is not a spot"),
+])
+def test_bad_free_paths_say_what_is_valid(path, message):
+    scene = phongfit.default_scene()
+    if message is None:
+        phongfit._params.resolve(scene, path)
+        return
+    with pytest.raises(phongfit.SceneError, match=message):
+        phongfit._params.resolve(scene, path)
+
+
+@pytest.mark.parametrize("problem_file", PROBLEMS, ids=[p.stem for p in PROBLEMS])
+def test_fitting_problem_noise_free_float_target_meets_its_expected_outcome(problem_file):
+    problem = load_problem(problem_file)
+    result = problem.solve()
+    failures = problem.check(result, rtol=1e-3)
+    print(f"\n{problem.name}: {result.num_steps} steps, cost {result.cost:.3g}; {failures or 'met'}")
+    assert not failures, result.report()
+    for path in problem.free:
+        if path in problem.entangled:
+            assert np.all(np.isinf(result.stderr[path]))
+
+
+def test_standard_errors_cover_the_truth_on_noisy_8bit_targets():
+    problem = load_problem(ROOT / "fitting" / "highlight_shininess_specular.toml")
+    seeds, covered, total = range(12), 0, 0
+    for seed in seeds:
+        result = problem.solve(eight_bit=True, noise=0.01, seed=seed)
+        for path in problem.free:
+            z = np.abs(result.values[path] - problem.truth[path]) / result.stderr[path]
+            covered += int(np.sum(z <= 3))
+            total += z.size
+    print(f"\ntruth within 3 standard errors: {covered} of {total} values over {len(seeds)} seeds")
+    assert covered >= 0.95 * total
+
+
+def test_8bit_quantisation_alone_is_not_reported_as_exact():
+    # A noise-free 8-bit target: the white-noise σ²(JᵀJ)⁻¹ alone would claim far too much.
+    problem = load_problem(ROOT / "fitting" / "shaded_cylinder_light.toml")
+    result = problem.solve(eight_bit=True, starts=1)
+    error = np.abs(result.values["lights.0.position"] - problem.truth["lights.0.position"])
+    print(f"\nerror {error}, stderr {result.stderr['lights.0.position']}")
+    assert np.all(error <= 3 * result.stderr["lights.0.position"])
+    assert result.eight_bit
+
+
+def run_cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "phongfit._cli", *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+
+
+def test_cli_fit_writes_the_fitted_scene_and_report_and_keeps_inputs(tmp_path):
+    target = ROOT / "data_synthetic" / "shaded_cylinder" / "light_moved_shininess_25.exr"
+    scene = pathlib.Path(phongfit.__file__).parent / "scenes" / "shaded_cylinder.toml"
+    out, report = tmp_path / "fitted.toml", tmp_path / "report.json"
+    result = run_cli("fit", str(scene), "--target", str(target), "--free", "lights.0.position",
+                     "objects.cylinder.material.shininess", "--starts", "1", "-o", str(out), "--report", str(report),
+                     cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    fitted = phongfit.load_scene(out)
+    assert fitted.lights[0].position[:3] == pytest.approx([40.0, 80.0, 50.0], rel=1e-3)
+    assert float(fitted.objects[0].material.shininess) == pytest.approx(25.0, rel=1e-3)
+    assert json.loads(report.read_text())["converged"] is True
+    again = run_cli("fit", str(scene), "--target", str(target), "--free", "lights.0.position", "-o", str(target), cwd=tmp_path)
+    assert again.returncode == 2 and "is an input" in again.stderr
+
+
+def test_saved_scene_round_trips(tmp_path):
+    scene = phongfit.load_scene(ROOT / "fitting" / "scenes" / "two_spheres_two_lights.toml")
+    path = phongfit.save_scene(scene, tmp_path / "copy.toml")
+    again = phongfit.load_scene(path)
+    assert np.array_equal(phongfit.render(again), phongfit.render(scene))
+    assert phongfit.save_scene(again, tmp_path / "copy.json").exists()
