@@ -1,9 +1,12 @@
-"""Synthesise the target renders in data_synthetic/shaded_cylinder/ from the built-in
-ShadedCylinder, one known change each; deterministic (same inputs, same bits).
+"""Synthesise target renders; deterministic (same inputs, same bits).
 
-Run: python data_synthetic/make_targets.py [OUT_DIR] [--force]
-Writes, per target, NAME.exr (float) and NAME.png (8-bit), and manifest.json: for each target
-the scene changes that made it, as dotted scene-file paths.
+- OUT_DIR/shaded_cylinder/: the built-in ShadedCylinder with one known change each, as
+  NAME.exr (float) and NAME.png (8-bit), and manifest.json naming the changes (dotted
+  scene-file paths, lists indexed by position).
+- OUT_DIR/problems/: each fitting problem in fitting/ rendered at its true values: NAME.exr,
+  NAME.png, and NAME_noisy.png (Gaussian noise of σ = 0.01, seed 0, before 8-bit rounding).
+
+Run: python data_synthetic/make_targets.py [OUT_DIR] [--force]   (OUT_DIR: data_synthetic/)
 """
 
 import json
@@ -39,10 +42,27 @@ def with_changes(data: dict, changes: dict) -> dict:
     return data
 
 
+HERE = pathlib.Path(__file__).resolve().parent
+NOISE = 0.01
+
+
+def problem_targets(out: pathlib.Path, force: bool) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    for path in sorted((HERE.parent / "fitting").glob("*.toml")):
+        problem = phongfit.load_problem(path)
+        for suffix, kw in ((".exr", {}), (".png", {}), ("_noisy.png", {"noise": NOISE, "seed": 0})):
+            for k, image in enumerate(problem.targets(**kw)):
+                view = f"_view{k}" if len(problem.views) > 1 else ""
+                phongfit.write_image(out / f"{problem.name}{view}{suffix}", image, force=force)
+        print(f"wrote {out / problem.name}.exr, .png and _noisy.png")
+
+
 def main(argv: list[str]) -> None:
     force = "--force" in argv
     arguments = [a for a in argv if a != "--force"]
-    out = pathlib.Path(arguments[0]) if arguments else pathlib.Path(__file__).parent / "shaded_cylinder"
+    root = pathlib.Path(arguments[0]) if arguments else HERE
+    problem_targets(root / "problems", force)
+    out = root / "shaded_cylinder"
     out.mkdir(parents=True, exist_ok=True)
     for name, changes in TARGETS.items():
         image = phongfit.render(phongfit.load_scene(with_changes(base_data(), changes)))

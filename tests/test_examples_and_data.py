@@ -26,12 +26,14 @@ def test_synthetic_targets_are_reproduced_by_their_script(tmp_path):
     result = subprocess.run([sys.executable, str(ROOT / "data_synthetic" / "make_targets.py"), str(tmp_path)],
                             capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr
-    shipped = ROOT / "data_synthetic" / "shaded_cylinder"
-    manifest = json.loads((shipped / "manifest.json").read_text())
-    assert json.loads((tmp_path / "manifest.json").read_text()) == manifest
-    for name in manifest["targets"]:
-        for suffix in (".exr", ".png"):
-            ours, theirs = phongfit.read_image(tmp_path / f"{name}{suffix}"), phongfit.read_image(shipped / f"{name}{suffix}")
-            assert np.abs(ours - theirs).max() <= (1 / 255 if suffix == ".png" else 1e-6), (name, suffix)
-    base, moved = (phongfit.read_image(shipped / f"{n}.exr") for n in ("base", "light_moved"))
+    shipped = ROOT / "data_synthetic"
+    manifest = json.loads((shipped / "shaded_cylinder" / "manifest.json").read_text())
+    assert json.loads((tmp_path / "shaded_cylinder" / "manifest.json").read_text()) == manifest
+    made = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.suffix in (".exr", ".png"))
+    assert made == sorted(p.relative_to(shipped) for p in shipped.rglob("*") if p.suffix in (".exr", ".png"))
+    assert len(made) == 2 * len(manifest["targets"]) + 3 * len(list((ROOT / "fitting").glob("*.toml")))
+    for name in made:
+        ours, theirs = phongfit.read_image(tmp_path / name), phongfit.read_image(shipped / name)
+        assert np.abs(ours - theirs).max() <= (1 / 255 if name.suffix == ".png" else 1e-6), name
+    base, moved = (phongfit.read_image(shipped / "shaded_cylinder" / f"{n}.exr") for n in ("base", "light_moved"))
     assert np.abs(base - moved).max() > 0.1

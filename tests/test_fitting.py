@@ -93,7 +93,7 @@ def test_fitting_problem_noise_free_float_target_meets_its_expected_outcome(prob
 
 def test_standard_errors_cover_the_truth_on_noisy_8bit_targets():
     problem = load_problem(ROOT / "fitting" / "highlight_shininess_specular.toml")
-    seeds, covered, total = range(12), 0, 0
+    seeds, covered, total = range(40), 0, 0
     for seed in seeds:
         result = problem.solve(eight_bit=True, noise=0.01, seed=seed)
         for path in problem.free:

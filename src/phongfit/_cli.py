@@ -64,19 +64,20 @@ def _command_fit(args) -> None:
     from ._write import save_scene
 
     inputs = [pathlib.Path(args.scene), *map(pathlib.Path, args.extra_scene), *map(pathlib.Path, args.target)]
-    for output in filter(None, (args.output, args.report)):
+    for output in filter(None, (args.output, args.report, args.plot)):
         if any(pathlib.Path(output).resolve() == p.resolve() for p in inputs):
             raise FileExistsError(f"{output}: is an input; choose another output")
         if pathlib.Path(output).exists() and not args.force:
             raise FileExistsError(f"{output}: exists; pass --force to replace it")
     options = dict(solver=args.solver, starts=args.starts, loss=args.loss, max_steps=args.max_steps,
-                   verbose=sys.stdout.isatty())
+                   verbose=sys.stdout.isatty(), history=bool(args.plot))
     options = {k: v for k, v in options.items() if v is not None}
     problem = None
     if is_problem_file(args.scene):
         problem = load_problem(args.scene)
         print(f"fitting problem {problem.name}: {problem.description}", flush=True)
         result = problem.solve(**options)
+        first_target = problem.targets()[0]
     else:
         if not args.free:
             raise SceneError("--free", "", "name at least one parameter to fit, e.g. --free lights.0.position")
@@ -87,12 +88,17 @@ def _command_fit(args) -> None:
 
         print(f"fitting {', '.join(args.free)} to {', '.join(args.target)}", flush=True)
         result = fit([load_scene(s) for s in scenes], list(args.target), args.free, **options)
+        first_target = args.target[0]
     print(result.report())
     if problem is not None:
         failures = problem.check(result)
         print("expected outcome: " + ("met" if not failures else "NOT met: " + "; ".join(failures)))
     if args.output:
         print(f"wrote {save_scene(result.scene, args.output, force=args.force).resolve()}")
+    if args.plot:
+        from ._fit import plot_fit
+
+        print(f"wrote {plot_fit(result, first_target, args.plot, force=args.force).resolve()}")
     if args.report:
         report = {
             "values": {k: v.tolist() for k, v in result.values.items()},
@@ -100,7 +106,7 @@ def _command_fit(args) -> None:
             "start": {k: v.tolist() for k, v in result.start.items()},
             **{k: getattr(result, k) for k in ("converged", "message", "num_steps", "cost", "start_cost", "residuals",
                                                "starts", "compile_time", "run_time", "psnr", "ssim", "saturated",
-                                               "entangled", "eight_bit")},
+                                               "entangled", "eight_bit", "history")},
         }
         text = json.dumps(report, indent=2, default=lambda x: None if x != x or abs(x) == float("inf") else x) + "\n"
         print(f"wrote {atomic_write_text(args.report, text, force=args.force).resolve()}")
@@ -148,6 +154,7 @@ def _parser() -> argparse.ArgumentParser:
     fit.add_argument("--max-steps", type=int, help="solver step limit (default: 100)")
     fit.add_argument("-o", "--output", metavar="FITTED", help="write the fitted scene (.toml or .json)")
     fit.add_argument("--report", metavar="REPORT.json", help="write the result as JSON")
+    fit.add_argument("--plot", metavar="FIT.png", help="write target, fit, residual and cost per step")
     fit.add_argument("--force", action="store_true", help="replace outputs that exist")
     fit.set_defaults(run=_command_fit)
     return parser

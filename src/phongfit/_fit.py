@@ -56,6 +56,8 @@ class FitResult:
     saturated: dict[str, int]
     entangled: list[str]
     eight_bit: bool
+    history: list[float] = dataclasses.field(default_factory=list)
+    hypotheses: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
 
     def report(self) -> str:
         """A Ceres-style summary: parameters, then the solve, then what to watch."""
@@ -77,10 +79,16 @@ class FitResult:
                 "in the fit but not in the target carry no gradient"
             )
         lines += [f"not determined: {e}" for e in self.entangled]
+        for path, costs in self.hypotheses.items():
+            best, *others = sorted(costs, key=costs.get)
+            lines.append(f"{path}: {best!r} explains the images (cost {costs[best]:.4g}); "
+                         + "; ".join(f"{o!r} leaves {costs[o]:.4g} ({costs[o] / max(costs[best], 1e-300):.3g}x)" for o in others))
         return "\n".join(lines)
 
 
 def _fmt(value) -> str:
+    if isinstance(value, str):
+        return repr(value)
     value = np.asarray(value)
     if value.ndim == 0:
         return f"{float(value):.6g}"
@@ -165,6 +173,24 @@ def _starts(parameters: Sequence[Parameter], scenes: Sequence[Scene], z0: np.nda
 
 
 _COMPILED: dict = {}
+_LOG: dict = {"costs": [], "print": False}
+
+
+def _log_step(**info) -> None:
+    """optimistix's per-step `verbose` hook: sends the step's cost to the host (a round trip per
+    step, so only when a progress line or a cost history is asked for)."""
+    cost = info.get("loss_last_accepted_step", info.get("loss", (None, None)))[1]
+    if cost is not None:
+        jax.debug.callback(_on_step, info["num_steps"][1], cost)
+
+
+def _on_step(step, cost) -> None:
+    if np.max(np.asarray(step)) == 0:  # no accepted step yet: its cost is a placeholder
+        return
+    best = float(np.min(np.asarray(cost)))
+    _LOG["costs"].append(best)
+    if _LOG["print"]:
+        print(f"  step {int(np.max(np.asarray(step))):4d}  cost {best:.6g}", flush=True)
 
 
 def _compiled_solver(problem: _Problem, z_starts, optimiser, max_steps: int):
@@ -189,6 +215,56 @@ def _compiled_solver(problem: _Problem, z_starts, optimiser, max_steps: int):
     return _COMPILED[key], dynamic
 
 
+FRAMES = ("eye", "world")
+
+
+def _is_choice(path: str) -> bool:
+    tokens = path.split(".")
+    return len(tokens) == 3 and tokens[0] == "lights" and tokens[2] == "frame"
+
+
+def with_choices(scene: Scene, choices: Mapping[str, str], reference=None) -> Scene:
+    """The scene with each `lights.N.frame` in `choices` set, the light's position and spot
+    direction re-expressed so that the `reference` camera (default: the scene's) still sees
+    the light where it was: the same start, read in the other frame."""
+    lights = list(scene.lights)
+    view = (reference or scene.camera).view_matrix()
+    for path, frame in choices.items():
+        index = int(path.split(".")[1])
+        k = next((k for k, light in enumerate(lights) if light.index == index), None)
+        if k is None or frame not in FRAMES:
+            raise SceneError("--free", path, f"needs a GL_LIGHT{index} in the scene and a frame in {FRAMES}")
+        light = lights[k]
+        if light.frame == frame:
+            continue
+        model = np.asarray(light.model_matrix)
+        change = np.linalg.inv(model) @ (np.linalg.inv(view) if frame == "world" else view) @ model
+        lights[k] = dataclasses.replace(
+            light, frame=frame, position=change @ np.asarray(light.position),
+            spot_direction=change[:3, :3] @ np.asarray(light.spot_direction),
+        )
+    return dataclasses.replace(scene, lights=tuple(lights))
+
+
+def _fit_choice(path: str, scenes: list[Scene], targets, free: Sequence[str], **options) -> FitResult:
+    """A discrete choice (a light's frame) fitted by fitting every alternative and keeping the
+    one that explains the images best."""
+    rest = [p for p in free if p != path]
+    if not rest:
+        raise SceneError("--free", path, "free the light's position with it: its frame changes what the position means")
+    results = {}
+    for frame in FRAMES:
+        hypothesis = [with_choices(s, {path: frame}, reference=scenes[0].camera) for s in scenes]
+        results[frame] = fit(hypothesis, targets, rest, **options)
+    best = min(results, key=lambda f: results[f].cost)
+    r = results[best]
+    start = next(light.frame for light in scenes[0].lights if light.index == int(path.split(".")[1]))
+    return dataclasses.replace(
+        r, values={path: best, **r.values}, stderr={path: np.nan, **r.stderr}, start={path: start, **r.start},
+        hypotheses={path: {f: results[f].cost for f in FRAMES}},
+    )
+
+
 def fit(
     scene: Scene | str | Sequence,
     target,
@@ -205,6 +281,7 @@ def fit(
     starts: int | None = None,
     seed: int = 0,
     verbose: bool = False,
+    history: bool = False,
 ) -> FitResult:
     """Fit the `free` paths of `scene` so that its render matches `target`.
 
@@ -216,7 +293,8 @@ def fit(
 
     `starts`: with a light position free, the fit starts from the scene and `starts − 1` more
     positions spread around the scene (8 by default), all solved at once with vmap, and keeps
-    the best.
+    the best. `verbose` prints a line per solver step; `history` keeps the cost per step
+    (`FitResult.history`, the best start's); both send each step's cost to the host.
     """
     if solver not in SOLVERS:
         raise SceneError("--solver", "", f"must be one of {', '.join(SOLVERS)}; got {solver!r}")
@@ -230,6 +308,13 @@ def fit(
     if len(scenes) != len(targets):
         raise SceneError("--target", "", f"{len(targets)} targets for {len(scenes)} scenes; give one per scene")
     scenes = [s if isinstance(s, Scene) else load_scene(s) for s in scenes]
+    choices = [p for p in free if _is_choice(p)]
+    if choices:
+        if len(choices) > 1:
+            raise SceneError("--free", choices[1], "one frame at a time")
+        options = dict(solver=solver, mask=masks, include_background=include_background, loss=loss, loss_scale=loss_scale,
+                       rtol=rtol, atol=atol, max_steps=max_steps, starts=starts, seed=seed, verbose=verbose, history=history)
+        return _fit_choice(choices[0], scenes, targets, free, **options)
 
     models, images, pixels, eight_bit = [], [], [], True
     for s, t, m in zip(scenes, targets, masks):
@@ -254,7 +339,8 @@ def fit(
         starts = 8 if any(p.path.endswith(".position") and p.transform.size == 3 for p in parameters) else 1
     z_starts = jnp.asarray(_starts(parameters, scenes, z0, max(starts, 1), seed), dtype=jnp.result_type(float))
 
-    optimiser = SOLVERS[solver](rtol=rtol, atol=atol, verbose=verbose)
+    _LOG.update(costs=[], print=verbose)
+    optimiser = SOLVERS[solver](rtol=rtol, atol=atol, verbose=_log_step if (verbose or history) else False)
     t0 = time.perf_counter()
     compiled, dynamic = _compiled_solver(problem, z_starts, optimiser, max_steps)
     compile_time = time.perf_counter() - t0
@@ -290,6 +376,7 @@ def fit(
         saturated=saturated,
         entangled=entangled,
         eight_bit=eight_bit,
+        history=list(_LOG["costs"]),
     )
 
 
@@ -411,3 +498,37 @@ def _quality(problem: _Problem, z, scenes, models, targets, pixels):
     target_saturated = sum(int(np.any(t >= 1.0, axis=1).sum()) for t in targets)
     stuck = sum(int(np.any((f >= 1.0) & (t < 1.0 - QUANTUM), axis=1).sum()) for f, t in zip(fitted, targets))
     return psnr, ssim, {"target": target_saturated, "stuck": stuck}
+
+
+def plot_fit(result: FitResult, target, path, force: bool = False):
+    """A figure of the first view: target, fitted render, signed residual (RGB mean, diverging)
+    and the cost per step; written atomically like every output."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ._io import _replace_atomically
+    from ._render import render
+
+    fitted = render(result.scene)[..., :3]
+    target = read_image(target)[..., :3] if isinstance(target, (str, pathlib.Path)) else np.asarray(target)[..., :3]
+    residual = (fitted - target).mean(axis=-1)
+    limit = max(float(np.abs(residual).max()), 1e-12)
+    figure, axes = plt.subplots(1, 4, figsize=(16, 4.2))
+    for ax, image, title in zip(axes[:2], (target, fitted), ("target", "fit")):
+        ax.imshow(np.clip(image, 0, 1))
+        ax.set_title(title)
+        ax.axis("off")
+    shown = axes[2].imshow(residual, cmap="RdBu_r", vmin=-limit, vmax=limit)
+    axes[2].set_title("fit − target (RGB mean)")
+    axes[2].axis("off")
+    figure.colorbar(shown, ax=axes[2], fraction=0.046)
+    axes[3].semilogy(np.arange(1, len(result.history) + 1), np.maximum(result.history, 1e-30), marker=".")
+    axes[3].set_xlabel("step")
+    axes[3].set_ylabel("cost ½Σr²")
+    axes[3].set_title(f"{result.num_steps} steps, PSNR {result.psnr:.1f} dB")
+    figure.tight_layout()
+    written = _replace_atomically(pathlib.Path(path), force, lambda t: figure.savefig(t, dpi=90, format="png"))
+    plt.close(figure)
+    return written

@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 
 from ._errors import SceneError
-from ._fit import FitResult, fit
+from ._fit import FitResult, fit, with_choices
 from ._params import parametrize
-from ._scene import Scene, default_scene, load_scene
+from ._scene import Scene, default_scene, load_scene, with_camera
 
 _KEYS = ("description", "free", "truth", "expect", "views", "fit")
 
@@ -40,8 +40,11 @@ class FittingProblem:
             if target is not None:
                 out.append(target)
                 continue
-            _, render_fn = parametrize(scene, self.free)
-            image = np.asarray(render_fn({k: np.asarray(v, np.float32) for k, v in self.truth.items()}))
+            choices = {k: v for k, v in self.truth.items() if isinstance(v, str)}
+            true_scene = with_choices(scene, choices)
+            values = {k: np.asarray(v, np.float32) for k, v in self.truth.items() if k not in choices}
+            _, render_fn = parametrize(true_scene, list(values))
+            image = np.asarray(render_fn(values))
             image = image + rng.normal(0.0, noise, image.shape) * (noise > 0)
             out.append(np.round(255 * np.clip(image, 0, 1)) / 255 if eight_bit else np.clip(image, 0, 1))
         return out
@@ -57,6 +60,10 @@ class FittingProblem:
             if path in self.entangled:
                 if not any(path in e for e in result.entangled):
                     failures.append(f"{path} should be reported as not determined")
+                continue
+            if isinstance(self.truth[path], str):
+                if result.values[path] != self.truth[path]:
+                    failures.append(f"{path}: chose {result.values[path]!r}, the truth is {self.truth[path]!r}")
                 continue
             truth, value = np.asarray(self.truth[path]), result.values[path]
             error = np.max(np.abs(value - truth)) / max(np.max(np.abs(truth)), 1e-12)
@@ -94,8 +101,13 @@ def load_problem(path: str | pathlib.Path) -> FittingProblem:
         raise SceneError(name, "truth", f"gives no true value for {', '.join(missing)}")
     views = []
     for k, view in enumerate(data.get("views", [])):
+        for key in view:
+            if key not in ("scene", "target", "camera"):
+                raise SceneError(name, f"views[{k}].{key}", "unknown key; valid keys: scene, target, camera")
         source = view.get("scene")
         scene = default_scene() if source == "builtin:shaded_cylinder" else load_scene(path.parent / str(source))
+        if "camera" in view:
+            scene = with_camera(scene, view["camera"], name)
         target = view.get("target")
         views.append((scene, path.parent / target if target else None))
     if not views:
@@ -105,7 +117,7 @@ def load_problem(path: str | pathlib.Path) -> FittingProblem:
         name=path.stem,
         description=str(data.get("description", "")),
         free=tuple(free),
-        truth={p: np.asarray(v, dtype=np.float64) for p, v in truth.items()},
+        truth={p: v if isinstance(v, str) else np.asarray(v, dtype=np.float64) for p, v in truth.items()},
         entangled=entangled,
         views=tuple(views),
         options=dict(data.get("fit", {})),

@@ -116,6 +116,19 @@ def load_scene(source: str | pathlib.Path | Mapping[str, Any]) -> Scene:
     return _Reader(name, path.resolve().parent).scene(data)
 
 
+def with_camera(scene: Scene, overrides: Mapping[str, Any], source: str = "<camera>") -> Scene:
+    """The scene seen through its camera with the keys of `overrides` changed (checked as a
+    [camera] table is)."""
+    c = scene.camera
+    current = {k: getattr(c, k) for k in _CAMERA_KEYS}
+    current = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in current.items()}
+    reader = _Reader(source, pathlib.Path.cwd())
+    table = reader.table(dict(overrides), "camera", _CAMERA_KEYS)
+    if not {"width", "height"}.isdisjoint(table) and "aspect" not in table:
+        current.pop("aspect")
+    return dataclasses.replace(scene, camera=reader.camera({**current, **table}))
+
+
 def default_scene() -> Scene:
     """The lecture's ShadedCylinder, shipped with the package."""
     resource = importlib.resources.files("phongfit") / "scenes" / "shaded_cylinder.toml"

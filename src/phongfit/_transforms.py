@@ -28,8 +28,8 @@ class AbstractTransform(eqx.Module):
     def encode(self, value) -> Float[np.ndarray, " n"]: ...
 
 
-class Scaled(AbstractTransform):
-    """value = scale·z: unbounded (light positions), z of order one."""
+class _Elementwise(AbstractTransform):
+    """A value of `shape`, one unknown per component, in units of `scale`."""
 
     scale: float = eqx.field(static=True)
     shape: tuple[int, ...] = eqx.field(static=True)
@@ -37,6 +37,10 @@ class Scaled(AbstractTransform):
     @property
     def size(self):
         return int(np.prod(self.shape))
+
+
+class Scaled(_Elementwise):
+    """value = scale·z: unbounded (light positions), z of order one."""
 
     def decode(self, z):
         return (self.scale * z).reshape(self.shape)
@@ -45,17 +49,10 @@ class Scaled(AbstractTransform):
         return np.ravel(np.asarray(value, dtype=np.float64)) / self.scale
 
 
-class NonNegative(AbstractTransform):
+class NonNegative(_Elementwise):
     """value = scale·softplus(k·z)/k ≥ 0 (colours, attenuation): linear away from 0, so colours
     keep their meaning as a solver moves them. A start at 0 is moved to scale·5e-3, where the
     derivative is still a tenth of its full size."""
-
-    scale: float = eqx.field(static=True)
-    shape: tuple[int, ...] = eqx.field(static=True)
-
-    @property
-    def size(self):
-        return int(np.prod(self.shape))
 
     def decode(self, z):
         return (self.scale * jax.nn.softplus(_SHARPNESS * z) / _SHARPNESS).reshape(self.shape)
