@@ -10,9 +10,10 @@ known true values, with one residual definition (RGB of the pixels an object cov
                        shininess and specular colour; start: the scene's values.
 
 It is a benchmark, not a test: it prints one table measured in this run (`--json`: the same as
-JSON) and says whether the issue's targets hold; it does not fail when they do not.
+JSON; progress goes to stderr) and says whether the issue's targets hold; it does not fail when
+they do not. About 2.5 minutes on 2 CPU cores.
 
-    python benchmarks/fit_solvers.py [--json] [--adam-budget SECONDS] [--adam-steps N]
+    python benchmarks/fit_solvers.py [--json] [--adam-steps N] [--adam-budget SECONDS] [--repeats N]
 """
 
 import argparse
@@ -109,7 +110,9 @@ def problems() -> list[Problem]:
 # 1. optimistix Levenberg–Marquardt through phongfit.fit
 
 
-def run_lm(problem: Problem) -> list[dict]:
+def run_lm(problem: Problem, repeats: int) -> list[dict]:
+    """Two calls of phongfit.fit (the 2nd re-uses the compiled solve), then `repeats` − 1 more warm
+    calls whose run times only feed the median (the machine is noisy)."""
     rows = []
     for call in (1, 2):
         result = phongfit.fit(problem.scene, problem.target, problem.free, starts=1)
@@ -127,6 +130,11 @@ def run_lm(problem: Problem) -> list[dict]:
             "converged": result.converged,
             "values": {k: np.asarray(v).tolist() for k, v in result.values.items()},
         })
+    warm = [rows[1]["run_s"]]
+    for _ in range(max(repeats, 1) - 1):
+        warm.append(phongfit.fit(problem.scene, problem.target, problem.free, starts=1).run_time)
+    rows[1]["warm_run_s"] = warm
+    rows[1]["warm_median_s"] = float(np.median(warm))
     return rows
 
 
@@ -228,62 +236,82 @@ def run_adam(problem: Problem, target_cost: float, max_steps: int, budget_s: flo
         float(value)
     t0 = time.perf_counter()
     for _ in range(50):
-        z, state, value, _ = step(z, state)
+        z, state, value, values = step(z, state)
         float(value)
     per_step = (time.perf_counter() - t0) / 50
     per_lr_budget = budget_s / len(ADAM_LEARNING_RATES)
     steps_cap = min(max_steps, max(1, int(per_lr_budget / per_step)))
-    if steps_cap < max_steps:
-        log(f"  adam: {per_step * 1e3:.2f} ms/step, {max_steps} steps would take {per_step * max_steps:.0f} s per "
-            f"learning rate; capping at {steps_cap} steps ({per_lr_budget:.0f} s) and extrapolating")
+    log(f"  adam: {per_step * 1e3:.2f} ms/step measured, so {max_steps} steps take ~{per_step * max_steps:.0f} s per "
+        "learning rate" + (f"; over the budget: capping at {steps_cap} steps ({per_lr_budget:.1f} s each) and "
+                           "extrapolating" if steps_cap < max_steps else ""))
 
-    sweep = []
-    for lr in ADAM_LEARNING_RATES:
+    def one_run(lr):
         state = optimiser.init(z0)
-        state.hyperparams["learning_rate"] = jnp.asarray(lr, jnp.float32)
+        state.hyperparams["learning_rate"] = jnp.asarray(lr, state.hyperparams["learning_rate"].dtype)
         z = z0
         reached = None
-        err_step = err_time = None
         t0 = time.perf_counter()
         k = 0
         while k < steps_cap:
-            z_next, state, value, values = step(z, state)
-            cost = float(value) * m / 2               # ½Σr² at z (before this update)
-            if err_step is None and np.max(np.abs(np.asarray(values, np.float64) - truth)) / scale <= TARGET_ERROR:
-                err_step, err_time = k, time.perf_counter() - t0
+            z_next, state, value, _ = step(z, state)
+            cost = float(value) * m / 2               # ½Σr² at z (before this update): loss.item()
             if cost <= target_cost:
                 reached = k
                 break
             z = z_next
             k += 1
         run_s = time.perf_counter() - t0
-        steps = k                                      # updates applied to reach z
-        evals = k + 1 if reached is not None else k    # value+gradient evaluations
-        cost = float(final_cost(z))
+        # Untimed replay of the same program from the same start (the same trajectory) for the first
+        # step whose values are within TARGET_ERROR of the truth; its time ≈ that step × the timed rate.
+        replay, replay_state, err_step = z0, optimiser.init(z0), None
+        replay_state.hyperparams["learning_rate"] = jnp.asarray(lr, replay_state.hyperparams["learning_rate"].dtype)
+        evals = k + 1 if reached is not None else k    # value+gradient evaluations; k updates reach z
+        for j in range(evals):
+            replay, replay_state, _, values = step(replay, replay_state)
+            if np.max(np.abs(np.asarray(values, np.float64) - truth)) / scale <= TARGET_ERROR:
+                err_step = j
+                break
+        err_time = None if err_step is None else err_step * run_s / max(evals, 1)
         values = decode(z)
-        sweep.append({
+        row = {
             "method": "optax Adam",
             "problem": problem.name,
             "learning_rate": lr,
-            "steps": steps,
+            "steps": k,
             "evals": evals,
             "compile_s": compile_s,
             "run_s": run_s,
-            "cost": cost,
+            "cost": float(final_cost(z)),
             "error": problem.error(values),
             "reached_target_cost": reached is not None,
             "steps_cap": steps_cap,
             "max_steps": max_steps,
+            "premeasured_per_step_s": per_step,
             "per_step_s": run_s / max(evals, 1),
             "extrapolated_max_steps_s": None if steps_cap == max_steps else run_s / max(evals, 1) * max_steps,
             "error_1e-3_step": err_step,
             "error_1e-3_s": err_time,
-            "values": {k_: np.asarray(v).tolist() for k_, v in values.items()},
-        })
-        log(f"  adam lr={lr:g}: {steps} steps, cost {cost:.3g}, error {sweep[-1]['error']:.2e}, {run_s:.2f} s")
+            "values": {key: np.asarray(v).tolist() for key, v in values.items()},
+        }
+        log(f"  adam lr={lr:g}: {k} steps, cost {row['cost']:.3g}, error {row['error']:.2e}, {run_s:.2f} s")
+        return row
 
     def rank(row):  # reached LM's cost soonest; else lowest cost reached
         return (0, row["steps"]) if row["reached_target_cost"] else (1, row["cost"])
+
+    sweep = [one_run(lr) for lr in ADAM_LEARNING_RATES]
+    # If the best learning rate is at an end of the grid, extend the grid that way (twice at most),
+    # so that Adam is not handicapped by the grid.
+    for _ in range(2):
+        rates = sorted(r["learning_rate"] for r in sweep)
+        best_lr = min(sweep, key=rank)["learning_rate"]
+        if best_lr == rates[-1]:
+            sweep.append(one_run(float(f"{rates[-1] * (10 ** 0.5):.2g}")))
+        elif best_lr == rates[0]:
+            sweep.append(one_run(float(f"{rates[0] / (10 ** 0.5):.2g}")))
+        else:
+            break
+    sweep.sort(key=lambda r: r["learning_rate"])
 
     best = dict(min(sweep, key=rank))
     best["method"] = f"optax Adam lr={best['learning_rate']:g}"
@@ -336,7 +364,9 @@ def summarise(results: dict) -> dict:
             else adam["extrapolated_max_steps_s"]
         out[name] = {
             "lm_vs_adam_speed": adam_time / lm["run_s"],
-            "lm_warm_vs_adam_speed": adam_time / lm2["run_s"],
+            "lm_2nd_vs_adam_speed": adam_time / lm2["run_s"],
+            "lm_warm_median_vs_adam_speed": adam_time / lm2["warm_median_s"],
+            "lm_warm_median_s": lm2["warm_median_s"],
             "adam_reached_lm_cost": adam["reached_target_cost"],
             "adam_time_s": adam_time,
             "adam_time_extrapolated": adam_time != adam["run_s"],
@@ -345,7 +375,7 @@ def summarise(results: dict) -> dict:
         }
     s = out["shaded_cylinder"]
     lm = results["shaded_cylinder"]["lm"][0]
-    speed = min(s["lm_vs_adam_speed"], s["lm_warm_vs_adam_speed"])
+    speed = s["lm_warm_median_vs_adam_speed"]
     targets = {
         "lm_1e-3_in_30_steps": {
             "holds": lm["error"] <= TARGET_ERROR and lm["steps"] <= TARGET_STEPS,
@@ -353,8 +383,10 @@ def summarise(results: dict) -> dict:
         },
         "lm_10x_faster_than_adam": {
             "holds": speed >= TARGET_SPEEDUP,
-            "measured": f"{speed:.1f}x (Adam {'reached' if s['adam_reached_lm_cost'] else 'did not reach'} LM's cost"
-                        + ("; lower bound" if not s["adam_reached_lm_cost"] else "") + ")",
+            "measured": f"{speed:.1f}x with LM's median warm run time (1st call {s['lm_vs_adam_speed']:.1f}x, "
+                        f"2nd call {s['lm_2nd_vs_adam_speed']:.1f}x); Adam "
+                        + ("reached LM's cost" if s["adam_reached_lm_cost"] else
+                           "never reached LM's cost, so the true ratio is larger"),
         },
         "lm_10x_fewer_evals_than_fd": {
             "holds": s["fd_vs_lm_evals"] >= TARGET_EVAL_RATIO,
@@ -397,16 +429,19 @@ def table(header: dict, results: dict, summary: dict) -> str:
         "  counted as P + 1 forward passes per step it is the 'LM forward passes' figure below.",
         "  scipy = every call of the residual (nfev + P per finite-difference Jacobian); steps = njev.",
         "  Adam = one value+gradient (reverse mode) per step; it stops when ½Σr² <= LM's final cost, or after its cap.",
+        "  Adam's loop syncs once per step (float(loss), as loss.item() in PyTorch3D); its 'error <= 1e-3 from step'",
+        "  comes from an untimed replay of the same program, its time ≈ that step × the timed per-step rate.",
         "compile s: LM = phongfit.fit's whole-solve XLA compile (cached: ~0 on the 2nd call); scipy = jit of the",
         "  residual; Adam = jit of the step. run s excludes compile. LM tolerances rtol 1e-7, atol 1e-9 (phongfit's",
         "  defaults); scipy ftol = xtol = gtol = 1e-8 (its defaults), float32 residuals, so steps of √eps32.",
         "",
-        "Adam learning-rate sweep (same step program; best = reached LM's cost soonest, else lowest cost):",
+        "Adam learning-rate sweep (one compiled step, learning rate injected; best = reached LM's cost soonest, else",
+        "lowest final cost; the grid is extended past its end when the best rate is at that end):",
     ]
     for name, r in results.items():
         for row in r["adam_sweep"]:
             reached = f"reached LM's cost at step {row['steps']}" if row["reached_target_cost"] else "did not reach LM's cost"
-            at = (f"; error <= 1e-3 from step {row['error_1e-3_step']} ({row['error_1e-3_s']:.2f} s)"
+            at = (f"; error <= 1e-3 from step {row['error_1e-3_step']} (~{row['error_1e-3_s']:.2f} s)"
                   if row["error_1e-3_step"] is not None else "; error never <= 1e-3")
             lines.append(f"  {name:<30} lr {row['learning_rate']:<6g} {row['steps']:>5} steps {row['run_s']:7.2f} s  "
                          f"cost {row['cost']:.3g}  error {row['error']:.2e}  ({reached}{at})")
@@ -417,8 +452,9 @@ def table(header: dict, results: dict, summary: dict) -> str:
         how = "to LM's cost" if s["adam_reached_lm_cost"] else (
             f"to its {adam['max_steps']}-step end" + (" (extrapolated)" if s["adam_time_extrapolated"] else "")
             + f", never reaching LM's cost {r['lm'][0]['cost']:.3g}")
-        lines.append(f"  {name}: LM {s['lm_vs_adam_speed']:.1f}x faster than Adam (1st call; {s['lm_warm_vs_adam_speed']:.1f}x "
-                     f"warm 2nd call), Adam {s['adam_time_s']:.2f} s {how}")
+        lines.append(f"  {name}: LM {s['lm_warm_median_vs_adam_speed']:.1f}x faster than Adam (median warm LM run "
+                     f"{s['lm_warm_median_s']:.3f} s of {len(r['lm'][1]['warm_run_s'])} calls; 1st call "
+                     f"{s['lm_vs_adam_speed']:.1f}x, 2nd call {s['lm_2nd_vs_adam_speed']:.1f}x); Adam {s['adam_time_s']:.2f} s {how}")
         lines.append(f"  {name}: LM {s['fd_vs_lm_evals']:.1f}x fewer model evals than finite differences "
                      f"({r['scipy']['evals']} vs {r['lm'][0]['evals']}); LM forward passes counting JVPs: {s['lm_jvp_evals']}")
     lines += ["", "issue targets (shaded_cylinder light-position problem):"]
@@ -444,6 +480,8 @@ def main(argv=None):
     parser.add_argument("--adam-budget", type=float, default=120.0,
                         help="seconds for the whole Adam learning-rate sweep on one problem; over it, steps are capped "
                              "and the full run extrapolated (120)")
+    parser.add_argument("--repeats", type=int, default=5,
+                        help="warm phongfit.fit calls (from the 2nd) whose median run time the ratios use (5)")
     args = parser.parse_args(argv)
 
     header = machine()
@@ -451,7 +489,7 @@ def main(argv=None):
     results = {}
     for problem in problems():
         log(f"{problem.name} ({problem.size}, {problem.residuals} residuals)")
-        lm = run_lm(problem)
+        lm = run_lm(problem, args.repeats)
         log(f"  lm: {lm[0]['steps']} steps, cost {lm[0]['cost']:.3g}, error {lm[0]['error']:.2e}")
         fd = run_scipy(problem)
         log(f"  scipy: {fd['evals']} evals, cost {fd['cost']:.3g}, error {fd['error']:.2e}")

@@ -58,6 +58,7 @@ class FitResult:
     eight_bit: bool
     history: list[float] = dataclasses.field(default_factory=list)
     hypotheses: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    intervals: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
 
     def report(self) -> str:
         """A Ceres-style summary: parameters, then the solve, then what to watch."""
@@ -153,6 +154,62 @@ class _Problem(eqx.Module):
         return jnp.concatenate([robust(r - t).ravel() for r, t in zip(self.renders(z), self.targets)])
 
 
+STEP_ROUNDS = 4
+
+
+def _stepwise(p: Parameter) -> bool:
+    return getattr(p.transform, "stepwise", False)
+
+
+def _cone_angles(problem: _Problem, z, parameter: Parameter) -> np.ndarray:
+    """The angles (degrees) between a spot's axis and the direction from the light to each point
+    it lights, at the values z: the cutoffs at which the image changes."""
+    k = parameter.slots[0].index
+    angles = []
+    for model in problem.models:
+        lighting = model.with_params(problem.decode(z))
+        light = lighting.lights[k].in_eye_space(model.renderer.view)
+        axis = np.asarray(light.spot_direction) / np.linalg.norm(np.asarray(light.spot_direction))
+        for slots, points in zip(model.renderer.light_slots, model.renderer.points):
+            if k in slots:
+                direction, _ = light.incidence(points.position)
+                angles.append(np.degrees(np.arccos(np.clip(-np.asarray(direction) @ axis, -1.0, 1.0))))
+    return np.concatenate(angles) if angles else np.zeros(0)
+
+
+def _refine_steps(problem: _Problem, z, fitted_starts=None):
+    """Each stepwise value moved to the middle of the interval, between two consecutive cone
+    angles, where the cost is least (all such intervals tried at once), and that interval."""
+    intervals, offset = {}, 0
+    z = np.asarray(z, dtype=np.float64)
+    for p in problem.parameters:
+        if _stepwise(p):
+            t = p.transform
+            events = np.unique(np.clip(_cone_angles(problem, z, p), t.low, t.high))
+            edges = np.unique(np.concatenate([[t.low], events, [t.high]]))
+            middles = (edges[:-1] + edges[1:]) / 2
+            candidates = np.tile(z, (len(middles), 1))
+            candidates[:, offset] = [t.encode(m)[0] for m in middles]
+            costs = np.asarray(_costs(problem, jnp.asarray(candidates, dtype=jnp.result_type(float))))
+            low = high = int(np.argmin(costs))
+            # neighbours with the same cost differ only in points no fitted pixel shows (the far
+            # side of an object inside the cone): the value is determined only to their union
+            same = np.isclose(costs, costs[low], rtol=1e-6, atol=0.0)
+            while low > 0 and same[low - 1]:
+                low -= 1
+            while high < len(costs) - 1 and same[high + 1]:
+                high += 1
+            intervals[p.path] = (float(edges[low]), float(edges[high + 1]))
+            z[offset] = t.encode(sum(intervals[p.path]) / 2)[0]
+        offset += p.transform.size
+    return z, intervals
+
+
+@eqx.filter_jit
+def _costs(problem: _Problem, zs):
+    return jax.vmap(lambda z: 0.5 * jnp.sum(problem(z) ** 2))(zs)
+
+
 def _starts(parameters: Sequence[Parameter], scenes: Sequence[Scene], z0: np.ndarray, count: int, seed: int) -> np.ndarray:
     """`count` starting points: the scene's own first, then light positions spread over a box
     around the scene (half-width: the start's distance from the scene's centre), other values
@@ -163,7 +220,11 @@ def _starts(parameters: Sequence[Parameter], scenes: Sequence[Scene], z0: np.nda
     centre, radius = scene_scale(scenes[0])
     for p in parameters:
         size = p.transform.size
-        if p.path.endswith(".position") and size == 3:
+        if _stepwise(p):  # an even grid over the open interval
+            t = p.transform
+            for k in range(1, count):
+                starts[k, offset] = t.encode(t.low + (t.high - t.low) * (k - 0.5) / (count - 1))[0]
+        elif p.path.endswith(".position") and size == 3:
             start = np.asarray(p.transform.decode(jnp.asarray(z0[offset:offset + 3])))
             half = max(float(np.linalg.norm(start - centre)), 2 * radius)
             for k in range(1, count):
@@ -336,7 +397,8 @@ def fit(
                        parameters, loss, loss_scale)
     z0 = encode(start_values)
     if starts is None:
-        starts = 8 if any(p.path.endswith(".position") and p.transform.size == 3 for p in parameters) else 1
+        starts = 16 if any(map(_stepwise, parameters)) else 8 if any(
+            p.path.endswith(".position") and p.transform.size == 3 for p in parameters) else 1
     z_starts = jnp.asarray(_starts(parameters, scenes, z0, max(starts, 1), seed), dtype=jnp.result_type(float))
 
     _LOG.update(costs=[], print=verbose)
@@ -350,11 +412,28 @@ def fit(
 
     best = int(jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf)))
     z = zs[best]
+    intervals = {}
+    if any(map(_stepwise, parameters)):
+        # alternate: search the steps with the rest fixed, then follow the gradient for the rest
+        # (every start from that point, so that the compiled solve is re-used)
+        for _ in range(STEP_ROUNDS):
+            z, _ = _refine_steps(problem, z)
+            again = jnp.tile(jnp.asarray(z, dtype=zs.dtype), (len(z_starts), 1))
+            zs, costs, results, steps = jax.block_until_ready(compiled((dynamic[0], again)))
+            best, z = 0, zs[0]
+        z, intervals = _refine_steps(problem, z)
+        z = jnp.asarray(z, dtype=zs.dtype)
+        costs = costs.at[0].set(0.5 * jnp.sum(problem(z) ** 2))
     result = optx.RESULTS._index_to_message[int(results[best])] if hasattr(optx.RESULTS, "_index_to_message") else ""
     converged = int(results[best]) == 0
     values = {k: np.asarray(v) for k, v in decode(z).items()}
     r0 = problem(jnp.asarray(z0, dtype=z.dtype))
     stderr, entangled = _uncertainty(problem, z, decode, n, eight_bit, scenes[0])
+    for path, (low, high) in intervals.items():
+        values[path] = np.asarray((low + high) / 2)
+        stderr[path] = np.asarray((high - low) / (2 * np.sqrt(3.0)))
+        entangled.append(f"{path} changes the image only in steps, as the cone passes a vertex: it lies in "
+                         f"({low:.4g}, {high:.4g}], reported as its middle ± a uniform error")
     fitted_scene = scenes[0].with_lighting(models[0].with_params(decode(z)))
     psnr, ssim, saturated = _quality(problem, z, scenes, models, targets=images, pixels=pixels)
     return FitResult(
@@ -377,6 +456,7 @@ def fit(
         entangled=entangled,
         eight_bit=eight_bit,
         history=list(_LOG["costs"]),
+        intervals=intervals,
     )
 
 
@@ -394,7 +474,9 @@ def _uncertainty(problem: _Problem, z, decode, n: int, eight_bit: bool, scene: S
     direction, or float32 rounding in the residuals), the Gauss–Newton step δ = J⁺r that would
     remain is added too, as δδᵀ: a noise-free fit is then not claimed to be exact.
     """
-    J = np.asarray(jax.jacfwd(problem)(z), dtype=np.float64)
+    owners = [p for p in problem.parameters for _ in range(p.transform.size)]
+    stepwise = np.array([_stepwise(p) for p in owners])
+    J = np.asarray(jax.jacfwd(problem)(z), dtype=np.float64) * ~stepwise  # their errors are their steps'
     r = np.asarray(problem(z), dtype=np.float64)
     m = r.size
     JtJ = J.T @ J
@@ -408,7 +490,6 @@ def _uncertainty(problem: _Problem, z, decode, n: int, eight_bit: bool, scene: S
         moved = np.zeros((regions.max() + 1, n))
         np.add.at(moved, regions, pseudo_inverse.T)
         cov = cov + (QUANTUM**2 / 12) * moved.T @ moved
-    owners = [p for p in problem.parameters for _ in range(p.transform.size)]
     undetermined, entangled = _identifiability(JtJ, owners, scene)
     cov[undetermined, :] = cov[:, undetermined] = 0.0
     flat = lambda z: jnp.concatenate([jnp.ravel(v) for v in decode(z).values()])
@@ -447,10 +528,10 @@ def _identifiability(JtJ: np.ndarray, owners: Sequence[Parameter], scene: Scene)
     fitted pixel, or a combination of values whose effects cancel (an eigenvector of the
     column-normalised JᵀJ whose eigenvalue is under 1e-6 of the largest)."""
     norms = np.sqrt(np.diag(JtJ))
-    dead = norms <= 1e-12 * max(norms.max(), 1e-300)
+    dead = (norms <= 1e-12 * max(norms.max(), 1e-300)) & ~np.array([_stepwise(p) for p in owners])
     messages = [f"{path} does not change any fitted pixel (hidden, outside a spot, saturated, or multiplied by zero)"
                 for path in dict.fromkeys(owners[i].path for i in np.flatnonzero(dead))]
-    live = np.flatnonzero(~dead)
+    live = np.flatnonzero(norms > 1e-12 * max(norms.max(), 1e-300))
     undetermined = set(np.flatnonzero(dead))
     if len(live) > 1:
         normalised = JtJ[np.ix_(live, live)] / np.outer(norms[live], norms[live])

@@ -137,8 +137,9 @@ def _light_parameter(scene: Scene, path: str, tokens: list[str]) -> Parameter:
         _fail(path, f"GL_LIGHT{light.index} is not a spot (its spot_cutoff is 180); give it a cutoff in [0, 90] first")
     if key == "spot_direction":
         return Parameter(path, (whole,), UnitVector.about(light.spot_direction), f"{group} spot")
-    bounds = (0.0, 90.0) if key == "spot_cutoff" else (0.0, 128.0)
-    return Parameter(path, (whole,), Interval(*bounds), f"{group} spot")
+    if key == "spot_cutoff":
+        return Parameter(path, (whole,), Interval(0.0, 90.0, stepwise=True), f"{group} spot")
+    return Parameter(path, (whole,), Interval(0.0, 128.0), f"{group} spot")
 
 
 def _material_parameter(scene: Scene, path: str, tokens: list[str]) -> Parameter:

@@ -21,7 +21,8 @@ _KEYS = ("description", "free", "truth", "expect", "views", "fit")
 class FittingProblem:
     """`views`: the start scenes (and a target file each, or None to render one from `truth`);
     `expect["entangled"]`: the paths the fit must report as not determined — every other free
-    path must be recovered; `options`: keyword arguments for `fit`."""
+    path must be recovered (a stepwise value such as a spot cutoff: to the interval the image
+    determines); `options`: keyword arguments for `fit`."""
 
     name: str
     description: str
@@ -64,6 +65,11 @@ class FittingProblem:
             if isinstance(self.truth[path], str):
                 if result.values[path] != self.truth[path]:
                     failures.append(f"{path}: chose {result.values[path]!r}, the truth is {self.truth[path]!r}")
+                continue
+            if path in result.intervals:
+                low, high = result.intervals[path]
+                if not low < float(self.truth[path]) <= high:
+                    failures.append(f"{path}: the true {self.truth[path]} is outside the interval ({low:.4g}, {high:.4g}] found")
                 continue
             truth, value = np.asarray(self.truth[path]), result.values[path]
             error = np.max(np.abs(value - truth)) / max(np.max(np.abs(truth)), 1e-12)

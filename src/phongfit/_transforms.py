@@ -64,10 +64,13 @@ class NonNegative(_Elementwise):
 
 class Interval(AbstractTransform):
     """value = low + (high − low)·sigmoid(z), inside the open interval (shininess, exponent,
-    cutoff); a start on a bound is moved 1e-4 of the width inside."""
+    cutoff); a start on a bound is moved 1e-4 of the width inside. `stepwise` marks a value
+    the image depends on only in steps (a spot cutoff: a vertex is in the cone or not), whose
+    derivative is zero wherever it exists: fits search it instead of following a gradient."""
 
     low: float = eqx.field(static=True)
     high: float = eqx.field(static=True)
+    stepwise: bool = eqx.field(static=True, default=False)
 
     size = 1
 

@@ -1,0 +1,271 @@
+"""Fitting against Mesa: 8-bit targets rendered by a real GL (OSMesa, llvmpipe) from the true
+scene, fitted from perturbed starts. The requirement checked: on such targets the truth lies within
+3 reported standard errors for at least 95% of the fitted values over 40 seeds, and every fit
+recovers the true values.
+
+Problems (from fitting/, those whose values the images determine and that GL can draw):
+
+    highlight_shininess_specular   sphere 96x96: shininess and specular RGB            40 seeds
+    two_objects_two_lights         two spheres 128x96: 2 materials, 10 unknowns        40 seeds
+    shaded_cylinder_light          ShadedCylinder 256x256: the light's position        40 seeds
+    near_light_attenuation         skipped: its floor is lit per pixel, which GL cannot do
+
+A seed picks the start (every free value perturbed around the truth: colours and shininess by up
+to ±40%, a light position by up to ±20% per coordinate) and the target: Mesa's 8-bit render of the
+true scene plus Gaussian noise (σ = 0.005 on even seeds, 0.01 on odd ones) rounded to 8 bits
+again, so that the seeds are independent draws. A second test fits Mesa's noise-free 8-bit render
+from a few starts, where only the quantisation model stands behind the standard errors.
+
+Only inner pixels are fitted (`mask`): those whose 3x3 neighbourhood is the same object in Mesa's
+id render, since the rasterisers may differ at silhouettes (see test_mesa_conformance.py).
+
+Light-position starts lie on a fixed lattice sphere (coordinates in 1/16 units with one integer
+sum of squares), so that every seed's start has exactly the same distance from the origin: the
+position's reparameterisation scale is taken from the start's distance, and a different scale
+would compile a new solver (~10 s on 256x256) for each seed.
+
+Run with -s to see the counts and the worst z-scores.
+"""
+
+import os
+import sys
+import time
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+import gl_reference as gl  # noqa: E402
+
+import phongfit  # noqa: E402
+from phongfit._problems import load_problem  # noqa: E402
+
+pytestmark = pytest.mark.skipif(not gl.AVAILABLE, reason=gl.REASON or "OSMesa unavailable")
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+# name: (seeds, relative accuracy every fit must reach on every value)
+PROBLEMS = {
+    "highlight_shininess_specular": (40, 0.01),
+    "two_objects_two_lights": (40, 0.02),
+    "shaded_cylinder_light": (40, 0.10),
+    "near_light_attenuation": (40, 0.05),
+}
+NOISE = (0.005, 0.01)  # σ of the Gaussian noise on even / odd seeds
+COVERAGE = 0.95  # fraction of values whose truth must lie within 3 standard errors
+Z_COVER, Z_MAX = 3.0, 5.0
+NOISY_SEEDS = {name: seeds for name, (seeds, _) in PROBLEMS.items()}
+TRUTH_SPREAD = 0.1
+COLOUR_SPREAD, POSITION_SPREAD = 0.4, 0.2
+
+
+def _interior(ids: np.ndarray) -> np.ndarray:
+    """Pixels whose 3x3 neighbourhood is all the same (non-background) id."""
+    h, w = ids.shape
+    padded = np.pad(ids, 1, constant_values=-2)
+    same = ids >= 0
+    for dy in range(3):
+        for dx in range(3):
+            same &= padded[dy:dy + h, dx:dx + w] == ids
+    return same
+
+
+_SETUPS: dict = {}
+
+
+def _setup(name: str) -> dict:
+    """The problem, its start scene and image model, the true scene, Mesa's 8-bit render of it
+    (as floats k/255, RGB) and the inner-pixel mask; built once per problem."""
+    if name in _SETUPS:
+        return _SETUPS[name]
+    problem = load_problem(os.path.join(ROOT, "fitting", f"{name}.toml"))
+    assert len(problem.views) == 1 and problem.views[0][1] is None, "one synthesised view expected"
+    assert not problem.entangled, "only problems whose values the images determine"
+    scene = problem.views[0][0]
+    _, render_fn = phongfit.parametrize(scene, problem.free)
+    model = render_fn.model
+    true_scene = scene.with_lighting(model.with_params({k: jnp.asarray(v, jnp.float32) for k, v in problem.truth.items()}))
+    mesa = gl.gl_render_uint8(true_scene)
+    ids, _ = gl.gl_triangle_ids(true_scene)
+    mask = _interior(ids)
+    ours = np.round(255.0 * np.asarray(phongfit.render(true_scene))).astype(int)
+    steps = np.abs(ours[..., :3] - mesa[..., :3].astype(int)).max(axis=-1)
+    edge = (ids >= 0) & ~mask
+    print(f"\n[{name}] {scene.camera.width}x{scene.camera.height}: {int(mask.sum())} inner pixels fitted "
+          f"({int(edge.sum())} edge pixels left out); Mesa vs phongfit at the truth: inner pixels differing "
+          f"{int((steps[mask] > 0).sum())} (max {int(steps[mask].max(initial=0))} steps), edge pixels differing "
+          f"{int((steps[edge] > 0).sum())} (max {int(steps[edge].max(initial=0))})")
+    _SETUPS[name] = {
+        "problem": problem, "scene": scene, "model": model, "true_scene": true_scene,
+        "mesa": mesa[..., :3].astype(np.float64) / 255.0, "mask": mask,
+    }
+    return _SETUPS[name]
+
+
+def _lattice_sphere(centre: np.ndarray, radius: float, spread: float, subdivision: int = 16) -> np.ndarray:
+    """Points p = k/subdivision (k integer) with one fixed |k|² ≈ (subdivision·radius)², each
+    coordinate within ±spread (relative) of `centre` scaled onto that sphere. All have bit-identical
+    float64 norms (sums of squares of small integers are exact), so all give the same scale."""
+    n2 = int(round((subdivision * radius) ** 2))
+    n2 += (1 - n2) % 8  # ≡ 1 (mod 8): many representations as a sum of three squares
+    aim = subdivision * centre * np.sqrt(n2) / (subdivision * np.linalg.norm(centre))
+    lows, highs = np.minimum(aim * (1 - spread), aim * (1 + spread)), np.maximum(aim * (1 - spread), aim * (1 + spread))
+    x = np.arange(np.ceil(lows[0]), np.floor(highs[0]) + 1, dtype=np.int64)[:, None]
+    y = np.arange(np.ceil(lows[1]), np.floor(highs[1]) + 1, dtype=np.int64)[None, :]
+    rest = n2 - x * x - y * y
+    z = np.round(np.sqrt(np.maximum(rest, 0))).astype(np.int64) * np.sign(aim[2]).astype(np.int64)
+    ok = (rest >= 0) & (z * z == rest) & (z >= np.ceil(lows[2])) & (z <= np.floor(highs[2]))
+    i, j = np.nonzero(ok)
+    points = np.stack([x[i, 0], y[0, j], z[i, j]], axis=1) / subdivision
+    assert len(points) >= 20, f"only {len(points)} lattice starts"
+    assert len({float(np.linalg.norm(p)) for p in points}) == 1
+    return points
+
+
+def _perturbed(setup: dict, centre: dict, rng: np.random.Generator, spread: float, position_spread: float,
+               lattice: bool) -> dict[str, np.ndarray]:
+    """Every free value moved randomly around `centre`, within GL's ranges; light positions on
+    the lattice sphere (starts) or by up to ±position_spread per coordinate (truths)."""
+    problem, scene = setup["problem"], setup["scene"]
+    out = {}
+    for path in problem.free:
+        value = np.asarray(centre[path], dtype=np.float64)
+        if path.endswith(".position"):
+            if lattice:
+                light = next(l for l in scene.lights if str(l.index) == path.split(".")[1])
+                assert light.position[3] == 1.0, "a positional light with w = 1 expected"
+                # on the sphere through the problem's own start, around the direction of `centre`
+                points = _lattice_sphere(value, float(np.linalg.norm(light.position[:3])), position_spread)
+                out[path] = points[rng.integers(len(points))]
+            else:
+                out[path] = value * (1 + rng.uniform(-position_spread, position_spread, value.shape))
+        elif path.endswith(("shininess", "spot_exponent")):
+            out[path] = np.clip(value * (1 + rng.uniform(-spread, spread)), 1.0, 127.0)
+        else:  # colours, attenuation: non-negative
+            out[path] = value * (1 + rng.uniform(-spread, spread, value.shape))
+    return out
+
+
+def _draw(setup: dict, seed: int) -> tuple[dict, dict]:
+    """(truth, start) for one seed: seed 0 keeps the file's truth; the others move it by up to
+    ±TRUTH_SPREAD, so that each seed's Mesa render rounds differently. The start is perturbed
+    around that truth."""
+    rng = np.random.default_rng(seed)
+    truth = {k: np.asarray(v, dtype=np.float64) for k, v in setup["problem"].truth.items()}
+    if seed:
+        truth = _perturbed(setup, truth, rng, TRUTH_SPREAD, TRUTH_SPREAD, lattice=False)
+    return truth, _perturbed(setup, truth, rng, COLOUR_SPREAD, POSITION_SPREAD, lattice=True)
+
+
+def _mesa_target(setup: dict, truth: dict) -> np.ndarray:
+    """Mesa's 8-bit render of the scene at `truth`, RGB as floats k/255."""
+    true_scene = setup["scene"].with_lighting(
+        setup["model"].with_params({k: jnp.asarray(v, jnp.float32) for k, v in truth.items()}))
+    return gl.gl_render_uint8(true_scene)[..., :3].astype(np.float64) / 255.0
+
+
+def _fit(setup: dict, start: dict, target: np.ndarray):
+    start_scene = setup["scene"].with_lighting(
+        setup["model"].with_params({k: jnp.asarray(v, jnp.float32) for k, v in start.items()}))
+    return phongfit.fit(start_scene, target, list(setup["problem"].free), starts=1, mask=setup["mask"])
+
+
+def _eight_bit(image: np.ndarray) -> np.ndarray:
+    return np.round(255.0 * np.clip(image, 0.0, 1.0)) / 255.0
+
+
+def _skip_unless_gl_can_draw(setup_name: str) -> None:
+    problem = load_problem(os.path.join(ROOT, "fitting", f"{setup_name}.toml"))
+    pixel_lit = [o.name for s, _ in problem.views for o in s.objects if o.lighting == "pixel"]
+    if pixel_lit:
+        pytest.skip(f"{setup_name}: {', '.join(pixel_lit)} lit per pixel (lighting = \"pixel\"), which GL's "
+                    "fixed-function pipeline cannot do, so Mesa cannot render its target")
+
+
+def _check_fit(setup: dict, result, truth: dict, rel_tol: float, label: str) -> tuple[list, list[str]]:
+    """(path, component, z, relative error) per fitted value, and what this fit gets wrong
+    beyond coverage: not recognised as 8-bit, reported as undetermined, or not recovered."""
+    records, failures = [], []
+    if not result.eight_bit:
+        failures.append(f"{label}: the 8-bit target was not recognised as 8-bit")
+    if result.entangled:
+        failures.append(f"{label}: reported as not determined: {result.entangled}")
+    for path in setup["problem"].free:
+        value, stderr = np.ravel(result.values[path]), np.ravel(result.stderr[path])
+        true = np.ravel(truth[path])
+        z = np.abs(value - true) / stderr
+        relative = np.abs(value - true) / np.maximum(np.abs(true), 1e-12)
+        records += [(path, i, float(z[i]), float(relative[i])) for i in range(z.size)]
+        if not np.all(np.isfinite(stderr) & (stderr > 0)):
+            failures.append(f"{label}: {path} stderr {stderr}")
+        if np.any(z > Z_MAX) or np.any(relative > rel_tol):
+            failures.append(f"{label}: {path} fitted {np.round(value, 5)} vs true {np.round(true, 5)} (z "
+                            f"{np.round(z, 2)}, relative error {np.round(relative, 4)}; limits z <= {Z_MAX:g}, "
+                            f"relative <= {rel_tol:g})")
+    return records, failures
+
+
+def _summary(records: list) -> tuple[int, int, str]:
+    """records: (seed, path, component, z, relative error). Counts and a printable line."""
+    z = np.array([r[3] for r in records])
+    covered, total = int(np.sum(z <= Z_COVER)), len(z)
+    seeds_out = len({r[0] for r in records if r[3] > Z_COVER})
+    worst = sorted(records, key=lambda r: -r[3])[:4]
+    worst_text = ", ".join(f"{r[3]:.2f} (seed {r[0]}, {r[1].split('.', 1)[1]}[{r[2]}])" for r in worst)
+    line = (f"truth within {Z_COVER:g} standard errors: {covered} of {total} values ({100 * covered / total:.1f}%; "
+            f"seeds with a value outside: {seeds_out}); rms z {float(np.sqrt(np.mean(z**2))):.2f}; worst z "
+            f"{worst_text}; largest relative error {max(r[4] for r in records):.2e}")
+    return covered, total, line
+
+
+def _run_seeds(name: str, seeds: range, noise) -> tuple[list, list[str], str]:
+    """Fit every seed's target from its start; noise (σ per seed, or None) is added to Mesa's
+    8-bit render, which is then rounded to 8 bits again."""
+    _skip_unless_gl_can_draw(name)
+    setup = _setup(name)
+    _, rel_tol = PROBLEMS[name]
+    records, failures, converged, steps, t0 = [], [], 0, [], time.perf_counter()
+    for seed in seeds:
+        truth, start = _draw(setup, seed)
+        target = _mesa_target(setup, truth)
+        label = f"seed {seed}"
+        if noise is not None:
+            sigma = noise[seed % len(noise)]
+            target = _eight_bit(target + np.random.default_rng(10_000 + seed).normal(0.0, sigma, target.shape))
+            label += f" (noise {sigma:g})"
+        result = _fit(setup, start, target)
+        fit_records, wrong = _check_fit(setup, result, truth, rel_tol, label)
+        records += [(seed, *r) for r in fit_records]
+        failures += wrong
+        converged += int(result.converged)
+        steps.append(result.num_steps)
+    solver = (f"solver reports convergence on {converged} of {len(seeds)} (steps {min(steps)}-{max(steps)}); "
+              f"{time.perf_counter() - t0:.1f} s")
+    return records, failures, solver
+
+
+@pytest.mark.parametrize("name", list(PROBLEMS))
+def test_standard_errors_cover_the_truth_on_mesa_8bit_targets(name):
+    """Mesa's own 8-bit render of each seed's true scene, no noise: the rounding is the only
+    error, and the quantisation model (errors correlated within regions of equal value) the only
+    thing behind the standard errors."""
+    seeds, _ = PROBLEMS[name]
+    records, failures, solver = _run_seeds(name, range(seeds), noise=None)
+    covered, total, line = _summary(records)
+    print(f"\n[{name}: Mesa 8-bit targets, {seeds} seeds] {line}; {solver}")
+    assert not failures, "fits that do not recover the truth:\n" + "\n".join(failures)
+    assert covered >= COVERAGE * total, line
+
+
+@pytest.mark.parametrize("name", list(PROBLEMS))
+def test_standard_errors_cover_the_truth_on_noisy_mesa_8bit_targets(name):
+    """Mesa's 8-bit render plus Gaussian noise (σ 0.005 / 0.01 on even / odd seeds), rounded to
+    8 bits again."""
+    _, seeds = NOISY_SEEDS, NOISY_SEEDS[name]
+    records, failures, solver = _run_seeds(name, range(seeds), noise=NOISE)
+    covered, total, line = _summary(records)
+    print(f"\n[{name}: noisy Mesa 8-bit targets, σ {NOISE}, {seeds} seeds] {line}; {solver}")
+    assert not failures, "fits that do not recover the truth:\n" + "\n".join(failures)
+    assert covered >= COVERAGE * total, line
