@@ -31,7 +31,8 @@ def test_synthetic_targets_are_reproduced_by_their_script(tmp_path):
     assert json.loads((tmp_path / "shaded_cylinder" / "manifest.json").read_text()) == manifest
     made = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*") if p.suffix in (".exr", ".png"))
     assert made == sorted(p.relative_to(shipped) for p in shipped.rglob("*") if p.suffix in (".exr", ".png"))
-    assert len(made) == 2 * len(manifest["targets"]) + 3 * len(list((ROOT / "fitting").glob("*.toml")))
+    views = sum(len(phongfit.load_problem(p).views) for p in (ROOT / "fitting").glob("*.toml"))
+    assert len(made) == 2 * len(manifest["targets"]) + 3 * views
     for name in made:
         ours, theirs = phongfit.read_image(tmp_path / name), phongfit.read_image(shipped / name)
         assert np.abs(ours - theirs).max() <= (1 / 255 if name.suffix == ".png" else 1e-6), name

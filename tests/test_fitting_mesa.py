@@ -46,17 +46,16 @@ pytestmark = pytest.mark.skipif(not gl.AVAILABLE, reason=gl.REASON or "OSMesa un
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-# name: (seeds, relative accuracy every fit must reach on every value)
+# name: (seeds without noise, seeds with noise, relative accuracy every fit must reach on every value)
 PROBLEMS = {
-    "highlight_shininess_specular": (40, 0.01),
-    "two_objects_two_lights": (40, 0.02),
-    "shaded_cylinder_light": (40, 0.10),
-    "near_light_attenuation": (40, 0.05),
+    "highlight_shininess_specular": (40, 40, 0.01),
+    "two_objects_two_lights": (40, 40, 0.02),
+    "shaded_cylinder_light": (40, 40, 0.10),
+    "near_light_attenuation": (40, 40, 0.05),
 }
 NOISE = (0.005, 0.01)  # σ of the Gaussian noise on even / odd seeds
 COVERAGE = 0.95  # fraction of values whose truth must lie within 3 standard errors
 Z_COVER, Z_MAX = 3.0, 5.0
-NOISY_SEEDS = {name: seeds for name, (seeds, _) in PROBLEMS.items()}
 TRUTH_SPREAD = 0.1
 COLOUR_SPREAD, POSITION_SPREAD = 0.4, 0.2
 
@@ -225,7 +224,7 @@ def _run_seeds(name: str, seeds: range, noise) -> tuple[list, list[str], str]:
     8-bit render, which is then rounded to 8 bits again."""
     _skip_unless_gl_can_draw(name)
     setup = _setup(name)
-    _, rel_tol = PROBLEMS[name]
+    *_, rel_tol = PROBLEMS[name]
     records, failures, converged, steps, t0 = [], [], 0, [], time.perf_counter()
     for seed in seeds:
         truth, start = _draw(setup, seed)
@@ -251,7 +250,7 @@ def test_standard_errors_cover_the_truth_on_mesa_8bit_targets(name):
     """Mesa's own 8-bit render of each seed's true scene, no noise: the rounding is the only
     error, and the quantisation model (errors correlated within regions of equal value) the only
     thing behind the standard errors."""
-    seeds, _ = PROBLEMS[name]
+    seeds, _, _ = PROBLEMS[name]
     records, failures, solver = _run_seeds(name, range(seeds), noise=None)
     covered, total, line = _summary(records)
     print(f"\n[{name}: Mesa 8-bit targets, {seeds} seeds] {line}; {solver}")
@@ -263,7 +262,7 @@ def test_standard_errors_cover_the_truth_on_mesa_8bit_targets(name):
 def test_standard_errors_cover_the_truth_on_noisy_mesa_8bit_targets(name):
     """Mesa's 8-bit render plus Gaussian noise (σ 0.005 / 0.01 on even / odd seeds), rounded to
     8 bits again."""
-    _, seeds = NOISY_SEEDS, NOISY_SEEDS[name]
+    _, seeds, _ = PROBLEMS[name]
     records, failures, solver = _run_seeds(name, range(seeds), noise=NOISE)
     covered, total, line = _summary(records)
     print(f"\n[{name}: noisy Mesa 8-bit targets, σ {NOISE}, {seeds} seeds] {line}; {solver}")
