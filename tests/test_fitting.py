@@ -140,3 +140,69 @@ def test_saved_scene_round_trips(tmp_path):
     again = phongfit.load_scene(path)
     assert np.array_equal(phongfit.render(again), phongfit.render(scene))
     assert phongfit.save_scene(again, tmp_path / "copy.json").exists()
+
+
+@pytest.fixture(scope="module")
+def sphere_problem():
+    problem = load_problem(ROOT / "fitting" / "highlight_shininess_specular.toml")
+    return problem, problem.views[0][0], problem.targets()[0]
+
+
+@pytest.mark.parametrize("solver", ["dogleg", "gauss-newton"])
+def test_other_least_squares_solvers_recover_the_highlight(sphere_problem, solver):
+    problem, scene, target = sphere_problem
+    result = phongfit.fit(scene, target, list(problem.free), solver=solver, max_steps=300)
+    assert not problem.check(result, rtol=1e-3), result.report()
+
+
+def test_bfgs_on_the_summed_squares_runs_but_is_the_weaker_tool(sphere_problem):
+    # BFGS's first, gradient-sized step drives two specular channels to the floor of their
+    # range, where it then meets its gradient tolerance: it lowers the cost, but LM is the tool.
+    problem, scene, target = sphere_problem
+    result = phongfit.fit(scene, target, list(problem.free), solver="bfgs", max_steps=300)
+    print(f"\nBFGS: cost {result.start_cost:.4g} -> {result.cost:.4g} in {result.num_steps} steps")
+    assert result.cost < result.start_cost / 4
+
+
+def test_robust_loss_resists_outliers_that_pull_the_linear_fit(sphere_problem):
+    problem, scene, target = sphere_problem
+    spoiled = target.copy()
+    rng = np.random.default_rng(3)
+    rows, cols = rng.integers(30, 66, 60), rng.integers(30, 66, 60)
+    spoiled[rows, cols, :3] = 1.0  # hot pixels on the sphere
+    free = list(problem.free)
+    linear = phongfit.fit(scene, spoiled, free)
+    errors = {}
+    for loss in ("linear", "huber", "cauchy"):
+        result = linear if loss == "linear" else phongfit.fit(scene, spoiled, free, loss=loss, loss_scale=0.02)
+        errors[loss] = max(float(np.max(np.abs(result.values[p] - problem.truth[p]) / np.max(np.abs(problem.truth[p]))))
+                           for p in free)
+    print(f"\nrelative error with 60 hot pixels: {errors}")
+    assert errors["huber"] < errors["linear"] / 3 and errors["cauchy"] < errors["linear"] / 3
+
+
+def test_saturated_pixels_are_counted_in_the_report():
+    scene = phongfit.default_scene()
+    free = ["objects.cylinder.material.specular"]
+    _, render_fn = phongfit.parametrize(scene, free)
+    target = np.asarray(render_fn({free[0]: jnp.array([0.2, 0.2, 0.2])}))
+    result = phongfit.fit(scene, target, free)
+    assert result.saturated == {"clamped": 0, "stuck": 0}
+    assert result.values[free[0]] == pytest.approx([0.2, 0.2, 0.2], rel=1e-3)
+    bright = np.asarray(render_fn({free[0]: jnp.array([3.0, 3.0, 3.0])}))
+    clipped = phongfit.fit(scene, bright, free)
+    print("\n" + clipped.report())
+    assert clipped.saturated["clamped"] > 0
+    assert "clamped at 1 in the fit carry no gradient" in clipped.report()
+
+
+def test_multi_start_finds_a_light_a_single_bad_start_misses():
+    problem = load_problem(ROOT / "fitting" / "shaded_cylinder_light.toml")
+    scene, target = problem.views[0][0], problem.targets()[0]
+    far_side = phongfit.load_scene({**phongfit.scene_to_dict(scene), "lights": [
+        {**phongfit.scene_to_dict(scene)["lights"][0], "position": [-60.0, -90.0, 20.0, 1.0]}]})
+    single = phongfit.fit(far_side, target, list(problem.free), starts=1)
+    multi = phongfit.fit(far_side, target, list(problem.free), starts=8)
+    print(f"\nsingle start: cost {single.cost:.3g}; 8 starts: cost {multi.cost:.3g}")
+    assert multi.cost < 1e-6 and not problem.check(multi)
+    assert multi.cost <= single.cost

@@ -16,6 +16,7 @@ from jaxtyping import Array, Float
 
 from ._errors import SceneError
 from ._io import read_image
+from ._lighting import shade_objects
 from ._params import ImageModel, Parameter, flatten, parametrize, scene_scale
 from ._scene import Scene, load_scene
 
@@ -74,10 +75,10 @@ class FitResult:
             f"time: compile {self.compile_time:.2f} s, solve {self.run_time:.3f} s",
             f"fitted render vs target: PSNR {self.psnr:.2f} dB, SSIM {self.ssim:.4f}",
         ]
-        if self.saturated["target"] or self.saturated["stuck"]:
+        if self.saturated["clamped"] or self.saturated["stuck"]:
             lines.append(
-                f"saturated: {self.saturated['target']} target pixels at 1.0; {self.saturated['stuck']} pixels clamped "
-                "in the fit but not in the target carry no gradient"
+                f"saturated: {self.saturated['clamped']} lit colour channels clamped at 1 in the fit carry no gradient; "
+                f"{self.saturated['stuck']} residuals still off by over half an 8-bit step have no gradient to move them"
             )
         lines += [f"not determined: {e}" for e in self.entangled]
         for path, costs in self.hypotheses.items():
@@ -254,12 +255,13 @@ def _on_step(step, cost) -> None:
         print(f"  step {int(np.max(np.asarray(step))):4d}  cost {best:.6g}", flush=True)
 
 
-def _compiled_solver(problem: _Problem, z_starts, optimiser, max_steps: int):
+def _compiled_solver(problem: _Problem, z_starts, optimiser, config: tuple, max_steps: int):
     """The whole multi-start solve as one compiled XLA program, compiled once per structure
-    (parameters, scene layout, shapes, solver): a new target or start re-uses it."""
+    (parameters, scene layout, shapes, and the solver `config` the optimiser was made from): a new
+    target or start re-uses it."""
     dynamic, static = eqx.partition((problem, z_starts), eqx.is_array)
     leaves = jax.tree_util.tree_leaves(dynamic)
-    key = (static, jax.tree_util.tree_structure(dynamic), tuple((x.shape, x.dtype) for x in leaves), optimiser, max_steps)
+    key = (static, jax.tree_util.tree_structure(dynamic), tuple((x.shape, x.dtype) for x in leaves), config, max_steps)
     if key not in _COMPILED:
 
         def solve_all(dynamic):
@@ -402,9 +404,10 @@ def fit(
     z_starts = jnp.asarray(_starts(parameters, scenes, z0, max(starts, 1), seed), dtype=jnp.result_type(float))
 
     _LOG.update(costs=[], print=verbose)
-    optimiser = SOLVERS[solver](rtol=rtol, atol=atol, verbose=_log_step if (verbose or history) else False)
+    config = (solver, rtol, atol, verbose or history)
+    optimiser = SOLVERS[solver](rtol=rtol, atol=atol, verbose=_log_step if config[-1] else False)
     t0 = time.perf_counter()
-    compiled, dynamic = _compiled_solver(problem, z_starts, optimiser, max_steps)
+    compiled, dynamic = _compiled_solver(problem, z_starts, optimiser, config, max_steps)
     compile_time = time.perf_counter() - t0
     t0 = time.perf_counter()
     zs, costs, results, steps = jax.block_until_ready(compiled(dynamic))
@@ -564,7 +567,9 @@ def _explain(paths: list[str], owners: list[Parameter], scene: Scene) -> str:
 
 
 def _quality(problem: _Problem, z, scenes, models, targets, pixels):
-    """PSNR and SSIM (scikit-image) of view 0's fitted pixels, and saturation counts."""
+    """PSNR and SSIM (scikit-image) of view 0's fitted pixels, and saturation: lit colour channels
+    clamped at 1 (no gradient reaches them), and residuals off by over half an 8-bit step whose
+    Jacobian row is zero (nothing the fit may change can move them)."""
     from skimage.metrics import peak_signal_noise_ratio, structural_similarity
 
     fitted = [np.asarray(r) for r in problem.renders(z)]
@@ -574,11 +579,18 @@ def _quality(problem: _Problem, z, scenes, models, targets, pixels):
     full_target[pixels[0]] = targets[0]
     full_fit[pixels[0]] = fitted[0]
     shape = (camera.height, camera.width, 3)
-    psnr = float(peak_signal_noise_ratio(targets[0], fitted[0], data_range=1.0))
+    exact = np.array_equal(targets[0], fitted[0])
+    psnr = np.inf if exact else float(peak_signal_noise_ratio(targets[0], fitted[0], data_range=1.0))
     ssim = float(structural_similarity(full_target.reshape(shape), full_fit.reshape(shape), data_range=1.0, channel_axis=-1))
-    target_saturated = sum(int(np.any(t >= 1.0, axis=1).sum()) for t in targets)
-    stuck = sum(int(np.any((f >= 1.0) & (t < 1.0 - QUANTUM), axis=1).sum()) for f, t in zip(fitted, targets))
-    return psnr, ssim, {"target": target_saturated, "stuck": stuck}
+    clamped = 0
+    for model in models:
+        r = model.renderer
+        for front, back in shade_objects(model.with_params(problem.decode(z)), r.view, r.light_slots, r.points):
+            clamped += int(np.sum(np.asarray(front)[:, :3] >= 1.0)) + int(np.sum(np.asarray(back)[:, :3] >= 1.0))
+    J = np.asarray(jax.jacfwd(problem)(z))
+    residual = np.asarray(problem(z))
+    stuck = int(np.sum((np.abs(residual) > QUANTUM / 2) & ~np.any(J != 0, axis=1)))
+    return psnr, ssim, {"clamped": clamped, "stuck": stuck}
 
 
 def plot_fit(result: FitResult, target, path, force: bool = False):

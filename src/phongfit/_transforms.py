@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-_SHARPNESS = 20.0  # softplus(k·z)/k is the identity to within e^-k above z = 1
+_CORNER = 0.01
 
 
 class AbstractTransform(eqx.Module):
@@ -50,16 +50,18 @@ class Scaled(_Elementwise):
 
 
 class NonNegative(_Elementwise):
-    """value = scale·softplus(k·z)/k ≥ 0 (colours, attenuation): linear away from 0, so colours
-    keep their meaning as a solver moves them. A start at 0 is moved to scale·5e-3, where the
-    derivative is still a tenth of its full size."""
+    """value = scale·(z + √(z² + 4c²))/2 ≥ 0 with c = 0.01 (colours, attenuation): the identity
+    from a few c up, so colours keep their meaning as a solver moves them, and near zero a
+    hyperbola whose slope decays as c²/z², not exponentially as a softplus's does, so a long
+    step below zero (BFGS's line search takes them) can still come back. A start at 0 is moved
+    to scale·5e-3, where the slope is a fifth."""
 
     def decode(self, z):
-        return (self.scale * jax.nn.softplus(_SHARPNESS * z) / _SHARPNESS).reshape(self.shape)
+        return (self.scale * (z + jnp.sqrt(z * z + 4 * _CORNER**2)) / 2).reshape(self.shape)
 
     def encode(self, value):
         v = np.maximum(np.ravel(np.asarray(value, dtype=np.float64)) / self.scale, 5e-3)
-        return np.log(np.expm1(_SHARPNESS * v)) / _SHARPNESS
+        return v - _CORNER**2 / v
 
 
 class Interval(AbstractTransform):
