@@ -70,6 +70,9 @@ class FitResult:
             "",
             f"solver: {self.message}; {'converged' if self.converged else 'NOT converged'} in {self.num_steps} steps "
             f"(best of {self.starts} start{'s' if self.starts > 1 else ''})",
+            f"evaluations: {self.num_steps + 1} residual vectors and "
+            + ("gradients (reverse mode)" if self.message.startswith("BFGS")
+               else "Jacobians (each one linearisation, one JVP per unknown)"),
             f"cost ½Σr²: {self.start_cost:.6g} -> {self.cost:.6g} over {self.residuals} residuals"
             + (" (8-bit target: errors include the quantisation floor)" if self.eight_bit else ""),
             f"time: compile {self.compile_time:.2f} s, solve {self.run_time:.3f} s",
@@ -270,7 +273,7 @@ def _compiled_solver(problem: _Problem, z_starts, optimiser, config: tuple, max_
             def solve(z):
                 solution = optx.least_squares(problem, optimiser, z, max_steps=max_steps, throw=False)
                 r = problem(solution.value)
-                return solution.value, 0.5 * jnp.sum(r * r), solution.result._value, solution.stats["num_steps"]
+                return solution.value, 0.5 * jnp.sum(r * r), solution.result, solution.stats["num_steps"]
 
             return jax.vmap(solve)(z_starts)
 
@@ -427,8 +430,9 @@ def fit(
         z, intervals = _refine_steps(problem, z)
         z = jnp.asarray(z, dtype=zs.dtype)
         costs = costs.at[0].set(0.5 * jnp.sum(problem(z) ** 2))
-    result = optx.RESULTS._index_to_message[int(results[best])] if hasattr(optx.RESULTS, "_index_to_message") else ""
-    converged = int(results[best]) == 0
+    outcome = jax.tree_util.tree_map(lambda x: x[best], results)
+    converged = bool(outcome == optx.RESULTS.successful)
+    result = optx.RESULTS[outcome]
     values = {k: np.asarray(v) for k, v in decode(z).items()}
     r0 = problem(jnp.asarray(z0, dtype=z.dtype))
     stderr, entangled = _uncertainty(problem, z, decode, n, eight_bit, scenes[0])
