@@ -397,7 +397,7 @@ def fit(
         images.append(image.reshape(-1, 3)[keep])
     parameters = models[0].parameters
     encode, decode, n = flatten(parameters)
-    start_values = {k: np.asarray(v) for k, v in parametrize(scenes[0], free)[0].items()}
+    start_values = {p.path: np.asarray(p.get(models[0].lighting)) for p in parameters}
     problem = _Problem(tuple(models), tuple(map(jnp.asarray, images)), tuple(map(jnp.asarray, pixels)),
                        parameters, loss, loss_scale)
     z0 = encode(start_values)

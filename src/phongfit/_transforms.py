@@ -86,8 +86,10 @@ class Interval(AbstractTransform):
 
 
 class UnitVector(AbstractTransform):
-    """A direction on the unit sphere by two tangent coordinates about the start d0:
-    value = (d0 + a·t1 + b·t2)^ (gnomonic), so no radial freedom is left for JᵀJ to be singular in."""
+    """A direction on the unit sphere by two tangent coordinates about an axis d0:
+    value = (d0 + a·t1 + b·t2)^ (gnomonic), so no radial freedom is left for JᵀJ to be singular in.
+    d0 is the signed coordinate axis nearest the start, so that nearby starts share one compiled
+    solve; the chart covers the open hemisphere about d0, and a start lies within 54.7° of it."""
 
     basis: tuple[tuple[float, ...], ...] = eqx.field(static=True)  # d0, t1, t2
 
@@ -95,11 +97,10 @@ class UnitVector(AbstractTransform):
 
     @staticmethod
     def about(direction) -> "UnitVector":
-        d0 = np.asarray(direction, dtype=np.float64)
-        d0 = d0 / np.linalg.norm(d0)
-        helper = np.eye(3)[np.argmin(np.abs(d0))]
-        t1 = np.cross(d0, helper)
-        t1 /= np.linalg.norm(t1)
+        d = np.asarray(direction, dtype=np.float64)
+        k = int(np.argmax(np.abs(d)))
+        d0 = np.sign(d[k]) * np.eye(3)[k]
+        t1 = np.eye(3)[(k + 1) % 3]
         return UnitVector(tuple(map(tuple, np.stack([d0, t1, np.cross(d0, t1)]).tolist())))
 
     def decode(self, z):
