@@ -181,20 +181,24 @@ def _cone_angles(problem: _Problem, z, parameter: Parameter) -> np.ndarray:
     return np.concatenate(angles) if angles else np.zeros(0)
 
 
-def _refine_steps(problem: _Problem, z, fitted_starts=None):
+def _refine_steps(problem: _Problem, z):
     """Each stepwise value moved to the middle of the interval, between two consecutive cone
-    angles, where the cost is least (all such intervals tried at once), and that interval."""
+    angles, where the cost is least, and that interval. The search is coarse to fine: the
+    intervals' middles at 64 quantiles of the cone angles first, then every interval within the
+    best coarse one's neighbours, each level as one vmapped batch of renders."""
     intervals, offset = {}, 0
     z = np.asarray(z, dtype=np.float64)
     for p in problem.parameters:
         if _stepwise(p):
             t = p.transform
-            events = np.unique(np.clip(_cone_angles(problem, z, p), t.low, t.high))
+            events = np.unique(np.clip(_cone_angles(problem, jnp.asarray(z, jnp.result_type(float)), p), t.low, t.high))
             edges = np.unique(np.concatenate([[t.low], events, [t.high]]))
-            middles = (edges[:-1] + edges[1:]) / 2
-            candidates = np.tile(z, (len(middles), 1))
-            candidates[:, offset] = [t.encode(m)[0] for m in middles]
-            costs = np.asarray(_costs(problem, jnp.asarray(candidates, dtype=jnp.result_type(float))))
+            coarse = np.unique(np.linspace(0, len(edges) - 2, min(COARSE, len(edges) - 1)).round().astype(int))
+            costs = _interval_costs(problem, z, offset, t, edges, coarse)
+            k = int(np.argmin(costs))
+            lo, hi = coarse[max(k - 1, 0)], coarse[min(k + 1, len(coarse) - 1)]
+            fine = np.arange(lo, hi + 1)
+            costs = _interval_costs(problem, z, offset, t, edges, fine)
             low = high = int(np.argmin(costs))
             # neighbours with the same cost differ only in points no fitted pixel shows (the far
             # side of an object inside the cone): the value is determined only to their union
@@ -203,10 +207,22 @@ def _refine_steps(problem: _Problem, z, fitted_starts=None):
                 low -= 1
             while high < len(costs) - 1 and same[high + 1]:
                 high += 1
-            intervals[p.path] = (float(edges[low]), float(edges[high + 1]))
+            intervals[p.path] = (float(edges[fine[low]]), float(edges[fine[high] + 1]))
             z[offset] = t.encode(sum(intervals[p.path]) / 2)[0]
         offset += p.transform.size
     return z, intervals
+
+
+COARSE = 64
+
+
+def _interval_costs(problem: _Problem, z, offset: int, t, edges, which) -> np.ndarray:
+    """The cost with the stepwise unknown at `offset` in the middle of each interval `which`."""
+    middles = (edges[which] + edges[which + 1]) / 2
+    padded = int(2 ** np.ceil(np.log2(len(middles))))  # few shapes, few compilations
+    candidates = np.tile(z, (padded, 1))
+    candidates[:, offset] = t.encode(np.concatenate([middles, np.full(padded - len(middles), middles[-1])]))
+    return np.asarray(_costs(problem, jnp.asarray(candidates, dtype=jnp.result_type(float))))[:len(middles)]
 
 
 @eqx.filter_jit
@@ -420,16 +436,15 @@ def fit(
     z = zs[best]
     intervals = {}
     if any(map(_stepwise, parameters)):
-        # alternate: search the steps with the rest fixed, then follow the gradient for the rest
-        # (every start from that point, so that the compiled solve is re-used)
+        # from every start, alternate: search the steps with the rest fixed, then follow the
+        # gradient for the rest, all starts at once through the same compiled solve
         for _ in range(STEP_ROUNDS):
-            z, _ = _refine_steps(problem, z)
-            again = jnp.tile(jnp.asarray(z, dtype=zs.dtype), (len(z_starts), 1))
-            zs, costs, results, steps = jax.block_until_ready(compiled((dynamic[0], again)))
-            best, z = 0, zs[0]
-        z, intervals = _refine_steps(problem, z)
+            refined = np.stack([_refine_steps(problem, zk)[0] for zk in np.asarray(zs)])
+            zs, costs, results, steps = jax.block_until_ready(compiled((dynamic[0], jnp.asarray(refined, zs.dtype))))
+        best = int(jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf)))
+        z, intervals = _refine_steps(problem, zs[best])
         z = jnp.asarray(z, dtype=zs.dtype)
-        costs = costs.at[0].set(0.5 * jnp.sum(problem(z) ** 2))
+        costs = costs.at[best].set(0.5 * jnp.sum(problem(z) ** 2))
     outcome = jax.tree_util.tree_map(lambda x: x[best], results)
     converged = bool(outcome == optx.RESULTS.successful)
     result = optx.RESULTS[outcome]
