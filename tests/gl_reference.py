@@ -422,3 +422,14 @@ def glu_camera_matrices(camera) -> tuple[np.ndarray, np.ndarray]:
     GL.glLoadIdentity()
     GL.glMatrixMode(GL.GL_MODELVIEW)
     return view, projection
+
+
+def interior_pixels(ids: np.ndarray) -> np.ndarray:
+    """Pixels whose 3x3 neighbourhood is all the same (non-background) id."""
+    h, w = ids.shape
+    padded = np.pad(ids, 1, constant_values=-2)
+    same = ids >= 0
+    for dy in range(3):
+        for dx in range(3):
+            same &= padded[dy:dy + h, dx:dx + w] == ids
+    return same

@@ -71,17 +71,6 @@ TRUTH_SPREAD = 0.1
 COLOUR_SPREAD, POSITION_SPREAD = 0.4, 0.2
 
 
-def _interior(ids: np.ndarray) -> np.ndarray:
-    """Pixels whose 3x3 neighbourhood is all the same (non-background) id."""
-    h, w = ids.shape
-    padded = np.pad(ids, 1, constant_values=-2)
-    same = ids >= 0
-    for dy in range(3):
-        for dx in range(3):
-            same &= padded[dy:dy + h, dx:dx + w] == ids
-    return same
-
-
 _FLOAT_BUFFERS: dict = {}
 
 
@@ -140,7 +129,7 @@ def _setup(name: str) -> dict:
     setup = {"problem": problem, "scene": scene, "model": render_fn.model}
     true_scene = _true_scene(setup, problem.truth)
     ids, _ = gl.gl_triangle_ids(true_scene)
-    setup["mask"] = mask = _interior(ids)
+    setup["mask"] = mask = gl.interior_pixels(ids)
     edge = (ids >= 0) & ~mask
     ours = np.asarray(phongfit.render(true_scene))[..., :3]
     mesa8 = gl.gl_render_uint8(true_scene)[..., :3].astype(int)

@@ -339,23 +339,12 @@ def _phongfit_ids(scene):
     return obj.reshape(shape), face.reshape(shape), clockwise.reshape(shape)
 
 
-def _interior(ids):
-    """Pixels whose 3x3 neighbourhood is all the same (non-background) id."""
-    h, w = ids.shape
-    padded = np.pad(ids, 1, constant_values=-2)
-    same = ids >= 0
-    for dy in range(3):
-        for dx in range(3):
-            same &= padded[dy:dy + h, dx:dx + w] == ids
-    return same
-
-
 def _compare_image(scene, label: str, *, min_pixels: int = 500, min_back: int = 0) -> dict:
     ours = phongfit.render(scene)
     mesa = gl.gl_render_uint8(scene)
     mesa_obj, mesa_face = gl.gl_triangle_ids(scene)
     our_obj, our_face, clockwise = _phongfit_ids(scene)
-    inner = _interior(mesa_obj) & _interior(our_obj) & (mesa_obj == our_obj)
+    inner = gl.interior_pixels(mesa_obj) & gl.interior_pixels(our_obj) & (mesa_obj == our_obj)
     same_face = inner & (mesa_face == our_face)
     # leave out triangles with a vertex the per-vertex comparison leaves out (kinks, Mesa quirks)
     usable = np.zeros_like(inner)
