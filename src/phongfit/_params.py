@@ -123,7 +123,7 @@ def _light_parameter(scene: Scene, path: str, tokens: list[str]) -> Parameter:
             return Parameter(path, (first_three,), transform, f"{group} position")
         centre, radius = scene_scale(scene)
         # a power of two, so that starts at about the same distance share one compiled solve
-        scale = 2.0 ** np.ceil(np.log2(max(float(np.linalg.norm(light.position[:3] / light.position[3])), radius)))
+        scale = float(2.0 ** np.ceil(np.log2(max(float(np.linalg.norm(light.position[:3] / light.position[3])), radius))))
         return Parameter(path, (first_three,), Scaled(scale, (3,)), f"{group} position")
     if key in _COLOURS:
         return Parameter(path, (first_three,), NonNegative(1.0, (3,)), f"{group} colours")
