@@ -256,7 +256,6 @@ def gl_shade_vertices(scene) -> list[tuple[np.ndarray, np.ndarray]]:
         GL.glOrtho(-box, box, -box, box, -box, box)
         _set_object_state(scene, obj)
         vertices, normals = obj.mesh.vertices, obj.mesh.normals
-        n = len(vertices)
 
         front = _points_feedback(vertices, normals, eye)
         if scene.light_model.two_side:

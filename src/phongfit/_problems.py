@@ -2,7 +2,6 @@
 hidden true values that synthesise targets, and the outcome the fit must reach."""
 
 import dataclasses
-import importlib.resources
 import pathlib
 import tomllib
 from typing import Any
