@@ -300,26 +300,24 @@ def _run_seeds(name: str, seeds: range, noise) -> tuple[list, list[str], str]:
     return records, failures, solver
 
 
+def _assert_coverage(name: str, seeds: int, noise, label: str) -> None:
+    records, failures, solver = _run_seeds(name, range(seeds), noise=noise)
+    covered, total, line = _summary(records)
+    print(f"\n[{name}: {label}, {seeds} seeds] {line}; {solver}")
+    assert not failures, "fits that do not recover the truth:\n" + "\n".join(failures)
+    assert covered >= COVERAGE * total, line
+
+
 @pytest.mark.parametrize("name", list(PROBLEMS))
 def test_standard_errors_cover_the_truth_on_mesa_8bit_targets(name):
     """Mesa's own 8-bit render of each seed's true scene, no noise: the rounding is the only
     error, and the quantisation model (errors correlated within regions of equal value) the only
     thing behind the standard errors."""
-    seeds, _, _ = PROBLEMS[name]
-    records, failures, solver = _run_seeds(name, range(seeds), noise=None)
-    covered, total, line = _summary(records)
-    print(f"\n[{name}: Mesa 8-bit targets, {seeds} seeds] {line}; {solver}")
-    assert not failures, "fits that do not recover the truth:\n" + "\n".join(failures)
-    assert covered >= COVERAGE * total, line
+    _assert_coverage(name, PROBLEMS[name][0], None, "Mesa 8-bit targets")
 
 
 @pytest.mark.parametrize("name", list(PROBLEMS))
 def test_standard_errors_cover_the_truth_on_noisy_mesa_8bit_targets(name):
     """Mesa's float render plus Gaussian noise (σ 0.005 / 0.01 on even / odd seeds), rounded to
     8 bits once, as a camera would."""
-    _, seeds, _ = PROBLEMS[name]
-    records, failures, solver = _run_seeds(name, range(seeds), noise=NOISE)
-    covered, total, line = _summary(records)
-    print(f"\n[{name}: noisy Mesa 8-bit targets, σ {NOISE}, {seeds} seeds] {line}; {solver}")
-    assert not failures, "fits that do not recover the truth:\n" + "\n".join(failures)
-    assert covered >= COVERAGE * total, line
+    _assert_coverage(name, PROBLEMS[name][1], NOISE, f"noisy Mesa 8-bit targets, σ {NOISE}")

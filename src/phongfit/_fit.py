@@ -450,14 +450,15 @@ def fit(
     result = optx.RESULTS[outcome]
     values = {k: np.asarray(v) for k, v in decode(z).items()}
     r0 = problem(jnp.asarray(z0, dtype=z.dtype))
-    stderr, entangled = _uncertainty(problem, z, decode, n, eight_bit, scenes[0])
+    jacobian = np.asarray(jax.jacfwd(problem)(z), dtype=np.float64)
+    stderr, entangled = _uncertainty(problem, z, jacobian, decode, n, eight_bit, scenes[0])
     for path, (low, high) in intervals.items():
         values[path] = np.asarray((low + high) / 2)
         stderr[path] = np.asarray((high - low) / (2 * np.sqrt(3.0)))
         entangled.append(f"{path} changes the image only in steps, as the cone passes a vertex: it lies in "
                          f"({low:.4g}, {high:.4g}], reported as its middle ± a uniform error")
     fitted_scene = scenes[0].with_lighting(models[0].with_params(decode(z)))
-    psnr, ssim, saturated = _quality(problem, z, scenes, models, targets=images, pixels=pixels)
+    psnr, ssim, saturated = _quality(problem, z, jacobian, scenes, models, targets=images, pixels=pixels)
     return FitResult(
         scene=fitted_scene,
         values=values,
@@ -482,7 +483,7 @@ def fit(
     )
 
 
-def _uncertainty(problem: _Problem, z, decode, n: int, eight_bit: bool, scene: Scene):
+def _uncertainty(problem: _Problem, z, jacobian: np.ndarray, decode, n: int, eight_bit: bool, scene: Scene):
     """Standard errors from σ²(JᵀJ)⁻¹ (σ² = Σr²/(m − n)), mapped to the file's units through the
     reparameterisation's Jacobian D: Σ = D·Σ_z·Dᵀ.
 
@@ -498,7 +499,7 @@ def _uncertainty(problem: _Problem, z, decode, n: int, eight_bit: bool, scene: S
     """
     owners = [p for p in problem.parameters for _ in range(p.transform.size)]
     stepwise = np.array([_stepwise(p) for p in owners])
-    J = np.asarray(jax.jacfwd(problem)(z), dtype=np.float64) * ~stepwise  # their errors are their steps'
+    J = jacobian * ~stepwise  # stepwise values' errors are their steps
     r = np.asarray(problem(z), dtype=np.float64)
     m = r.size
     JtJ = J.T @ J
@@ -585,7 +586,7 @@ def _explain(paths: list[str], owners: list[Parameter], scene: Scene) -> str:
             "fix all but one, or add a view or a light that separates them")
 
 
-def _quality(problem: _Problem, z, scenes, models, targets, pixels):
+def _quality(problem: _Problem, z, jacobian: np.ndarray, scenes, models, targets, pixels):
     """PSNR and SSIM (scikit-image) of view 0's fitted pixels, and saturation: lit colour channels
     clamped at 1 (no gradient reaches them), and residuals off by over half an 8-bit step whose
     Jacobian row is zero (nothing the fit may change can move them)."""
@@ -606,9 +607,8 @@ def _quality(problem: _Problem, z, scenes, models, targets, pixels):
         r = model.renderer
         for front, back in shade_objects(model.with_params(problem.decode(z)), r.view, r.light_slots, r.points):
             clamped += int(np.sum(np.asarray(front)[:, :3] >= 1.0)) + int(np.sum(np.asarray(back)[:, :3] >= 1.0))
-    J = np.asarray(jax.jacfwd(problem)(z))
     residual = np.asarray(problem(z))
-    stuck = int(np.sum((np.abs(residual) > QUANTUM / 2) & ~np.any(J != 0, axis=1)))
+    stuck = int(np.sum((np.abs(residual) > QUANTUM / 2) & ~np.any(jacobian != 0, axis=1)))
     return psnr, ssim, {"clamped": clamped, "stuck": stuck}
 
 
