@@ -44,3 +44,13 @@ def lit(scene, side=0):
 @pytest.fixture
 def approx():
     return lambda expected: pytest.approx(np.asarray(expected, dtype=float), abs=2e-6)
+
+
+def write_summary(request, line: str) -> None:
+    """Print `line` on the terminal past pytest's output capture: a test file's case counts."""
+    reporter = request.config.pluginmanager.get_plugin("terminalreporter")
+    capture = request.config.pluginmanager.get_plugin("capturemanager")
+    if reporter is not None and capture is not None:
+        with capture.global_and_fixture_disabled():
+            reporter.ensure_newline()
+            reporter.write_line(line)

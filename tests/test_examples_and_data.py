@@ -38,3 +38,11 @@ def test_synthetic_targets_are_reproduced_by_their_script(tmp_path):
         assert np.abs(ours - theirs).max() <= (1 / 255 if name.suffix == ".png" else 1e-6), name
     base, moved = (phongfit.read_image(shipped / "shaded_cylinder" / f"{n}.exr") for n in ("base", "light_moved"))
     assert np.abs(base - moved).max() > 0.1
+
+
+def test_explain_and_sensitivity_example_runs_on_a_small_image(tmp_path):
+    result = subprocess.run([sys.executable, str(ROOT / "examples" / "explain_and_sensitivity.py"), "--size", "24",
+                             "-o", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    assert "GL_SHININESS" in result.stdout.split("runners-up")[0]
+    assert {p.name for p in tmp_path.iterdir()} == {"target.png", "sensitivity.png", "sensitivity.json"}

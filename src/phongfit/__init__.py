@@ -17,8 +17,11 @@ from ._meshes import Mesh as Mesh
 from ._render import render as render, shade_vertices as shade_vertices
 from ._scene import Scene as Scene, SceneObject as SceneObject, default_scene as default_scene, load_scene as load_scene
 from ._params import parametrize as parametrize
-from ._fit import FitResult as FitResult, fit as fit
+from ._fit import FitResult as FitResult, fit as fit, fit_many as fit_many
+from ._explain import Explanation as Explanation, explain as explain, format_explanations as format_explanations
+from ._gradcheck import GradientCheck as GradientCheck, check_gradients as check_gradients
 from ._problems import FittingProblem as FittingProblem, load_problem as load_problem
+from ._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity
 from ._write import save_scene as save_scene, scene_to_dict as scene_to_dict
 
 __version__ = "0.1.0"

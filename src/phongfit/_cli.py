@@ -55,7 +55,7 @@ def _command_demo(args) -> None:
         print(f"{path:<44} {str(truth):>24} {np.array2string(np.asarray(recovered), precision=4):>24}")
 
 
-def _command_fit(args) -> None:
+def _command_fit(args) -> int:
     import json
 
     from ._io import atomic_write_text
@@ -63,7 +63,13 @@ def _command_fit(args) -> None:
     from ._scene import load_scene
     from ._write import save_scene
 
+    problem = load_problem(args.scene) if is_problem_file(args.scene) else None
     inputs = [pathlib.Path(args.scene), *map(pathlib.Path, args.extra_scene), *map(pathlib.Path, args.target)]
+    if problem is not None:  # its views' scene files and targets are inputs too
+        inputs += [pathlib.Path(p) for scene, target in problem.views for p in (scene.source, target) if p]
+    chosen = [pathlib.Path(o).resolve() for o in filter(None, (args.output, args.report, args.plot))]
+    if len(set(chosen)) != len(chosen):
+        raise FileExistsError("-o, --report and --plot name the same file; choose one file each")
     for output in filter(None, (args.output, args.report, args.plot)):
         if any(pathlib.Path(output).resolve() == p.resolve() for p in inputs):
             raise FileExistsError(f"{output}: is an input; choose another output")
@@ -72,9 +78,7 @@ def _command_fit(args) -> None:
     options = dict(solver=args.solver, starts=args.starts, loss=args.loss, max_steps=args.max_steps,
                    verbose=sys.stdout.isatty(), history=bool(args.plot))
     options = {k: v for k, v in options.items() if v is not None}
-    problem = None
-    if is_problem_file(args.scene):
-        problem = load_problem(args.scene)
+    if problem is not None:
         print(f"fitting problem {problem.name}: {problem.description}", flush=True)
         result = problem.solve(**options)
         first_target = problem.targets()[0]
@@ -90,15 +94,24 @@ def _command_fit(args) -> None:
         result = fit([load_scene(s) for s in scenes], list(args.target), args.free, **options)
         first_target = args.target[0]
     print(result.report())
+    failures = []
     if problem is not None:
         failures = problem.check(result)
         print("expected outcome: " + ("met" if not failures else "NOT met: " + "; ".join(failures)))
+    outputs = [o for o in (args.output, args.plot, args.report) if o]
+    if not result.converged and not args.write_unconverged:
+        if outputs:
+            print(f"not converged ({result.message}): wrote nothing; pass --write-unconverged to write the best "
+                  f"values found to {', '.join(outputs)}", file=sys.stderr)
+        return 1
     if args.output:
         print(f"wrote {save_scene(result.scene, args.output, force=args.force).resolve()}")
+        args.written.append(args.output)
     if args.plot:
         from ._fit import plot_fit
 
         print(f"wrote {plot_fit(result, first_target, args.plot, force=args.force).resolve()}")
+        args.written.append(args.plot)
     if args.report:
         report = {
             "values": {k: v.tolist() for k, v in result.values.items()},
@@ -110,6 +123,88 @@ def _command_fit(args) -> None:
         }
         text = json.dumps(report, indent=2, default=lambda x: None if x != x or abs(x) == float("inf") else x) + "\n"
         print(f"wrote {atomic_write_text(args.report, text, force=args.force).resolve()}")
+        args.written.append(args.report)
+    return 1 if not result.converged or failures else 0
+
+
+def _command_check_grads(args) -> int:
+    from ._gradcheck import check_gradients
+
+    if not args.free:
+        raise SceneError("--free", "", "name at least one value to check, e.g. --free lights.0.position")
+    if args.step is not None and not args.step > 0:
+        raise SceneError("--step", "", f"must be > 0; got {args.step}")
+    if not args.tolerance >= 0:
+        raise SceneError("--tolerance", "", f"must be >= 0; got {args.tolerance}")
+    print(f"checking d(projected image)/d(value) for {', '.join(args.free)} in {args.scene}: forward-mode "
+          "autodiff against central differences, float64", flush=True)
+    checks = check_gradients(args.scene, args.free, step=args.step, tolerance=args.tolerance)
+    print(f"\n{'parameter':<44} {'component':>9} {'analytic':>16} {'numeric':>16} {'rel. error':>10}")
+    for c in checks:
+        mark = "  <-- over tolerance" if c.flagged else ""
+        print(f"{c.path:<44} {c.component:>9} {c.analytic:>16.9e} {c.numeric:>16.9e} {c.relative_error:>10.2e}{mark}")
+    flagged = sum(c.flagged for c in checks)
+    print(f"\n{flagged} of {len(checks)} components over the tolerance {args.tolerance:g}")
+    return 1 if flagged else 0
+
+
+def _command_sensitivity(args) -> None:
+    from ._scene import load_scene
+    from ._sensitivity import sensitivity
+
+    for output in filter(None, (args.output, args.json)):
+        if pathlib.Path(output).resolve() == pathlib.Path(args.scene).resolve():
+            raise FileExistsError(f"{output}: is the input scene file; choose another output")
+        if pathlib.Path(output).exists() and not args.force:
+            raise FileExistsError(f"{output}: exists; pass --force to replace it")
+    if args.output and args.json and pathlib.Path(args.output).resolve() == pathlib.Path(args.json).resolve():
+        raise FileExistsError(f"{args.output}: given as both -o and --json; choose two files")
+    result = sensitivity(load_scene(args.scene), args.free or None)
+    print(f"d(image)/d(value) for {len(result.labels)} components of {args.scene}, forward mode; effect = "
+          "scale x mean |dR|+|dG|+|dB| per pixel, in the highlight "
+          f"({int(result.highlight.sum())} px) and elsewhere on the objects ({int(result.elsewhere.sum())} px)")
+    print(f"\n{'value':<44} {'scale':>9} {'highlight':>10} {'elsewhere':>10} {'share in highlight':>19}")
+    for label, e in result.effects.items():
+        print(f"{label:<44} {e['scale']:>9.3g} {e['highlight']:>10.4g} {e['elsewhere']:>10.4g} "
+              f"{e['highlight_share']:>19.2f}")
+    print(f"wrote {result.plot(args.output, force=args.force).resolve()}")
+    if args.json:
+        print(f"wrote {result.write_json(args.json, force=args.force).resolve()}")
+
+
+def _command_bench(args) -> None:
+    from ._bench import main as bench
+
+    bench(args.quick, args.json, args.force)
+
+
+def _command_explain(args) -> None:
+    import json
+
+    from ._explain import explain, explanations_to_json, format_explanations
+
+    explanations = explain(args.scene, args.target, groups=args.group or None)
+    if args.json:
+        print(json.dumps(explanations_to_json(explanations), indent=2))
+    else:
+        print(f"what changed between {args.scene} and {args.target}:")
+        print(format_explanations(explanations))
+
+
+def _command_quiz(args) -> int:
+    import json
+
+    from ._quiz import answers_to_json, format_answers, quiz
+
+    answers = quiz()
+    print(json.dumps(answers_to_json(answers), indent=2) if args.json else format_answers(answers))
+    return 0 if all(a.ok for a in answers) else 1
+
+
+def _at_least_one(text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number >= 1; got {text!r}")
+    return int(text)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -149,28 +244,93 @@ def _parser() -> argparse.ArgumentParser:
     fit.add_argument("--free", nargs="+", default=[], metavar="PATH",
                      help="values to fit, e.g. lights.0.position objects.0.material.shininess")
     fit.add_argument("--solver", choices=list(SOLVERS), help="default: lm (Levenberg-Marquardt)")
-    fit.add_argument("--starts", type=int, help="multi-start count (default: 8 with a light position free, else 1)")
+    fit.add_argument("--starts", type=_at_least_one, help="multi-start count (default: 8 with a light position free, else 1)")
     fit.add_argument("--loss", choices=list(LOSSES), help="robust loss for targets with outliers (default: linear)")
-    fit.add_argument("--max-steps", type=int, help="solver step limit (default: 100)")
+    fit.add_argument("--max-steps", type=_at_least_one, help="solver step limit (default: 100)")
     fit.add_argument("-o", "--output", metavar="FITTED", help="write the fitted scene (.toml or .json)")
     fit.add_argument("--report", metavar="REPORT.json", help="write the result as JSON")
     fit.add_argument("--plot", metavar="FIT.png", help="write target, fit, residual and cost per step")
     fit.add_argument("--force", action="store_true", help="replace outputs that exist")
+    fit.add_argument("--write-unconverged", action="store_true",
+                     help="write the outputs even when the solver did not converge (exit status 1 all the same)")
     fit.set_defaults(run=_command_fit)
+
+    explain = commands.add_parser(
+        "explain", help="say which one group of lighting values turns SCENE's render into TARGET",
+        description="Fit each candidate group of values alone (a light's position, colours, attenuation, spot, frame; "
+        "a material's colours, shininess; the light-model ambient), rank them by BIC, and print the best as GL "
+        "calls with the runners-up, or say that no group explains the difference.")
+    explain.add_argument("scene", metavar="SCENE", help="scene file, .toml or .json")
+    explain.add_argument("target", metavar="TARGET", help="target image (.png 8-bit, .exr/.tif/.hdr float)")
+    explain.add_argument("--group", action="append", metavar="NAME",
+                         help='restrict to a candidate group, e.g. "lights.0 position" (repeatable)')
+    explain.add_argument("--json", action="store_true", help="print the explanations as JSON")
+    explain.set_defaults(run=_command_explain)
+
+    quiz = commands.add_parser(
+        "quiz", help="answer the lecture's quiz on the ShadedCylinder by computation",
+        description="Answer the lecture's questions (what changes the highlight; which frame the light is in; when "
+        "normals need M^-T) by inverse solves and the evaluator; exit 1 if an answer is not the expected one.")
+    quiz.add_argument("--json", action="store_true", help="print the answers as JSON")
+    quiz.set_defaults(run=_command_quiz)
+
+    check = commands.add_parser(
+        "check-grads", help="check the image's derivatives against finite differences",
+        description="For each component of the --free values of SCENE, compare the derivative of a fixed random "
+        "projection of the image by forward-mode autodiff with central finite differences, in float64, as Ceres' "
+        "GradientChecker does. Exit status 1 if any relative error is over --tolerance (a value on a kink of GL's "
+        "equation, where a vertex sits on n.L = 0 or on the spot cone's edge, has no derivative there and is "
+        "flagged too), 2 on bad input.")
+    check.add_argument("scene", metavar="SCENE", help="scene file, .toml or .json")
+    check.add_argument("--free", nargs="+", default=[], metavar="PATH",
+                       help="values to check, e.g. lights.0.position objects.0.material.shininess")
+    check.add_argument("--tolerance", type=float, default=1e-6, metavar="T",
+                       help="largest relative error accepted (default: 1e-6)")
+    check.add_argument("--step", type=float, metavar="H",
+                       help="finite-difference step relative to each value's scale (default: eps^(1/3) = 6.1e-6)")
+    check.set_defaults(run=_command_check_grads)
+
+    sens = commands.add_parser(
+        "sensitivity", help="show what each lighting value does to the image",
+        description="For each component of the --free values of SCENE (default: every light's position, colours, "
+        "attenuation and spot, every material's colours and shininess, and the light-model ambient), the image "
+        "d(image)/d(value) by forward-mode autodiff, as a labelled grid of R+G+B derivatives times each value's "
+        "typical scale in a diverging colour map (-o, .png), and each value's effect inside the specular highlight "
+        "and elsewhere on the objects (--json).")
+    sens.add_argument("scene", metavar="SCENE", help="scene file, .toml or .json")
+    sens.add_argument("--free", nargs="+", default=[], metavar="PATH",
+                      help="values to differentiate by (default: all of them), e.g. objects.0.material.shininess")
+    sens.add_argument("-o", "--output", required=True, metavar="GRID.png", help="the grid of derivative images")
+    sens.add_argument("--json", metavar="EFFECTS.json", help="write each value's effects as JSON")
+    sens.add_argument("--force", action="store_true", help="replace outputs that exist")
+    sens.set_defaults(run=_command_sensitivity)
+
+    bench = commands.add_parser(
+        "bench", help="measure phongfit's speed against NumPy and Mesa's llvmpipe",
+        description="Measure, side by side in one run, forward lighting throughput against a NumPy implementation "
+        "of the same equation and against Mesa's llvmpipe (through OSMesa, when PyOpenGL and libOSMesa are "
+        "present), derivative costs, image formation, compile times, fits against scipy, memory and batched "
+        "fitting, and print the ratios and issue 6's targets. A few minutes; --quick: seconds.")
+    bench.add_argument("--json", metavar="OUT.json", help="also write the measurements as JSON")
+    bench.add_argument("--quick", action="store_true", help="a small subset, in seconds")
+    bench.add_argument("--force", action="store_true", help="replace OUT.json if it exists")
+    bench.set_defaults(run=_command_bench)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    args.written = []  # outputs renamed into place so far, each one whole
     try:
-        args.run(args)
+        status = args.run(args)
     except (SceneError, FileExistsError, OSError) as error:
         print(f"phongfit {args.command}: error: {error}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"phongfit {args.command}: interrupted; nothing was written", file=sys.stderr)
+        done = f"wrote only {', '.join(args.written)}, each whole" if args.written else "nothing was written"
+        print(f"phongfit {args.command}: interrupted; {done}", file=sys.stderr)
         return 130
-    return 0
+    return status or 0
 
 
 if __name__ == "__main__":

@@ -102,13 +102,18 @@ def _fmt(value) -> str:
 
 def _load_target(target, scene: Scene) -> tuple[np.ndarray, bool]:
     """(H, W, 3) float target and whether it is 8-bit."""
-    name = str(target) if isinstance(target, (str, pathlib.Path)) else "target array"
-    if isinstance(target, (str, pathlib.Path)):
+    is_file = isinstance(target, (str, pathlib.Path))
+    name = str(target) if is_file else "target array"
+    if is_file:
         image = read_image(target)
-        eight_bit = pathlib.Path(target).suffix.lower() == ".png"
     else:
-        image = np.asarray(target, dtype=np.float32)
-        eight_bit = bool(np.all(np.abs(image * 255 - np.round(image * 255)) < 1e-4))
+        try:
+            image = np.asarray(target, dtype=np.float32)
+        except (TypeError, ValueError):
+            raise SceneError(name, "", f"must be an image file or an (H, W, 3|4) array; got {type(target).__name__}") from None
+    # 8-bit: every value k/255 (a 16-bit PNG's are not); of files, only PNGs are taken as 8-bit
+    on_grid = bool(np.all(np.abs(image * 255 - np.round(image * 255)) < 1e-4))
+    eight_bit = on_grid and (not is_file or pathlib.Path(target).suffix.lower() == ".png")
     shape = (scene.camera.height, scene.camera.width)
     if image.ndim != 3 or image.shape[:2] != shape or image.shape[2] not in (3, 4):
         raise SceneError(name, "", f"is {image.shape}; the scene renders ({shape[0]}, {shape[1]}, 3 or 4)")
@@ -142,6 +147,7 @@ class _Problem(eqx.Module):
     models: tuple[ImageModel, ...]
     targets: tuple[Float[Array, "P 3"], ...]
     pixels: tuple[Array, ...]
+    weights: tuple[Float[Array, " P"], ...]
     parameters: tuple[Parameter, ...] = eqx.field(static=True)
     loss: str = eqx.field(static=True)
     loss_scale: float = eqx.field(static=True)
@@ -153,9 +159,43 @@ class _Problem(eqx.Module):
         params = self.decode(z)
         return [m(params).reshape(-1, 4)[p, :3] for m, p in zip(self.models, self.pixels)]
 
-    def __call__(self, z, args=None):
+    def residuals(self, z):
         robust = _robust(self.loss, self.loss_scale)
-        return jnp.concatenate([robust(r - t).ravel() for r, t in zip(self.renders(z), self.targets)])
+        return jnp.concatenate([(robust(r - t) * w[:, None]).ravel()
+                                for r, t, w in zip(self.renders(z), self.targets, self.weights)])
+
+    def __call__(self, z, args=None):
+        return _through_jacobian(self.residuals)(z)
+
+    def padded(self, sizes: Sequence[int]) -> "_Problem":
+        """The same residuals with view v's pixels padded to `sizes[v]` by weight-0 copies of its
+        first pixel: equal shapes for a batch of fits, or pixels divisible among devices."""
+        pad = [s - len(p) for s, p in zip(sizes, self.pixels)]
+        grow = lambda x, k, fill: jnp.concatenate([x, jnp.broadcast_to(fill, (k, *x.shape[1:]))])
+        return dataclasses.replace(
+            self,
+            targets=tuple(grow(t, k, t[0]) for t, k in zip(self.targets, pad)),
+            pixels=tuple(grow(p, k, p[0]) for p, k in zip(self.pixels, pad)),
+            weights=tuple(grow(w, k, 0.0) for w, k in zip(self.weights, pad)),
+        )
+
+
+def _through_jacobian(f):
+    """`f` with its JVP taken through its Jacobian J = ∂f/∂z, materialised by one `jacfwd`:
+    ṙ = J·ż. The derivatives are the same; what a solver linearises, transposes (for Jᵀr) and
+    materialises is then a matrix rather than the render's own linearisation and reverse mode,
+    so the compiled solve is a third of the size and compiles about three times faster."""
+
+    @jax.custom_jvp
+    def through(z):
+        return f(z)
+
+    @through.defjvp
+    def jvp(primals, tangents):
+        (z,), (dz,) = primals, tangents
+        return f(z), jax.jacfwd(f)(z) @ dz
+
+    return through
 
 
 STEP_ROUNDS = 4
@@ -274,27 +314,29 @@ def _on_step(step, cost) -> None:
         print(f"  step {int(np.max(np.asarray(step))):4d}  cost {best:.6g}", flush=True)
 
 
-def _compiled_solver(problem: _Problem, z_starts, optimiser, config: tuple, max_steps: int):
+def _compiled_solver(problem: _Problem, z_starts, optimiser, config: tuple, max_steps: int, batched: bool = False):
     """The whole multi-start solve as one compiled XLA program, compiled once per structure
-    (parameters, scene layout, shapes, and the solver `config` the optimiser was made from): a new
-    target or start re-uses it."""
+    (parameters, scene layout, shapes, shardings, and the solver `config` the optimiser was made
+    from): a new target or start re-uses it. `batched`: `problem` and `z_starts` carry a leading
+    axis of independent fits, all solved in the one program."""
     dynamic, static = eqx.partition((problem, z_starts), eqx.is_array)
     leaves = jax.tree_util.tree_leaves(dynamic)
-    key = (static, jax.tree_util.tree_structure(dynamic), tuple((x.shape, x.dtype) for x in leaves), config, max_steps)
+    layout = tuple((x.shape, x.dtype, getattr(x, "sharding", None)) for x in leaves)
+    key = (static, jax.tree_util.tree_structure(dynamic), layout, config, max_steps, batched)
     if key not in _COMPILED:
 
-        def solve_all(dynamic):
+        def solve(problem, z):
+            solution = optx.least_squares(problem, optimiser, z, max_steps=max_steps, throw=False)
+            r = problem(solution.value)
+            return solution.value, 0.5 * jnp.sum(r * r), solution.result, solution.stats["num_steps"]
+
+        def solve_starts(dynamic):
             problem, z_starts = eqx.combine(dynamic, static)
+            return jax.vmap(lambda z: solve(problem, z))(z_starts)
 
-            def solve(z):
-                solution = optx.least_squares(problem, optimiser, z, max_steps=max_steps, throw=False)
-                r = problem(solution.value)
-                return solution.value, 0.5 * jnp.sum(r * r), solution.result, solution.stats["num_steps"]
-
-            return jax.vmap(solve)(z_starts)
-
-        _COMPILED[key] = jax.jit(solve_all).lower(dynamic).compile()
+        _COMPILED[key] = jax.jit(jax.vmap(solve_starts) if batched else solve_starts).lower(dynamic).compile()
     return _COMPILED[key], dynamic
+
 
 
 FRAMES = ("eye", "world")
@@ -347,6 +389,82 @@ def _fit_choice(path: str, scenes: list[Scene], targets, free: Sequence[str], **
     )
 
 
+@dataclasses.dataclass(frozen=True)
+class _Setup:
+    """One fit's problem before solving: the residuals, the views they come from, and the start."""
+
+    problem: _Problem
+    scenes: list[Scene]
+    start_values: dict[str, np.ndarray]
+    z_starts: np.ndarray
+    eight_bit: bool
+
+
+def _check_options(solver: str, loss: str, free: Sequence[str]) -> None:
+    if solver not in SOLVERS:
+        raise SceneError("--solver", "", f"must be one of {', '.join(SOLVERS)}; got {solver!r}")
+    if loss not in LOSSES:
+        raise SceneError("--loss", "", f"must be one of {', '.join(LOSSES)}; got {loss!r}")
+    if not free:
+        raise SceneError("--free", "", "name at least one parameter to fit")
+
+
+def _setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], models=None, *, include_background: bool,
+           loss: str, loss_scale: float, starts: int | None, seed: int) -> _Setup:
+    """The residuals of `targets` against the renders of `scenes` (their `models`, when the
+    visibility has been traced already), and the starting points."""
+    views, images, pixels, eight_bit = [], [], [], True
+    for k, (s, t, m) in enumerate(zip(scenes, targets, masks)):
+        model = models[k] if models is not None else parametrize(s, free)[1].model
+        image, is_8bit = _load_target(t, s)
+        eight_bit &= is_8bit
+        covered = np.zeros(s.camera.height * s.camera.width, bool)
+        covered[np.asarray(model.renderer.pixel)] = True
+        keep = np.ones_like(covered) if include_background else covered
+        if m is not None:
+            keep &= np.asarray(m, bool).reshape(-1)
+        views.append(model)
+        pixels.append(np.flatnonzero(keep))
+        images.append(image.reshape(-1, 3)[keep])
+    parameters = views[0].parameters
+    encode = flatten(parameters)[0]
+    start_values = {p.path: np.asarray(p.get(views[0].lighting)) for p in parameters}
+    problem = _Problem(tuple(views), tuple(map(jnp.asarray, images)), tuple(map(jnp.asarray, pixels)),
+                       tuple(jnp.ones(len(p), jnp.result_type(float)) for p in pixels), parameters, loss, loss_scale)
+    if starts is None:
+        starts = 16 if any(map(_stepwise, parameters)) else 8 if any(
+            p.path.endswith(".position") and p.transform.size == 3 for p in parameters) else 1
+    z_starts = _starts(parameters, scenes, encode(start_values), max(starts, 1), seed)
+    return _Setup(problem, list(scenes), start_values, z_starts, eight_bit)
+
+
+def _optimiser(solver: str, rtol: float, atol: float, report_steps: bool):
+    config = (solver, rtol, atol, report_steps)
+    return SOLVERS[solver](rtol=rtol, atol=atol, verbose=_log_step if report_steps else False), config
+
+
+def _device_mesh(devices, axis: str):
+    from jax.sharding import Mesh
+
+    return Mesh(np.asarray(jax.devices() if devices == "all" else list(devices)), (axis,))
+
+
+def _shard_pixels(problem: _Problem, devices) -> _Problem:
+    """The problem with every view's fitted pixels split evenly among `devices` (padded with
+    weight-0 pixels to a multiple of their count) and the rest of it replicated: XLA then
+    partitions the renders, the residuals and the Jacobian by pixel."""
+    from jax.sharding import NamedSharding, PartitionSpec
+
+    mesh = _device_mesh(devices, "pixels")
+    count = mesh.devices.size
+    problem = problem.padded([-(-len(p) // count) * count for p in problem.pixels])
+    split, whole = NamedSharding(mesh, PartitionSpec("pixels")), NamedSharding(mesh, PartitionSpec())
+    put = lambda xs: tuple(jax.device_put(x, split) for x in xs)
+    problem = jax.tree_util.tree_map(lambda x: jax.device_put(x, whole) if eqx.is_array(x) else x, problem)
+    return dataclasses.replace(problem, targets=put(problem.targets), pixels=put(problem.pixels),
+                               weights=put(problem.weights))
+
+
 def fit(
     scene: Scene | str | Sequence,
     target,
@@ -364,6 +482,7 @@ def fit(
     seed: int = 0,
     verbose: bool = False,
     history: bool = False,
+    devices=None,
 ) -> FitResult:
     """Fit the `free` paths of `scene` so that its render matches `target`.
 
@@ -377,13 +496,11 @@ def fit(
     positions spread around the scene (8 by default), all solved at once with vmap, and keeps
     the best. `verbose` prints a line per solver step; `history` keeps the cost per step
     (`FitResult.history`, the best start's); both send each step's cost to the host.
+
+    `devices` (a list of JAX devices, or "all") splits the fitted pixels among them: for images
+    too large for one device. The result is the same as on one device, to rounding.
     """
-    if solver not in SOLVERS:
-        raise SceneError("--solver", "", f"must be one of {', '.join(SOLVERS)}; got {solver!r}")
-    if loss not in LOSSES:
-        raise SceneError("--loss", "", f"must be one of {', '.join(LOSSES)}; got {loss!r}")
-    if not free:
-        raise SceneError("--free", "", "name at least one parameter to fit")
+    _check_options(solver, loss, free)
     scenes = list(scene) if isinstance(scene, (list, tuple)) else [scene]
     targets = list(target) if isinstance(target, (list, tuple)) else [target]
     masks = list(mask) if isinstance(mask, (list, tuple)) else [mask] * len(scenes)
@@ -395,36 +512,16 @@ def fit(
         if len(choices) > 1:
             raise SceneError("--free", choices[1], "one frame at a time")
         options = dict(solver=solver, mask=masks, include_background=include_background, loss=loss, loss_scale=loss_scale,
-                       rtol=rtol, atol=atol, max_steps=max_steps, starts=starts, seed=seed, verbose=verbose, history=history)
+                       rtol=rtol, atol=atol, max_steps=max_steps, starts=starts, seed=seed, verbose=verbose,
+                       history=history, devices=devices)
         return _fit_choice(choices[0], scenes, targets, free, **options)
 
-    models, images, pixels, eight_bit = [], [], [], True
-    for s, t, m in zip(scenes, targets, masks):
-        start_params, render_fn = parametrize(s, free)
-        image, is_8bit = _load_target(t, s)
-        eight_bit &= is_8bit
-        covered = np.zeros(s.camera.height * s.camera.width, bool)
-        covered[np.asarray(render_fn.model.renderer.pixel)] = True
-        keep = np.ones_like(covered) if include_background else covered
-        if m is not None:
-            keep &= np.asarray(m, bool).reshape(-1)
-        models.append(render_fn.model)
-        pixels.append(np.flatnonzero(keep))
-        images.append(image.reshape(-1, 3)[keep])
-    parameters = models[0].parameters
-    encode, decode, n = flatten(parameters)
-    start_values = {p.path: np.asarray(p.get(models[0].lighting)) for p in parameters}
-    problem = _Problem(tuple(models), tuple(map(jnp.asarray, images)), tuple(map(jnp.asarray, pixels)),
-                       parameters, loss, loss_scale)
-    z0 = encode(start_values)
-    if starts is None:
-        starts = 16 if any(map(_stepwise, parameters)) else 8 if any(
-            p.path.endswith(".position") and p.transform.size == 3 for p in parameters) else 1
-    z_starts = jnp.asarray(_starts(parameters, scenes, z0, max(starts, 1), seed), dtype=jnp.result_type(float))
-
+    setup = _setup(scenes, targets, masks, free, include_background=include_background, loss=loss,
+                   loss_scale=loss_scale, starts=starts, seed=seed)
+    problem = setup.problem if devices is None else _shard_pixels(setup.problem, devices)
+    z_starts = jnp.asarray(setup.z_starts, dtype=jnp.result_type(float))
     _LOG.update(costs=[], print=verbose)
-    config = (solver, rtol, atol, verbose or history)
-    optimiser = SOLVERS[solver](rtol=rtol, atol=atol, verbose=_log_step if config[-1] else False)
+    optimiser, config = _optimiser(solver, rtol, atol, verbose or history)
     t0 = time.perf_counter()
     compiled, dynamic = _compiled_solver(problem, z_starts, optimiser, config, max_steps)
     compile_time = time.perf_counter() - t0
@@ -432,58 +529,235 @@ def fit(
     zs, costs, results, steps = jax.block_until_ready(compiled(dynamic))
     run_time = time.perf_counter() - t0
 
-    best = int(jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf)))
-    z = zs[best]
     intervals = {}
-    if any(map(_stepwise, parameters)):
+    if any(map(_stepwise, setup.problem.parameters)):
         # from every start, alternate: search the steps with the rest fixed, then follow the
         # gradient for the rest, all starts at once through the same compiled solve
         for _ in range(STEP_ROUNDS):
-            refined = np.stack([_refine_steps(problem, zk)[0] for zk in np.asarray(zs)])
+            refined = np.stack([_refine_steps(setup.problem, zk)[0] for zk in np.asarray(zs)])
             zs, costs, results, steps = jax.block_until_ready(compiled((dynamic[0], jnp.asarray(refined, zs.dtype))))
-        best = int(jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf)))
-        z, intervals = _refine_steps(problem, zs[best])
-        z = jnp.asarray(z, dtype=zs.dtype)
-        costs = costs.at[best].set(0.5 * jnp.sum(problem(z) ** 2))
-    outcome = jax.tree_util.tree_map(lambda x: x[best], results)
-    converged = bool(outcome == optx.RESULTS.successful)
-    result = optx.RESULTS[outcome]
+        best = _best(costs)
+        z, intervals = _refine_steps(setup.problem, zs[best])
+        zs = zs.at[best].set(jnp.asarray(z, dtype=zs.dtype))
+        costs = costs.at[best].set(0.5 * jnp.sum(setup.problem(zs[best]) ** 2))
+    best = _best(costs)
+    evaluation = _evaluate(setup.problem, zs[best], z_starts[0])
+    return _finish(setup, zs[best], float(costs[best]), _pick(results, best), int(steps[best]), evaluation, intervals,
+                   type(optimiser).__name__, compile_time, run_time, list(_LOG["costs"]))
+
+
+def _best(costs) -> int:
+    return int(jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf)))
+
+
+def _pick(results, index):
+    """One solve's outcome from a batch of optimistix RESULTS."""
+    return jax.tree_util.tree_map(lambda x: x[index], results)
+
+
+def fit_many(
+    scenes: Scene | str | Sequence,
+    targets: Sequence,
+    free: Sequence[str],
+    solver: str = "lm",
+    *,
+    masks=None,
+    include_background: bool = False,
+    loss: str = "linear",
+    loss_scale: float = 0.05,
+    rtol: float = 1e-7,
+    atol: float = 1e-9,
+    max_steps: int = 100,
+    starts: int | None = None,
+    seed: int = 0,
+    devices=None,
+) -> list[FitResult]:
+    """Independent fits of the same `free` paths, one per target, solved together in one
+    compiled program (vmap over the fits, and over each fit's starts): `scenes` is one scene
+    for every target, or one scene per target, all of the same structure (the same objects,
+    lights and image size; values and geometry may differ). Each result is what `fit` gives
+    for that scene and target alone.
+
+    `devices` (a list of JAX devices, or "all") splits the fits among them.
+    """
+    _check_options(solver, loss, free)
+    targets = list(targets)
+    scenes = list(scenes) if isinstance(scenes, (list, tuple)) else [scenes] * len(targets)
+    masks = list(masks) if isinstance(masks, (list, tuple)) else [masks] * len(targets)
+    if len(scenes) != len(targets) or len(masks) != len(targets):
+        raise SceneError("fit_many", "", f"{len(targets)} targets for {len(scenes)} scenes and {len(masks)} masks; "
+                         "give one scene (or one per target) and one mask (or one per target)")
+    for path in free:
+        if _is_choice(path):
+            raise SceneError("--free", path, "fit_many fits continuous values; fit a light's frame with fit")
+    loaded = {id(s): s if isinstance(s, Scene) else load_scene(s) for s in scenes}
+    models = {k: parametrize(s, free)[1].model for k, s in loaded.items()}  # one visibility per distinct scene
+    setups = [_setup([loaded[id(s)]], [t], [m], free, [models[id(s)]], include_background=include_background,
+                     loss=loss, loss_scale=loss_scale, starts=starts, seed=seed) for s, t, m in zip(scenes, targets, masks)]
+    for setup in setups:
+        if any(map(_stepwise, setup.problem.parameters)):
+            raise SceneError("--free", next(p.path for p in setup.problem.parameters if _stepwise(p)),
+                             "is fitted by an interval search that fit_many does not batch; use fit")
+    problems, batch = _stacked([s.problem for s in setups], devices)
+    z_starts = jnp.asarray(np.stack([setups[min(k, len(setups) - 1)].z_starts for k in range(batch)]),
+                           dtype=jnp.result_type(float))
+    if devices is not None:
+        from jax.sharding import NamedSharding, PartitionSpec
+
+        z_starts = jax.device_put(z_starts, NamedSharding(_device_mesh(devices, "fits"), PartitionSpec("fits")))
+    optimiser, config = _optimiser(solver, rtol, atol, False)
+    t0 = time.perf_counter()
+    compiled, dynamic = _compiled_solver(problems, z_starts, optimiser, config, max_steps, batched=True)
+    compile_time = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    zs, costs, results, steps = jax.block_until_ready(compiled(dynamic))
+    bests = np.array([_best(c) for c in costs])
+    evaluations = jax.device_get(_evaluate_batch(problems, zs[np.arange(batch), bests], z_starts[:, 0]))
+    run_time = (time.perf_counter() - t0) / len(setups)
+    return [
+        _finish(setup, zs[k, bests[k]], float(costs[k, bests[k]]), _pick(results, (k, bests[k])), int(steps[k, bests[k]]),
+                _unpadded(evaluations, k, setup.problem, problems), {}, type(optimiser).__name__,
+                compile_time, run_time, [])
+        for k, setup in enumerate(setups)
+    ]
+
+
+def _stacked(problems: Sequence[_Problem], devices) -> tuple[_Problem, int]:
+    """The problems as one with a leading batch axis (pixels padded to equal counts, the batch
+    to a multiple of the devices' count by repeating the last), split among `devices`."""
+    sizes = [max(len(p.pixels[v]) for p in problems) for v in range(len(problems[0].pixels))]
+    parts = [eqx.partition(p.padded(sizes), eqx.is_array) for p in problems]
+    if any(static != parts[0][1] for _, static in parts):
+        raise SceneError("fit_many", "", "the scenes differ in structure (objects, lights, image size or free paths); "
+                         "fit_many needs scenes that differ only in values and geometry")
+    count = 1 if devices is None else _device_mesh(devices, "fits").devices.size
+    batch = -(-len(parts) // count) * count
+    dynamic = [parts[min(k, len(parts) - 1)][0] for k in range(batch)]
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *dynamic)
+    if devices is not None:
+        from jax.sharding import NamedSharding, PartitionSpec
+
+        split = NamedSharding(_device_mesh(devices, "fits"), PartitionSpec("fits"))
+        stacked = jax.tree_util.tree_map(lambda x: jax.device_put(x, split), stacked)
+    return eqx.combine(stacked, parts[0][1]), batch
+
+
+class _Evaluation(eqx.Module):
+    """What a result needs of the model at the solution z: the residuals there and at the start,
+    each view's fitted pixels, the Jacobian, the Jacobian D of the values in the file's units
+    with respect to z, and how many lit colour channels clamp at 1."""
+
+    residual: Float[Array, " M"]
+    start_residual: Float[Array, " M"]
+    renders: tuple[Float[Array, "P 3"], ...]
+    jacobian: Float[Array, "M N"]
+    units: Float[Array, "K N"]
+    clamped: Array
+
+
+@eqx.filter_jit
+def _evaluate(problem: _Problem, z, z0) -> _Evaluation:
+    clamped = 0
+    for model in problem.models:
+        r = model.renderer
+        for front, back in shade_objects(model.with_params(problem.decode(z)), r.view, r.light_slots, r.points):
+            clamped += jnp.sum(front[:, :3] >= 1.0) + jnp.sum(back[:, :3] >= 1.0)
+    in_units = lambda z: jnp.concatenate([jnp.ravel(v) for v in problem.decode(z).values()])
+    return _Evaluation(problem.residuals(z), problem.residuals(z0), tuple(problem.renders(z)), jax.jacfwd(problem.residuals)(z),
+                       jax.jacfwd(in_units)(z), clamped)
+
+
+@eqx.filter_jit
+def _evaluate_batch(problems: _Problem, zs, z0s) -> _Evaluation:
+    dynamic, static = eqx.partition(problems, eqx.is_array)
+    return jax.vmap(lambda d, z, z0: _evaluate(eqx.combine(d, static), z, z0))(dynamic, zs, z0s)
+
+
+def _unpadded(evaluation: _Evaluation, k: int, problem: _Problem, padded: _Problem) -> _Evaluation:
+    """Fit k's evaluation in a batch of padded problems, cut to `problem`'s own residuals."""
+    rows, offset = [], 0
+    for own, pad in zip(problem.pixels, padded.pixels):
+        rows.append(np.arange(offset, offset + 3 * len(own)))
+        offset += 3 * pad.shape[-1]
+    rows = np.concatenate(rows)
+    return _Evaluation(
+        evaluation.residual[k, rows], evaluation.start_residual[k, rows],
+        tuple(r[k, :len(own)] for r, own in zip(evaluation.renders, problem.pixels)),
+        evaluation.jacobian[k, rows], evaluation.units[k], evaluation.clamped[k],
+    )
+
+
+STATIONARY = 1e-6
+
+
+def _verdict(outcome, name: str, residual: np.ndarray, jacobian: np.ndarray) -> tuple[bool, str]:
+    """Whether the solve converged, and why it stopped, in words.
+
+    optimistix tests for convergence only after an accepted step, so a solve that reaches the
+    float32 floor of its cost, where every further step is rejected, runs on to `max_steps`
+    (optimistix issue #195). Such a solve is converged when it is stationary: a full Gauss–Newton
+    step δ = J⁺r would lower the cost by ½‖Jδ‖² ≤ 1e-6 of the cost ½‖r‖², below what float32
+    residuals resolve."""
+    if outcome == optx.RESULTS.successful:
+        return True, name
+    if outcome != optx.RESULTS.nonlinear_max_steps_reached:
+        return False, f"{name} ({optx.RESULTS[outcome]})"
+    step = np.linalg.lstsq(jacobian, residual, rcond=None)[0]
+    predicted, cost = 0.5 * float(np.sum((jacobian @ step) ** 2)), 0.5 * float(residual @ residual)
+    if predicted <= STATIONARY * cost:
+        return True, (f"{name} (stopped at max_steps, stationary: a Gauss-Newton step would lower the cost by "
+                      f"{predicted:.2g}, {predicted / cost:.1g} of it)")
+    return False, (f"{name} (max_steps reached while the cost still falls: a Gauss-Newton step would lower it by "
+                   f"{predicted:.2g}; raise max_steps)")
+
+
+def _finish(setup: _Setup, z, cost: float, outcome, num_steps: int, evaluation: _Evaluation, intervals: dict,
+            name: str, compile_time: float, run_time: float, history: list[float]) -> FitResult:
+    """The FitResult of a solve that ended at `z`: values, standard errors, identifiability and
+    image quality."""
+    problem = setup.problem
+    decode = flatten(problem.parameters)[1]
     values = {k: np.asarray(v) for k, v in decode(z).items()}
-    r0 = problem(jnp.asarray(z0, dtype=z.dtype))
-    jacobian = np.asarray(jax.jacfwd(problem)(z), dtype=np.float64)
-    stderr, entangled = _uncertainty(problem, z, jacobian, decode, n, eight_bit, scenes[0])
+    r0 = np.asarray(evaluation.start_residual, dtype=np.float64)
+    jacobian = np.asarray(evaluation.jacobian, dtype=np.float64)
+    residual = np.asarray(evaluation.residual, dtype=np.float64)
+    converged, message = _verdict(outcome, name, residual, jacobian)
+    D = np.asarray(evaluation.units, dtype=np.float64)
+    stderr, entangled = _uncertainty(problem, residual, jacobian, D, values, setup.eight_bit, setup.scenes[0])
     for path, (low, high) in intervals.items():
         values[path] = np.asarray((low + high) / 2)
         stderr[path] = np.asarray((high - low) / (2 * np.sqrt(3.0)))
         entangled.append(f"{path} changes the image only in steps, as the cone passes a vertex: it lies in "
                          f"({low:.4g}, {high:.4g}], reported as its middle ± a uniform error")
-    fitted_scene = scenes[0].with_lighting(models[0].with_params(decode(z)))
-    psnr, ssim, saturated = _quality(problem, z, jacobian, scenes, models, targets=images, pixels=pixels)
+    fitted_scene = setup.scenes[0].with_lighting(problem.models[0].with_params(decode(z)))
+    psnr, ssim, saturated = _quality(setup, evaluation, residual, jacobian)
     return FitResult(
         scene=fitted_scene,
         values=values,
         stderr=stderr,
-        start=start_values,
+        start=setup.start_values,
         converged=converged,
-        message=f"{type(optimiser).__name__}" + (f" ({result})" if result and not converged else ""),
-        num_steps=int(steps[best]),
-        cost=float(costs[best]),
-        start_cost=float(0.5 * jnp.sum(r0 * r0)),
-        residuals=int(sum(i.size for i in images)),
-        starts=int(len(z_starts)),
+        message=message,
+        num_steps=num_steps,
+        cost=cost,
+        start_cost=float(0.5 * r0 @ r0),
+        residuals=int(sum(t.size for t in problem.targets)),
+        starts=len(setup.z_starts),
         compile_time=compile_time,
         run_time=run_time,
         psnr=psnr,
         ssim=ssim,
         saturated=saturated,
         entangled=entangled,
-        eight_bit=eight_bit,
-        history=list(_LOG["costs"]),
+        eight_bit=setup.eight_bit,
+        history=history,
         intervals=intervals,
     )
 
 
-def _uncertainty(problem: _Problem, z, jacobian: np.ndarray, decode, n: int, eight_bit: bool, scene: Scene):
+
+def _uncertainty(problem: _Problem, r: Float[np.ndarray, " M"], jacobian: Float[np.ndarray, "M N"],
+                 D: Float[np.ndarray, "K N"], values: dict[str, np.ndarray], eight_bit: bool, scene: Scene):
     """Standard errors from σ²(JᵀJ)⁻¹ (σ² = Σr²/(m − n)), mapped to the file's units through the
     reparameterisation's Jacobian D: Σ = D·Σ_z·Dᵀ.
 
@@ -500,8 +774,7 @@ def _uncertainty(problem: _Problem, z, jacobian: np.ndarray, decode, n: int, eig
     owners = [p for p in problem.parameters for _ in range(p.transform.size)]
     stepwise = np.array([_stepwise(p) for p in owners])
     J = jacobian * ~stepwise  # stepwise values' errors are their steps
-    r = np.asarray(problem(z), dtype=np.float64)
-    m = r.size
+    m, n = J.shape
     JtJ = J.T @ J
     sigma2 = float(r @ r) / max(m - n, 1)
     cov = sigma2 * np.linalg.pinv(JtJ, rcond=1e-12, hermitian=True)
@@ -515,12 +788,10 @@ def _uncertainty(problem: _Problem, z, jacobian: np.ndarray, decode, n: int, eig
         cov = cov + (QUANTUM**2 / 12) * moved.T @ moved
     undetermined, entangled = _identifiability(JtJ, owners, scene)
     cov[undetermined, :] = cov[:, undetermined] = 0.0
-    flat = lambda z: jnp.concatenate([jnp.ravel(v) for v in decode(z).values()])
-    D = np.asarray(jax.jacfwd(flat)(z), dtype=np.float64)
     variance = np.einsum("ij,jk,ik->i", D, cov, D)
     variance[np.abs(D[:, undetermined]).sum(axis=1) > 0] = np.inf
     stderr, offset = {}, 0
-    for path, value in decode(z).items():
+    for path, value in values.items():
         size = int(np.size(value))
         stderr[path] = np.sqrt(np.maximum(variance[offset:offset + size], 0.0)).reshape(np.shape(value))
         offset += size
@@ -586,30 +857,25 @@ def _explain(paths: list[str], owners: list[Parameter], scene: Scene) -> str:
             "fix all but one, or add a view or a light that separates them")
 
 
-def _quality(problem: _Problem, z, jacobian: np.ndarray, scenes, models, targets, pixels):
+def _quality(setup: _Setup, evaluation: _Evaluation, residual: np.ndarray, jacobian: np.ndarray):
     """PSNR and SSIM (scikit-image) of view 0's fitted pixels, and saturation: lit colour channels
     clamped at 1 (no gradient reaches them), and residuals off by over half an 8-bit step whose
     Jacobian row is zero (nothing the fit may change can move them)."""
     from skimage.metrics import peak_signal_noise_ratio, structural_similarity
 
-    fitted = [np.asarray(r) for r in problem.renders(z)]
-    camera = scenes[0].camera
+    target, pixels = np.asarray(setup.problem.targets[0]), np.asarray(setup.problem.pixels[0])
+    fitted = np.asarray(evaluation.renders[0])
+    camera = setup.scenes[0].camera
     full_target = np.zeros((camera.height * camera.width, 3), np.float32)
     full_fit = full_target.copy()
-    full_target[pixels[0]] = targets[0]
-    full_fit[pixels[0]] = fitted[0]
+    full_target[pixels] = target
+    full_fit[pixels] = fitted
     shape = (camera.height, camera.width, 3)
-    exact = np.array_equal(targets[0], fitted[0])
-    psnr = np.inf if exact else float(peak_signal_noise_ratio(targets[0], fitted[0], data_range=1.0))
+    exact = np.array_equal(target, fitted)
+    psnr = np.inf if exact else float(peak_signal_noise_ratio(target, fitted, data_range=1.0))
     ssim = float(structural_similarity(full_target.reshape(shape), full_fit.reshape(shape), data_range=1.0, channel_axis=-1))
-    clamped = 0
-    for model in models:
-        r = model.renderer
-        for front, back in shade_objects(model.with_params(problem.decode(z)), r.view, r.light_slots, r.points):
-            clamped += int(np.sum(np.asarray(front)[:, :3] >= 1.0)) + int(np.sum(np.asarray(back)[:, :3] >= 1.0))
-    residual = np.asarray(problem(z))
     stuck = int(np.sum((np.abs(residual) > QUANTUM / 2) & ~np.any(jacobian != 0, axis=1)))
-    return psnr, ssim, {"clamped": clamped, "stuck": stuck}
+    return psnr, ssim, {"clamped": int(evaluation.clamped), "stuck": stuck}
 
 
 def plot_fit(result: FitResult, target, path, force: bool = False):
@@ -641,6 +907,7 @@ def plot_fit(result: FitResult, target, path, force: bool = False):
     axes[3].set_ylabel("cost ½Σr²")
     axes[3].set_title(f"{result.num_steps} steps, PSNR {result.psnr:.1f} dB")
     figure.tight_layout()
-    written = _replace_atomically(pathlib.Path(path), force, lambda t: figure.savefig(t, dpi=90, format="png"))
-    plt.close(figure)
-    return written
+    try:
+        return _replace_atomically(pathlib.Path(path), force, lambda t: figure.savefig(t, dpi=90, format="png"))
+    finally:
+        plt.close(figure)

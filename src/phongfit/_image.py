@@ -32,7 +32,8 @@ class Renderer(eqx.Module):
 
     def __call__(self, lighting: Lighting) -> Float[Array, "H W 4"]:
         shaded = shade_objects(lighting, self.view, self.light_slots, self.points)
-        table = jnp.concatenate([front for front, _ in shaded] + [back for _, back in shaded])
+        table = jnp.concatenate([front for front, _ in shaded] + [back for _, back in shaded]
+                                or [jnp.zeros((0, 4), self.clear_color.dtype)])
         colours = jnp.clip(jnp.einsum("pk,pkc->pc", self.weights, table[self.gather]), 0.0, 1.0)
         height, width = self.shape
         image = jnp.broadcast_to(self.clear_color, (height * width, 4)).at[self.pixel].set(colours)

@@ -10,6 +10,7 @@ import OpenImageIO as oiio
 from jaxtyping import Float
 
 from ._errors import SceneError
+from ._limits import over
 
 # suffix: (OpenImageIO pixel type, channels kept)
 FORMATS = {
@@ -19,7 +20,6 @@ FORMATS = {
     ".tiff": (oiio.FLOAT, 4),
     ".hdr": (oiio.FLOAT, 3),
 }
-MAX_IMAGE_PIXELS = 8192 * 8192
 
 
 def to_8bit(image: Float[np.ndarray, "H W C"]) -> np.ndarray:
@@ -33,6 +33,8 @@ def _replace_atomically(path: pathlib.Path, force: bool, write) -> pathlib.Path:
     `force`."""
     if path.exists() and not force:
         raise FileExistsError(f"{path}: exists; pass --force (force=True) to replace it")
+    if not path.parent.is_dir():
+        raise FileNotFoundError(f"{path}: the folder {path.parent} does not exist")
     descriptor, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent or ".")
     os.close(descriptor)
     try:
@@ -66,14 +68,22 @@ def write_image(path: str | os.PathLike, image: Float[np.ndarray, "H W C"], forc
     def write(temporary: str) -> None:
         output = oiio.ImageOutput.create(temporary)
         if output is None:
-            raise OSError(oiio.geterror())
-        ok = output.open(temporary, oiio.ImageSpec(width, height, c, pixel_type))
+            raise OSError(_one_line(oiio.geterror()))
+        spec = oiio.ImageSpec(width, height, c, pixel_type)
+        spec.attribute("DateTime", "")  # no timestamp: the same image gives the same bytes
+        spec.attribute("tiff:write_exif", 0)  # (a TIFF's Exif block would want the timestamp)
+        ok = output.open(temporary, spec)
         ok = ok and output.write_image(pixels)
         ok = output.close() and ok
         if not ok or output.has_error:
-            raise OSError(output.geterror() or oiio.geterror())
+            raise OSError(_one_line(output.geterror() or oiio.geterror()))
 
     return _replace_atomically(path, force, write)
+
+
+def _one_line(error: str) -> str:
+    """OpenImageIO's error text (often several lines, some repeated) as one line."""
+    return "; ".join(dict.fromkeys(line.strip() for line in error.splitlines() if line.strip()))
 
 
 def _mode_for(path: pathlib.Path) -> int:
@@ -86,19 +96,20 @@ def _mode_for(path: pathlib.Path) -> int:
     return 0o666 & ~umask
 
 
-def read_image(path: str | os.PathLike, max_pixels: int = MAX_IMAGE_PIXELS) -> Float[np.ndarray, "H W C"]:
-    """An image file as float32 (H, W, C): 8-bit files as k/255, float files as stored."""
+def read_image(path: str | os.PathLike) -> Float[np.ndarray, "H W C"]:
+    """An image file as float32 (H, W, C): 8-bit files as k/255, float files as stored. Its
+    size is checked against PHONGFIT_MAX_PIXELS before its pixels are read."""
     name = str(path)
     image_input = oiio.ImageInput.open(name)
     if image_input is None:
-        raise SceneError(name, "", f"cannot read the image ({oiio.geterror() or 'unknown error'})")
+        raise SceneError(name, "", f"cannot read the image ({_one_line(oiio.geterror()) or 'unknown error'})")
     try:
         spec = image_input.spec()
-        if spec.width * spec.height > max_pixels:
-            raise SceneError(name, "", f"{spec.width}x{spec.height} is over the limit of {max_pixels} pixels")
+        if message := over(spec.width * spec.height, "pixels", "PHONGFIT_MAX_PIXELS"):
+            raise SceneError(name, "", f"{spec.width}x{spec.height} is {message}")
         pixels = image_input.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
         if pixels is None or image_input.has_error:
-            raise SceneError(name, "", f"cannot read the image ({image_input.geterror() or oiio.geterror()})")
+            raise SceneError(name, "", f"cannot read the image ({_one_line(image_input.geterror() or oiio.geterror())})")
     finally:
         image_input.close()
     pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)

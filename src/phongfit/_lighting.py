@@ -19,6 +19,7 @@ from jaxtyping import Array, Float
 from . import _safe
 from ._lights import Light
 from ._materials import Material
+from ._safe import Vector
 
 SpecularModel = Literal["blinn", "phong"]
 
@@ -53,26 +54,35 @@ class ShadingPoints(eqx.Module):
 
 def half_vector(direction: Float[Array, "N 3"], viewer: Float[Array, "N 3"]) -> Float[Array, "N 3"]:
     """h = (L + v)^, v = (0, 0, 1) for an infinite viewer, −V^ for a local one."""
-    return _safe.normalize(direction + viewer)
+    return _safe.stacked(_half_vector(_safe.components(direction), _safe.components(viewer)))
+
+
+def _half_vector(direction: Vector, viewer: Vector) -> Vector:
+    return _safe.normalize(tuple(d + v for d, v in zip(direction, viewer)))
 
 
 def reflection(direction: Float[Array, "N 3"], normal: Float[Array, "N 3"]) -> Float[Array, "N 3"]:
     """r = 2(n·L)n − L: L mirrored about n, for the lecture's (v·r)^α."""
-    return 2.0 * _safe.dot(normal, direction)[:, None] * normal - direction
+    return _safe.stacked(_reflection(_safe.components(direction), _safe.components(normal)))
+
+
+def _reflection(direction: Vector, normal: Vector) -> Vector:
+    twice = 2.0 * _safe.dot(normal, direction)
+    return tuple(twice * n - d for n, d in zip(normal, direction))
 
 
 def specular_factor(
     light_model: LightModel,
-    normal: Float[Array, "N 3"],
-    direction: Float[Array, "N 3"],
-    viewer: Float[Array, "N 3"],
+    normal: Vector,
+    direction: Vector,
+    viewer: Vector,
     shininess: Float[Array, ""],
 ) -> Float[Array, "N"]:
     """f_i·(n ⊙ h)^s (or f_i·(v ⊙ r)^s), f_i = [n·L > 0], with 0^0 = 1 as Mesa's LIT gives."""
     if light_model.specular == "blinn":
-        cosine = _safe.dot(normal, half_vector(direction, viewer))
+        cosine = _safe.dot(normal, _half_vector(direction, viewer))
     else:
-        cosine = _safe.dot(viewer, reflection(direction, normal))
+        cosine = _safe.dot(viewer, _reflection(direction, normal))
     lit = _safe.dot(normal, direction) > 0
     positive = cosine > 0
     lobe = jnp.where(positive, _safe.power(cosine, shininess, positive), shininess == 0)
@@ -85,25 +95,27 @@ def shade_side(
     material: Material,
     points: ShadingPoints,
 ) -> Float[Array, "N 4"]:
-    """The clamped RGBA colour of one side, for eye-space lights."""
-    vertex, normal = points.position, points.normal
+    """The clamped RGBA colour of one side, for eye-space lights. Vectors and colours are
+    evaluated component by component (see _safe): one fused loop over the points on CPU."""
+    vertex, normal = _safe.components(points.position), _safe.components(points.normal)
     if light_model.local_viewer:
-        viewer = -_safe.normalize(vertex)
+        viewer = tuple(-c for c in _safe.normalize(vertex))
     else:
-        viewer = jnp.broadcast_to(jnp.array([0.0, 0.0, 1.0], vertex.dtype), vertex.shape)
-    colour = material.emission[:3] + material.ambient[:3] * light_model.ambient[:3]
-    colour = jnp.broadcast_to(colour, vertex.shape)
+        viewer = (0.0, 0.0, 1.0)
+    colour = list(material.emission[:3] + material.ambient[:3] * light_model.ambient[:3])
     for light in lights:
-        direction, factor = light.incidence(vertex)
+        direction, factor = light.incident(vertex)
         diffuse = jnp.maximum(_safe.dot(normal, direction), 0.0)
         specular = specular_factor(light_model, normal, direction, viewer, material.shininess)
-        colour = colour + factor[:, None] * (
-            material.ambient[:3] * light.ambient[:3]
-            + diffuse[:, None] * (material.diffuse[:3] * light.diffuse[:3])
-            + specular[:, None] * (material.specular[:3] * light.specular[:3])
-        )
-    alpha = jnp.broadcast_to(material.diffuse[3], vertex.shape[:-1])
-    return jnp.clip(jnp.concatenate([colour, alpha[:, None]], axis=-1), 0.0, 1.0)
+        ambient = material.ambient[:3] * light.ambient[:3]
+        diffuse_colour = material.diffuse[:3] * light.diffuse[:3]
+        specular_colour = material.specular[:3] * light.specular[:3]
+        colour = [
+            c + factor * (ambient[k] + diffuse * diffuse_colour[k] + specular * specular_colour[k])
+            for k, c in enumerate(colour)
+        ]
+    rgba = jnp.broadcast_arrays(*colour, material.diffuse[3], vertex[0])[:4]
+    return jnp.clip(jnp.stack(rgba, axis=-1), 0.0, 1.0)
 
 
 def shade(

@@ -62,15 +62,20 @@ class Light(eqx.Module):
     def incidence(self, vertex: Float[Array, "N 3"]) -> tuple[Float[Array, "N 3"], Float[Array, "N"]]:
         """For an eye-space light: the unit vector L from each vertex towards the light, and the
         factor att·spot that scales the light's ambient, diffuse and specular terms."""
+        direction, factor = self.incident(_safe.components(vertex))
+        return _safe.stacked(direction), factor
+
+    def incident(self, vertex: _safe.Vector) -> tuple[_safe.Vector, Float[Array, "N"]]:
+        """`incidence` on components (see _safe): what the evaluator calls."""
         if self.directional:
-            direction = jnp.broadcast_to(_safe.normalize(self.position[:3]), vertex.shape)
-            factor = jnp.ones(vertex.shape[:-1], vertex.dtype)
+            direction = tuple(jnp.broadcast_to(c, vertex[0].shape) for c in _safe.normalize(_safe.components(self.position[:3])))
+            factor = jnp.ones_like(vertex[0])
         else:
-            to_light = self.position[:3] / self.position[3] - vertex
+            to_light = tuple(self.position[k] / self.position[3] - vertex[k] for k in range(3))
             direction = _safe.normalize(to_light)
             factor = attenuation(self, _safe.length(to_light))
         if self.spot:
-            factor = factor * spot_factor(self, direction)
+            factor = factor * spot(self, direction)
         return direction, factor
 
 
@@ -86,7 +91,13 @@ def attenuation(light: Light, distance: Float[Array, "N"]) -> Float[Array, "N"]:
 def spot_factor(light: Light, direction: Float[Array, "N 3"]) -> Float[Array, "N"]:
     """spot = s^exponent with s = (−L)·ŝ, where s > max(cos(cutoff), 0) (Mesa's test is
     strict), else 0."""
-    s = _safe.dot(-direction, _safe.normalize(light.spot_direction))
+    return spot(light, _safe.components(direction))
+
+
+def spot(light: Light, direction: _safe.Vector) -> Float[Array, "N"]:
+    """`spot_factor` on components."""
+    axis = _safe.normalize(_safe.components(light.spot_direction))
+    s = -_safe.dot(direction, axis)
     cos_cutoff = jnp.maximum(jnp.cos(jnp.radians(light.spot_cutoff)), 0.0)
     return _safe.power(s, light.spot_exponent, s > cos_cutoff)
 

@@ -57,11 +57,12 @@ def from_trimesh(mesh: trimesh.Trimesh) -> Mesh:
 
 
 PRIMITIVES = {
-    # name: (defaults, builder)
-    "cylinder": ({"strips": 10}, lambda p: cylinder(p["strips"])),
+    # name: (defaults, builder, (vertex count, face count) it will make, checked before building)
+    "cylinder": ({"strips": 10}, lambda p: cylinder(p["strips"]), lambda p: (2 * p["strips"], 2 * p["strips"])),
     "sphere": (
         {"radius": 1.0, "subdivisions": 3},
         lambda p: from_trimesh(trimesh.creation.icosphere(p["subdivisions"], p["radius"])),
+        lambda p: (10 * 4 ** p["subdivisions"] + 2, 20 * 4 ** p["subdivisions"]),
     ),
     "torus": (
         {"major_radius": 1.0, "minor_radius": 0.3, "major_sections": 32, "minor_sections": 16},
@@ -70,16 +71,20 @@ PRIMITIVES = {
                 p["major_radius"], p["minor_radius"], p["major_sections"], p["minor_sections"]
             )
         ),
+        lambda p: (p["major_sections"] * p["minor_sections"], 2 * p["major_sections"] * p["minor_sections"]),
     ),
-    "box": ({"extents": [2.0, 2.0, 2.0]}, lambda p: from_trimesh(trimesh.creation.box(p["extents"]))),
-    "plane": ({"size": [2.0, 2.0]}, lambda p: plane(p["size"])),
+    "box": ({"extents": [2.0, 2.0, 2.0]}, lambda p: from_trimesh(trimesh.creation.box(p["extents"])), lambda p: (8, 12)),
+    "plane": ({"size": [2.0, 2.0]}, lambda p: plane(p["size"]), lambda p: (4, 2)),
 }
+
+# mesh files read, by suffix: formats that hold only data (no archives, nothing trimesh would
+# unpickle or fetch)
+MESH_FORMATS = (".obj", ".off", ".ply", ".stl", ".glb", ".gltf")
 
 
 def load_mesh_file(path: pathlib.Path) -> Mesh:
-    """A mesh file through trimesh (OBJ, PLY, STL, OFF, GLB, …), vertex order kept."""
+    """A mesh file through trimesh (one of `MESH_FORMATS`), vertex order kept."""
     loaded = trimesh.load(str(path), force="mesh", process=False)
     if not isinstance(loaded, trimesh.Trimesh):
         raise ValueError("holds no triangle mesh")
     return from_trimesh(loaded)
-

@@ -18,12 +18,14 @@ from ._camera import Camera
 from ._errors import SceneError
 from ._lighting import LightModel, Lighting
 from ._lights import Light, default_light_colours
+from ._limits import over
 from ._materials import Material
-from ._meshes import PRIMITIVES, Mesh, from_trimesh, load_mesh_file
+from ._meshes import MESH_FORMATS, PRIMITIVES, Mesh, from_trimesh, load_mesh_file
 
 Normalize = bool | Literal["rescale"]
-MAX_MESH_VERTICES = 10_000_000
-MAX_PIXELS = 8192 * 8192
+# the largest magnitude a number may have: its square, and the product of two, stay finite in
+# float32 (3.4e38), so that distances, dot products and colour products never overflow
+MAX_MAGNITUDE = 1e18
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,11 +106,11 @@ def load_scene(source: str | pathlib.Path | Mapping[str, Any]) -> Scene:
     if path.suffix.lower() == ".toml":
         try:
             data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as error:
+        except (tomllib.TOMLDecodeError, RecursionError) as error:
             raise SceneError(name, "", f"not valid TOML ({error})") from None
     elif path.suffix.lower() == ".json":
         try:
-            data = json.loads(text)
+            data = json.loads(text, object_pairs_hook=lambda pairs: _unique_keys(name, pairs))
         except (json.JSONDecodeError, RecursionError) as error:
             raise SceneError(name, "", f"not valid JSON ({error})") from None
     else:
@@ -123,7 +125,7 @@ def with_camera(scene: Scene, overrides: Mapping[str, Any], source: str = "<came
     current = {k: getattr(c, k) for k in _CAMERA_KEYS}
     current = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in current.items()}
     reader = _Reader(source, pathlib.Path.cwd())
-    table = reader.table(dict(overrides), "camera", _CAMERA_KEYS)
+    table = reader.table(overrides, "camera", _CAMERA_KEYS)
     if not {"width", "height"}.isdisjoint(table) and "aspect" not in table:
         current.pop("aspect")
     return dataclasses.replace(scene, camera=reader.camera({**current, **table}))
@@ -134,6 +136,17 @@ def default_scene() -> Scene:
     resource = importlib.resources.files("phongfit") / "scenes" / "shaded_cylinder.toml"
     with importlib.resources.as_file(resource) as path:
         return load_scene(path)
+
+
+def _unique_keys(source: str, pairs: list[tuple[str, Any]]) -> dict:
+    """A JSON object, refused if it names a key twice (JSON would keep the last quietly; TOML
+    refuses)."""
+    table = {}
+    for key, value in pairs:
+        if key in table:
+            raise SceneError(source, key, "given twice in one table; give each key once")
+        table[key] = value
+    return table
 
 
 def _reason(error: Exception) -> str:
@@ -152,7 +165,7 @@ _OBJECT_KEYS = (
     "material", "back_material",
 )
 _MATERIAL_KEYS = ("ambient", "diffuse", "ambient_and_diffuse", "specular", "emission", "shininess")
-_PRIMITIVE_COUNTS = {"strips": (3, 100_000), "major_sections": (3, 10_000), "minor_sections": (3, 10_000), "subdivisions": (0, 7)}
+_PRIMITIVE_COUNTS = {"strips": (3, 2**40), "major_sections": (3, 2**40), "minor_sections": (3, 2**40), "subdivisions": (0, 20)}
 _MATERIAL_DEFAULTS = {
     "ambient": (0.2, 0.2, 0.2, 1.0),
     "diffuse": (0.8, 0.8, 0.8, 1.0),
@@ -200,9 +213,9 @@ class _Reader:
         center = self.floats(t.get("center", (0.0, 0.0, 0.0)), "camera.center", 3)
         up = self.floats(t.get("up", (0.0, 1.0, 0.0)), "camera.up", 3)
         forward = center - eye
-        if not np.any(forward):
+        if not np.linalg.norm(forward):  # zero, or too short to normalise
             self.fail("camera.center", "equals camera.eye; gluLookAt needs a direction to look in")
-        if not np.any(np.cross(forward, up)):
+        if not np.linalg.norm(np.cross(forward / np.linalg.norm(forward), up)):
             self.fail("camera.up", "is parallel to center - eye; gluLookAt needs an up vector off the line of sight")
         fovy = self.number(t.get("fovy", 30.0), "camera.fovy", low=0.0, high=180.0, open_low=True, open_high=True)
         near = self.number(t.get("near", 1.0), "camera.near", low=0.0, open_low=True)
@@ -211,8 +224,8 @@ class _Reader:
             self.fail("camera.far", f"must be greater than camera.near ({near:g}); got {far:g}")
         width = self.integer(t.get("width", 256), "camera.width", 1, 65536)
         height = self.integer(t.get("height", 256), "camera.height", 1, 65536)
-        if width * height > MAX_PIXELS:
-            self.fail("camera.width", f"{width}x{height} is over the limit of {MAX_PIXELS} pixels")
+        if message := over(width * height, "pixels", "PHONGFIT_MAX_PIXELS"):
+            self.fail("camera.width", f"{width}x{height} is {message}")
         aspect = self.number(t["aspect"], "camera.aspect", low=0.0, open_low=True) if "aspect" in t else width / height
         clear = self.colour(t.get("clear_color", (0.0, 0.0, 0.0, 0.0)), "camera.clear_color")
         return Camera(eye, center, up, fovy, near, far, width, height, aspect, clear)
@@ -230,6 +243,10 @@ class _Reader:
         index = self.integer(t.get("index", position_in_list), f"{key}.index", 0, 7)
         colours = default_light_colours(index)
         position = self.floats(t.get("position", (0.0, 0.0, 1.0, 0.0)), f"{key}.position", 4)
+        w = position[3]
+        if w != 0 and (abs(w) < 1 / MAX_MAGNITUDE or np.abs(position[:3] / w).max() > MAX_MAGNITUDE):
+            self.fail(f"{key}.position", f"the point xyz/w is beyond {MAX_MAGNITUDE:g} (w = {w:g}); "
+                      "give w = 0 for a light at infinity")
         cutoff = self.number(t.get("spot_cutoff", 180.0), f"{key}.spot_cutoff")
         if not (0.0 <= cutoff <= 90.0 or cutoff == 180.0):
             self.fail(f"{key}.spot_cutoff", f"must be in [0, 90] or exactly 180; got {cutoff:g}")
@@ -318,17 +335,19 @@ class _Reader:
     def mesh(self, item: Any, key: str) -> Mesh:
         if isinstance(item, str):
             path = self.base / item
+            if path.suffix.lower() not in MESH_FORMATS:
+                self.fail(key, f"mesh file {str(path)!r}: not a mesh format read here; use {', '.join(MESH_FORMATS)}")
             if not path.is_file():
                 self.fail(key, f"mesh file {str(path)!r} does not exist")
             try:
                 mesh = load_mesh_file(path)
             except Exception as error:  # trimesh raises many kinds of error on a bad file
                 self.fail(key, f"cannot read mesh file {str(path)!r} ({error})")
-            return self.checked_mesh(mesh, key)
+            return self.checked_mesh(mesh, key, f"mesh file {str(path)!r}")
         t = self.table(item, key, None)
         if "primitive" in t:
             name = self.choice(t["primitive"], f"{key}.primitive", tuple(PRIMITIVES))
-            defaults, build = PRIMITIVES[name]
+            defaults, build, size = PRIMITIVES[name]
             self.table(t, key, ("primitive", *defaults))
             params = {}
             for p, default in defaults.items():
@@ -339,15 +358,16 @@ class _Reader:
                     params[p] = self.number(value, f"{key}.{p}", low=0.0, open_low=True)
                 else:
                     params[p] = self.floats(value, f"{key}.{p}", len(default), positive=True)
-            return build(params)
+            self.within_caps(key, *size(params), f"this {name}")  # before it is built
+            return self.checked_mesh(build(params), key)
         self.table(t, key, ("vertices", "normals", "faces"))
         for required in ("vertices", "faces"):
             if required not in t:
                 self.fail(f"{key}.{required}", 'is required (or give a "primitive", or a mesh file name)')
-        vertices = self.rows(t["vertices"], f"{key}.vertices", float)
-        faces = self.rows(t["faces"], f"{key}.faces", int)
+        vertices = self.rows(t["vertices"], f"{key}.vertices", float, "PHONGFIT_MAX_VERTICES")
+        faces = self.rows(t["faces"], f"{key}.faces", int, "PHONGFIT_MAX_FACES")
         if "normals" in t:
-            normals = self.rows(t["normals"], f"{key}.normals", float)
+            normals = self.rows(t["normals"], f"{key}.normals", float, "PHONGFIT_MAX_VERTICES")
             if normals.shape != vertices.shape:
                 self.fail(f"{key}.normals", f"has {len(normals)} rows; one per vertex ({len(vertices)}) is needed")
         else:
@@ -355,16 +375,23 @@ class _Reader:
             normals = from_trimesh(trimesh.Trimesh(vertices, faces, process=False)).normals
         return self.checked_mesh(Mesh(vertices, normals, faces), key)
 
-    def checked_mesh(self, mesh: Mesh, key: str) -> Mesh:
+    def within_caps(self, key: str, vertices: int, faces: int, what: str) -> None:
+        for count, kind, variable in ((vertices, "vertices", "PHONGFIT_MAX_VERTICES"), (faces, "faces", "PHONGFIT_MAX_FACES")):
+            if message := over(count, kind, variable):
+                self.fail(key, f"{what} has {message}")
+
+    def checked_mesh(self, mesh: Mesh, key: str, source: str = "") -> Mesh:
+        """`source`: the mesh file the mesh came from, named in the message."""
+        lead = f"{source}: " if source else ""
         v = len(mesh.vertices)
         if v == 0:
-            self.fail(key, "the mesh has no vertices")
-        if v > MAX_MESH_VERTICES:
-            self.fail(key, f"the mesh has {v} vertices, over the limit of {MAX_MESH_VERTICES}")
+            self.fail(key, f"{lead}the mesh has no vertices")
+        self.within_caps(key, v, len(mesh.faces), f"{lead}the mesh")
         if mesh.faces.size and (mesh.faces.min() < 0 or mesh.faces.max() >= v):
-            self.fail(key, f"a face indexes vertex {int(mesh.faces.max() if mesh.faces.max() >= v else mesh.faces.min())}; valid are 0-{v - 1}")
+            bad = int(mesh.faces.max() if mesh.faces.max() >= v else mesh.faces.min())
+            self.fail(key, f"{lead}a face indexes vertex {bad}; valid are 0-{v - 1}")
         if not (np.all(np.isfinite(mesh.vertices)) and np.all(np.isfinite(mesh.normals))):
-            self.fail(key, "the mesh has a NaN or infinite coordinate")
+            self.fail(key, f"{lead}the mesh has a NaN or infinite coordinate")
         return mesh
 
     # -- values --------------------------------------------------------------------------
@@ -397,6 +424,8 @@ class _Reader:
             x = math.inf
         if not math.isfinite(x):
             self.fail(key, f"must be finite; got {x}")
+        if abs(x) > MAX_MAGNITUDE:
+            self.fail(key, f"must be at most {MAX_MAGNITUDE:g} in magnitude (float32 squares overflow beyond); got {x:g}")
         below = low is not None and (x <= low if open_low else x < low)
         above = high is not None and (x >= high if open_high else x > high)
         if below or above:
@@ -454,10 +483,10 @@ class _Reader:
             self.fail(key, "its upper 3x3 is singular; normals need its inverse")
         return m
 
-    def rows(self, value: Any, key: str, kind: type) -> np.ndarray:
+    def rows(self, value: Any, key: str, kind: type, variable: str) -> np.ndarray:
         items = self.list(value, key)
-        if len(items) > MAX_MESH_VERTICES:
-            self.fail(key, f"has {len(items)} rows, over the limit of {MAX_MESH_VERTICES}")
+        if message := over(len(items), "rows", variable):
+            self.fail(key, f"has {message}")
         if kind is float:
             out = [self.floats(r, f"{key}[{i}]", 3) for i, r in enumerate(items)]
             return np.array(out, dtype=np.float64).reshape(-1, 3)

@@ -1,0 +1,419 @@
+"""Explaining a difference: which one group of lighting values, changed alone, turns a scene's
+render into a target image — every candidate group fitted at once in one compiled program, and
+ranked by the Bayesian information criterion so that a bigger group does not win by its freedom."""
+
+import dataclasses
+import pathlib
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Bool, Float, Int
+
+from ._errors import SceneError
+from ._fit import FRAMES, QUANTUM, _load_target, with_choices
+from ._image import prepare
+from ._lighting import to_jax
+from ._params import ImageModel, Parameter, flatten, resolve
+from ._scene import Scene, load_scene
+from ._transforms import NonNegative, UnitVector
+
+GOOD_REDUCTION = 0.9
+GOOD_EVIDENCE = 10.0
+SMALL = 100
+
+
+@dataclasses.dataclass(frozen=True)
+class Explanation:
+    """One candidate group fitted alone from the scene's values.
+
+    `values` and `before` map the group's paths to the fitted and the scene's values (a frame
+    as "eye" or "world"); `cost` and `start_cost` are ½Σr² over the fitted residuals
+    (`residuals` of them) after and before; `cost_reduction` = 1 − cost/start_cost, clipped to
+    [0, 1]. `bic` = n·log(2·cost/n) + k·log n for k unknowns; `evidence` = BIC(no change) − bic,
+    how strongly the change beats leaving the scene as it is. `good`: the group explains the
+    difference (see `explain`). `gl`: the change as GL calls, one per value that moved.
+    """
+
+    group: str
+    values: dict[str, np.ndarray | str]
+    before: dict[str, np.ndarray | str]
+    cost_reduction: float
+    cost: float
+    start_cost: float
+    residuals: int
+    unknowns: int
+    bic: float
+    evidence: float
+    good: bool
+    converged: bool
+    gl: tuple[str, ...]
+
+
+@dataclasses.dataclass(frozen=True)
+class _Group:
+    name: str
+    paths: tuple[str, ...]
+    frame: str | None = None  # a frame group: this light path flipped, with no unknowns
+
+
+def candidate_groups(scene: Scene) -> list[_Group]:
+    """Per light: its position, colours, attenuation (positional lights), spot direction and
+    exponent (spots; the cutoff changes the image only in steps and is left to `fit`) and its
+    frame; per object: its material colours and its shininess (and the back material's under
+    two-sided lighting when a back value is set); the light model's ambient."""
+    groups = []
+    for light in scene.lights:
+        at = f"lights.{light.index}"
+        groups.append(_Group(f"{at} position", (f"{at}.position",)))
+        groups.append(_Group(f"{at} colours", tuple(f"{at}.{c}" for c in ("ambient", "diffuse", "specular"))))
+        if not light.directional:
+            groups.append(_Group(f"{at} attenuation", tuple(
+                f"{at}.{k}_attenuation" for k in ("constant", "linear", "quadratic"))))
+        if light.spot:
+            groups.append(_Group(f"{at} spot", (f"{at}.spot_direction", f"{at}.spot_exponent")))
+        if _frame_start(scene, light.index) is not None:
+            groups.append(_Group(f"{at} frame", (), frame=f"{at}.frame"))
+    for obj in scene.objects:
+        sides = ["material"] + (["back_material"] if scene.light_model.two_side and obj.back_keys else [])
+        for side in sides:
+            at = f"objects.{obj.name}" + ("" if side == "material" else " back_material")
+            base = f"objects.{obj.name}.{side}"
+            groups.append(_Group(f"{at} colours", tuple(f"{base}.{c}" for c in ("ambient", "diffuse", "specular", "emission"))))
+            groups.append(_Group(f"{at} shininess", (f"{base}.shininess",)))
+    groups.append(_Group("light_model ambient", ("light_model.ambient",)))
+    return groups
+
+
+def _frame_start(scene: Scene, index: int) -> dict[str, np.ndarray] | None:
+    """The position (and spot direction), in the light's own frame, that show the same image as
+    the light's numbers read in the other frame (GL_POSITION set on the other side of gluLookAt),
+    or None where a direction leaves the hemisphere its chart covers (`UnitVector`)."""
+    k = next(k for k, light in enumerate(scene.lights) if light.index == index)
+    light = scene.lights[k]
+    other = FRAMES[1 - FRAMES.index(light.frame)]
+    flipped = dataclasses.replace(scene, lights=tuple(
+        dataclasses.replace(l, frame=other) if i == k else l for i, l in enumerate(scene.lights)))
+    same = with_choices(flipped, {f"lights.{index}.frame": light.frame}).lights[k]
+    at = f"lights.{index}"
+    position = np.asarray(same.position, np.float64)
+    values = {f"{at}.position": position[:3] if light.directional else position[:3] / position[3]}
+    turned = [(values[f"{at}.position"], light.position[:3])] if light.directional else []
+    if light.spot:
+        values[f"{at}.spot_direction"] = np.asarray(same.spot_direction, np.float64)
+        turned.append((values[f"{at}.spot_direction"], light.spot_direction))
+    if any(np.dot(a, UnitVector.about(b).basis[0]) <= 0.2 * np.linalg.norm(a) for a, b in turned):
+        return None
+    return values
+
+
+def _canonical(p: Parameter) -> Parameter:
+    """The parameter with its scale taken to a power of two, so that scenes whose values differ
+    only a little share one compiled program: fit's attenuation scales are the light's distance
+    d to the powers 0, −1, −2, here 2^⌈log₂ d⌉ to them, as for positions."""
+    t = p.transform
+    if isinstance(t, NonNegative) and p.path.endswith("_attenuation"):
+        power = ("constant", "linear", "quadratic").index(p.path.rsplit(".", 1)[1].split("_")[0])
+        if power:
+            bucket = 2.0 ** np.ceil(np.log2(t.scale ** (-1.0 / power)) - 1e-9)
+            return dataclasses.replace(p, transform=NonNegative(float(bucket**-power), t.shape))
+    return p
+
+
+class _Candidates(eqx.Module):
+    """Every group's solve as vmapped problems: group g moves the unknowns z = z_g + S_g·δ,
+    S_g selecting its coordinates of the union of all groups' unknowns. `batches` holds
+    (z_g, S_g, uses_g) stacked for groups of up to `SMALL` unknowns and for the rest, each
+    padded with zero columns to its batch's largest size (the damping leaves their δ at 0): one
+    vmap over all groups would pay the largest group's Jacobian columns for each. Paths outside the group (`uses`
+    false) keep the scene's `values` exactly: a decoded start would not (a colour of 0 decodes
+    to 5e-3). The residuals are the RGB differences at the covered `pixels`, times `weights`
+    (0 leaves a residual out)."""
+
+    model: ImageModel
+    target: Float[Array, "P 3"]
+    pixels: Int[Array, " P"]
+    weights: Float[Array, "P 3"]
+    values: tuple[Array, ...]
+    batches: tuple[tuple[Float[Array, "G n"], Float[Array, "G n K"], Bool[Array, "G F"]], ...]
+
+    def residuals(self, z0, selection, uses, delta):
+        decoded = flatten(self.model.parameters)[1](z0 + selection @ delta)
+        params = {p.path: jnp.where(use, decoded[p.path], value)
+                  for p, use, value in zip(self.model.parameters, uses, self.values)}
+        render = self.model(params).reshape(-1, 4)[self.pixels, :3]
+        return (self.weights * (render - self.target)).ravel()
+
+
+def levenberg_marquardt(residuals, delta0: Float[Array, " K"], steps: int):
+    """`steps` Levenberg–Marquardt iterations on ½|r(δ)|² from δ0, with Marquardt's scaling:
+    δ ← δ − (JᵀJ + λ·diag(JᵀJ))⁻¹Jᵀr, accepted when the cost falls (λ ÷ 3), else λ × 4. A
+    column of J that is zero (a padded unknown) has a zero gradient and a floored diagonal, so
+    its δ stays 0. A fixed count, not optimistix's while loop: under vmap every group runs the
+    same steps anyway, and a scan of plain linearisations compiles and runs several times faster
+    than the general solver (one linearisation and one residual per step). Returns δ, the cost,
+    and the cost after each step."""
+
+    def cost(delta):
+        r = residuals(delta)
+        return 0.5 * jnp.sum(r * r)
+
+    def step(state, _):
+        delta, damping, current = state
+        r, jvp = jax.linearize(residuals, delta)
+        J = jax.vmap(jvp, out_axes=1)(jnp.eye(delta.size, dtype=delta.dtype))
+        H, g = J.T @ J, J.T @ r
+        scale = jnp.maximum(jnp.diag(H), 1e-9 * jnp.max(jnp.diag(H)) + 1e-30)
+        trial = delta - jnp.linalg.solve(H + damping * jnp.diag(scale), g)
+        new = cost(trial)
+        better = new < current
+        state = (jnp.where(better, trial, delta), jnp.where(better, damping / 3, damping * 4), jnp.where(better, new, current))
+        return state, state[2]
+
+    start = (delta0, jnp.asarray(1e-3, delta0.dtype), cost(delta0))
+    (delta, _, final), history = jax.lax.scan(step, start, None, length=steps)
+    return delta, final, history
+
+
+_COMPILED: dict = {}
+
+
+def _compiled(candidates: _Candidates, steps: int):
+    """The program solving all groups, compiled once per structure (scene layout, groups,
+    shapes): scenes that differ only in values re-use it. Returns each group's unknowns, cost,
+    whether it converged (cost still falling by under 1e-5 relative over the last 4 steps), and
+    the cost at the scene's values."""
+    dynamic, static = eqx.partition(candidates, eqx.is_array)
+    leaves = jax.tree_util.tree_leaves(dynamic)
+    key = (static, jax.tree_util.tree_structure(dynamic), tuple((x.shape, x.dtype) for x in leaves), steps)
+    if key not in _COMPILED:
+
+        def solve_all(dynamic):
+            c = eqx.combine(dynamic, static)
+
+            def solve(z0, selection, uses):
+                residuals = lambda delta: c.residuals(z0, selection, uses, delta)
+                delta, cost, history = levenberg_marquardt(residuals, jnp.zeros(selection.shape[1], z0.dtype), steps)
+                return z0 + selection @ delta, cost, history[-5] - history[-1] <= 1e-5 * history[-1] + 1e-12
+
+            z0, selection, uses = c.batches[0][0][0], c.batches[0][1][0], c.batches[0][2][0]
+            r0 = c.residuals(z0, selection, jnp.zeros_like(uses), jnp.zeros_like(selection[0]))
+            solved = [jax.vmap(solve)(*batch) for batch in c.batches]
+            return (*(jnp.concatenate(parts) for parts in zip(*solved)), 0.5 * jnp.sum(r0 * r0))
+
+        _COMPILED[key] = jax.jit(solve_all).lower(dynamic).compile()
+    return _COMPILED[key], dynamic
+
+
+def explain(
+    scene: Scene | str | pathlib.Path,
+    target,
+    *,
+    groups: Sequence[str] | None = None,
+    mask=None,
+    steps: int = 20,
+) -> list[Explanation]:
+    """Which one group of values, changed alone, explains how `target` differs from `scene`'s
+    render: every candidate group (`candidate_groups`, or the names in `groups`) is fitted alone
+    from the scene's values by Levenberg–Marquardt, all at once, and the results are returned
+    best first by the Bayesian information criterion
+
+        BIC = n·log(σ̂²) + k·log n,   σ̂² = max(2·cost/n, q²/12),
+
+    n residuals, k unknowns, q = 1/255: a group must remove more than log n per unknown from
+    n·log σ̂² to beat a smaller one. σ̂² is floored at the 8-bit rounding variance, so that two
+    groups that both explain a noise-free target exactly are told apart by their size, not by
+    float rounding. A frame group has no unknowns: it is the light's numbers read in the other
+    frame.
+
+    An explanation is `good` when it removes at least 90% of the initial cost (a group leaving
+    more unexplained is at best part of the answer: another change, or several, is at work) and
+    its evidence over no change, BIC₀ − BIC, is at least 10 (Kass and Raftery's "very strong";
+    on pure noise a k-unknown group removes only about k/n of the cost, so its evidence is about
+    −k·log n). When the first is not good, no group explains the difference.
+
+    `target`: an image file or an (H, W, 3|4) array; `mask` (H, W) picks the pixels to compare
+    (default: those an object covers).
+    """
+    scene = scene if isinstance(scene, Scene) else load_scene(scene)
+    image, _ = _load_target(target, scene)
+    available = candidate_groups(scene)
+    if groups is not None:
+        names = [g.name for g in available]
+        for name in groups:
+            if name not in names:
+                raise SceneError("--group", name, f"is not a candidate group of this scene; they are: {', '.join(names)}")
+        available = [g for g in available if g.name in groups]
+    if not available:
+        raise SceneError("--group", "", "name at least one group")
+
+    frames = {g.name: _frame_start(scene, int(g.frame.split(".")[1])) for g in available if g.frame}
+    union = list(dict.fromkeys([*(p for g in available for p in g.paths), *(p for v in frames.values() for p in v)]))
+    parameters = tuple(_canonical(resolve(scene, path)) for path in union)
+    model = ImageModel(prepare(scene), to_jax(scene.lighting), parameters)
+    covered = np.zeros(scene.camera.height * scene.camera.width, bool)
+    covered[np.asarray(model.renderer.pixel)] = True
+    pixels = np.flatnonzero(covered)
+    keep = covered if mask is None else covered & np.asarray(mask, bool).reshape(-1)
+    weights = np.repeat(keep[pixels, None], 3, axis=1).astype(np.float64)
+
+    encode, decode, n = flatten(parameters)
+    before = {p.path: _unit(p, np.asarray(p.get(scene.lighting), np.float64)) for p in parameters}
+    z0 = encode(before)
+    dtype = jnp.result_type(float)
+    offsets = dict(zip(union, np.cumsum([0] + [p.transform.size for p in parameters])))
+    sizes = [sum(_size(parameters, p) for p in g.paths) for g in available]
+    order = sorted(range(len(available)), key=lambda i: (sizes[i] > SMALL, i))
+    available, sizes = [available[i] for i in order], [sizes[i] for i in order]
+    batches = []
+    for members in ([i for i, k in enumerate(sizes) if k <= SMALL], [i for i, k in enumerate(sizes) if k > SMALL]):
+        if not members:
+            continue
+        width = max(max(sizes[i] for i in members), 1)
+        starts = np.tile(z0, (len(members), 1))
+        selections = np.zeros((len(members), n, width))
+        uses = np.zeros((len(members), len(parameters)), bool)
+        for row, g in enumerate(available[i] for i in members):
+            column = 0
+            for path in g.paths:
+                for i in range(_size(parameters, path)):
+                    selections[row, offsets[path] + i, column] = 1.0
+                    column += 1
+            for path, value in frames.get(g.name, {}).items():
+                p = parameters[union.index(path)]
+                starts[row, offsets[path]:offsets[path] + p.transform.size] = p.transform.encode(value)
+            uses[row] = [p.path in g.paths or p.path in frames.get(g.name, {}) for p in parameters]
+        batches.append((jnp.asarray(starts, dtype), jnp.asarray(selections, dtype), jnp.asarray(uses)))
+    candidates = _Candidates(model, jnp.asarray(image.reshape(-1, 3)[pixels], dtype), jnp.asarray(pixels, jnp.int32),
+                             jnp.asarray(weights, dtype), tuple(jnp.asarray(before[p.path], dtype) for p in parameters),
+                             tuple(batches))
+    compiled, dynamic = _compiled(candidates, steps)
+    zs, costs, converged, start_cost = jax.block_until_ready(compiled(dynamic))
+    start_cost = float(start_cost)
+    m = int(weights.sum())
+    floor = QUANTUM**2 / 12
+    information = lambda cost, k: m * np.log(max(2 * cost / max(m, 1), floor)) + k * np.log(max(m, 1))
+    bic0 = information(start_cost, 0)
+    explanations = []
+    for g, z, cost, ok, k in zip(available, np.asarray(zs), np.asarray(costs, np.float64), np.asarray(converged), sizes):
+        fitted = {path: np.asarray(v, np.float64) for path, v in decode(jnp.asarray(z)).items()}
+        if g.frame:
+            index = int(g.frame.split(".")[1])
+            frame = next(light.frame for light in scene.lights if light.index == index)
+            values, was = {g.frame: FRAMES[1 - FRAMES.index(frame)]}, {g.frame: frame}
+        else:
+            values, was = {p: fitted[p] for p in g.paths}, {p: before[p] for p in g.paths}
+        reduction = float(np.clip(1 - cost / start_cost, 0.0, 1.0)) if start_cost > 0 else 0.0
+        bic = information(float(cost), k)
+        explanations.append(Explanation(
+            group=g.name, values=values, before=was, cost_reduction=reduction, cost=float(cost), start_cost=start_cost,
+            residuals=m, unknowns=k, bic=bic, evidence=bic0 - bic,
+            good=bool(reduction >= GOOD_REDUCTION and bic0 - bic >= GOOD_EVIDENCE), converged=bool(ok),
+            gl=tuple(gl_calls(scene, values, was)),
+        ))
+    return sorted(explanations, key=lambda e: e.bic)
+
+
+def _unit(p: Parameter, value: np.ndarray) -> np.ndarray:
+    """Directions (spot directions, directional lights' positions) as the unit vectors a fit sees."""
+    return value / np.linalg.norm(value) if isinstance(p.transform, UnitVector) else value
+
+
+def _size(parameters: Sequence[Parameter], path: str) -> int:
+    return next(p.transform.size for p in parameters if p.path == path)
+
+
+_GL_LIGHT = {"position": "GL_POSITION", "ambient": "GL_AMBIENT", "diffuse": "GL_DIFFUSE", "specular": "GL_SPECULAR",
+             "constant_attenuation": "GL_CONSTANT_ATTENUATION", "linear_attenuation": "GL_LINEAR_ATTENUATION",
+             "quadratic_attenuation": "GL_QUADRATIC_ATTENUATION", "spot_direction": "GL_SPOT_DIRECTION",
+             "spot_exponent": "GL_SPOT_EXPONENT", "spot_cutoff": "GL_SPOT_CUTOFF"}
+_GL_MATERIAL = {"ambient": "GL_AMBIENT", "diffuse": "GL_DIFFUSE", "specular": "GL_SPECULAR", "emission": "GL_EMISSION",
+                "shininess": "GL_SHININESS", "ambient_and_diffuse": "GL_AMBIENT_AND_DIFFUSE"}
+
+
+def _moved(value: np.ndarray, was: np.ndarray) -> bool:
+    """Whether a fitted value differs from the scene's by more than 2% of its size (or of 0.25,
+    an eighth-bit-step-scale floor for colours near zero): smaller moves are the fit's noise."""
+    return float(np.max(np.abs(value - was))) > 0.02 * max(float(np.max(np.abs(was))), 0.25)
+
+
+def _numbers(values) -> str:
+    values = np.atleast_1d(np.asarray(values, np.float64))
+    text = ", ".join(f"{v:.4g}" for v in values)
+    return text if values.size == 1 else "{" + text + "}"
+
+
+def gl_calls(scene: Scene, values: dict, before: dict) -> list[str]:
+    """The GL calls that make the change, each with the scene's value as a comment; values that
+    did not move are left out."""
+    calls = []
+    for path, value in values.items():
+        tokens = path.split(".")
+        was = before[path]
+        if tokens[-1] == "frame":
+            where = ("in display(), after gluLookAt (world frame: fixed in the scene)" if value == "world"
+                     else "under an identity modelview, as in init() (eye frame: moves with the viewer)")
+            calls.append(f"glLightfv(GL_LIGHT{tokens[1]}, GL_POSITION, ...);  // set {where}; was the {was} frame")
+            continue
+        if not _moved(value, was):
+            continue
+        if tokens[0] == "light_model":
+            alpha = scene.light_model.ambient[3]
+            calls.append(f"glLightModelfv(GL_LIGHT_MODEL_AMBIENT, {_numbers([*value, alpha])});  // was {_numbers([*was, alpha])}")
+        elif tokens[0] == "lights":
+            light = next(light for light in scene.lights if light.index == int(tokens[1]))
+            key = tokens[2]
+            tail = ([light.position[3]] if key == "position" else [] if key == "spot_direction" or np.ndim(value) == 0
+                    else [getattr(light, key)[3]])
+            suffix = "fv" if np.ndim(value) else "f"
+            calls.append(f"glLight{suffix}(GL_LIGHT{light.index}, {_GL_LIGHT[key]}, {_numbers([*np.atleast_1d(value), *tail])});"
+                         f"  // was {_numbers([*np.atleast_1d(was), *tail])}")
+        else:
+            obj = next(o for o in scene.objects if o.name == tokens[1] or tokens[1] == str(scene.objects.index(o)))
+            side = "GL_BACK" if tokens[2] == "back_material" else "GL_FRONT_AND_BACK"
+            key = tokens[3]
+            if key == "shininess":
+                calls.append(f"glMaterialf({side}, GL_SHININESS, {float(value):.4g});  // was {float(was):.4g}")
+            else:
+                material = obj.back_material if tokens[2] == "back_material" else obj.material
+                alpha = getattr(material, "diffuse" if key == "ambient_and_diffuse" else key)[3]
+                calls.append(f"glMaterialfv({side}, {_GL_MATERIAL[key]}, {_numbers([*value, alpha])});  // was {_numbers([*was, alpha])}")
+    return calls
+
+
+def format_explanations(explanations: Sequence[Explanation], runners_up: int = 3) -> str:
+    """The answer in GL calls (or that there is none), then the runner-up groups and how far
+    behind they are in BIC."""
+    if not explanations:
+        return "no candidate groups"
+    best = explanations[0]
+    lines = []
+    if best.good:
+        lines.append(f"explained by {best.group}: removes {100 * best.cost_reduction:.1f}% of the difference "
+                     f"(cost {best.start_cost:.4g} -> {best.cost:.4g} over {best.residuals} residuals; "
+                     f"evidence over no change ΔBIC = {best.evidence:.1f})")
+        lines += [f"    {call}" for call in best.gl] or ["    (no value moved by more than its noise)"]
+    else:
+        lines.append(f"no single group explains the difference: the best, {best.group}, removes "
+                     f"{100 * best.cost_reduction:.1f}% of it (cost {best.start_cost:.4g} -> {best.cost:.4g}; "
+                     f"ΔBIC over no change {best.evidence:.1f}); a good explanation removes ≥ {100 * GOOD_REDUCTION:.0f}% "
+                     f"with ΔBIC ≥ {GOOD_EVIDENCE:g}")
+    equal = [e for e in explanations[1:] if best.good and e.good and e.cost_reduction >= best.cost_reduction - 0.005]
+    for e in equal:
+        lines.append(f"as exactly, with {e.unknowns} unknowns to {best.unknowns} (BIC +{e.bic - best.bic:.1f}): {e.group}")
+        lines += [f"    {call}" for call in e.gl]
+    rest = [e for e in explanations[1:] if e not in equal][:runners_up]
+    if rest:
+        lines.append("runners-up (BIC behind the best; cost removed):")
+        lines += [f"    {e.group:<36} +{e.bic - best.bic:10.1f}   {100 * e.cost_reduction:5.1f}%" for e in rest]
+    return "\n".join(lines)
+
+
+def explanations_to_json(explanations: Sequence[Explanation]) -> list[dict]:
+    plain = lambda v: v if isinstance(v, str) else np.asarray(v).tolist()
+    return [{**{k: getattr(e, k) for k in ("group", "cost_reduction", "cost", "start_cost", "residuals", "unknowns",
+                                           "bic", "evidence", "good", "converged")},
+             "values": {p: plain(v) for p, v in e.values.items()}, "before": {p: plain(v) for p, v in e.before.items()},
+             "gl": list(e.gl)} for e in explanations]

@@ -1,0 +1,291 @@
+"""The lecture's quiz on the ShadedCylinder, answered by computation: inverse solves for what
+changes the highlight and which frame the light is in, and the evaluator's lighting error when
+normals are transformed by M instead of M^-T."""
+
+import dataclasses
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+
+from ._explain import Explanation, explain, format_explanations, levenberg_marquardt
+from ._fit import FRAMES, QUANTUM, with_choices
+from ._geometry import eye_normals, eye_positions, normalized
+from ._image import prepare
+from ._lighting import ShadingPoints, shade, to_jax
+from ._params import parametrize
+from ._render import render
+from ._scene import Scene, default_scene, with_camera
+
+SIZE = 64
+HIGHLIGHT_GROUPS = ("lights.0 position", "lights.0 colours", "lights.0 attenuation",
+                    "objects.cylinder colours", "objects.cylinder shininess")
+TINT = np.array([0.3, 0.5, 1.0])
+
+
+@dataclasses.dataclass(frozen=True)
+class Answer:
+    """One question: its text, the answer in GL calls and words, the numbers behind it, and
+    whether the computed answer is the one the model predicts (`expected`, in words)."""
+
+    question: str
+    answer: tuple[str, ...]
+    numbers: dict
+    expected: str
+    ok: bool
+
+
+def highlight_scene() -> Scene:
+    """The ShadedCylinder at SIZE² lit per pixel: under GL's per-vertex (Gouraud) lighting the
+    10-strip cylinder's highlight is a few interpolated vertices, and a lower shininess and a
+    brighter specular colour change it almost alike; lit per pixel (the same equation at each
+    pixel's interpolated normal) the band has a shape the two change differently."""
+    scene = with_camera(default_scene(), {"width": SIZE, "height": SIZE})
+    return dataclasses.replace(scene, objects=tuple(dataclasses.replace(o, lighting="pixel") for o in scene.objects))
+
+
+def dichromatic(image: np.ndarray, covered: np.ndarray):
+    """Shafer's dichromatic split of an image into a body term β·D and a white highlight s:
+    pixel = β·D + s·(1, 1, 1), D the body colour (the chromaticity of the most saturated covered
+    pixel), β and s per pixel by least squares over the channels that are not clamped at 1.
+    Returns β·D, s and where both are known (covered, and at least two channels unclamped)."""
+    covered_pixels = image[covered]
+    saturation = (covered_pixels.max(-1) - covered_pixels.min(-1)) / np.maximum(covered_pixels.max(-1), 1e-6)
+    body = covered_pixels[np.argmax(saturation)]
+    body = body / np.linalg.norm(body)
+    unclamped = image < 1 - 0.5 / 255
+    known = covered & (unclamped.sum(-1) >= 2)
+    design = np.stack([np.broadcast_to(body, image.shape), np.ones_like(image)], axis=-1) * unclamped[..., None]
+    normal = np.einsum("hwck,hwcl->hwkl", design, design) + 1e-12 * np.eye(2)
+    coefficients = np.linalg.solve(normal, np.einsum("hwck,hwc->hwk", design, image)[..., None])[..., 0]
+    beta, s = coefficients[..., 0], np.maximum(coefficients[..., 1], 0.0)
+    return beta[..., None] * body, np.where(known, s, 0.0), known
+
+
+def highlight_targets(image: np.ndarray, covered: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray, str]]:
+    """The four asked-for changes, made to the base render by image operations only: each
+    (target, pixels to compare, what was done)."""
+    body, s, known = dichromatic(image, covered)
+    white = np.ones(3)
+    out = {
+        "broader": (body + s[..., None] ** (1 / 1.6**2) * white, known,
+                    ("the highlight layer raised to the power 1/1.6² (a lobe cⁿ, c ≤ 1, whose width at half maximum "
+                    "grows ×1.6); its peak rises too, as the lobe's base c stays under 1 on this cylinder")),
+        "brighter": (body + 1.5 * s[..., None] * white, known, "the highlight ×1.5 (its peak specular contribution)"),
+        "colour": (body + s[..., None] * TINT, known, f"the highlight tinted to RGB {TINT.tolist()} (bluish)"),
+        "disappear": (body, known, "the highlight removed: the body term alone"),
+    }
+    return {k: (np.clip(t, 0, 1), m, what) for k, (t, m, what) in out.items()}
+
+
+def _specular(e: Explanation) -> tuple[np.ndarray, np.ndarray] | None:
+    """(fitted, before) specular colour of the explanation's group, if it has one."""
+    path = next((p for p in e.values if p.endswith(".specular")), None)
+    return None if path is None else (np.asarray(e.values[path]), np.asarray(e.before[path]))
+
+
+def _unchanged_except_specular(e: Explanation) -> bool:
+    return all(np.max(np.abs(np.asarray(v) - np.asarray(e.before[p]))) < 0.05
+               for p, v in e.values.items() if not p.endswith(".specular"))
+
+
+def _check_highlight(change: str, explanations: list[Explanation]) -> bool:
+    """Whether the expected answer is found: the best explanation, or, for "disappear", one
+    that explains the target as well as the best (shininess at its bound of 128 kills a lobe
+    whose base stays under 1 just as exactly)."""
+    best = explanations[0]
+    if not best.good:
+        return False
+    if change == "broader":
+        return best.group.endswith("shininess") and float(*best.values.values()) < float(*best.before.values())
+    candidates = [best] if change != "disappear" else [
+        e for e in explanations if e.good and e.cost_reduction >= best.cost_reduction - 0.005]
+    for e in candidates:
+        specular = _specular(e)
+        if specular is None or not _unchanged_except_specular(e):
+            continue
+        fitted, before = specular
+        if change == "brighter" and np.all(fitted > 1.3 * before):
+            return True
+        if change == "colour" and np.allclose(fitted / fitted.max(), TINT / TINT.max(), atol=0.1):
+            return True
+        if change == "disappear" and np.all(fitted < 0.05):
+            return True
+    return False
+
+
+EXPECTED = {
+    "broader": "a lower GL_SHININESS",
+    "brighter": "a brighter GL_SPECULAR (the material's or the light's), nothing else",
+    "colour": "a GL_SPECULAR of the target's tint (the material's or the light's), nothing else",
+    "disappear": "a GL_SPECULAR of zero (the material's or the light's), nothing else, explaining it exactly",
+}
+
+
+def question_highlight() -> list[Answer]:
+    """Q1: how to make the highlight broader, brighter, a different colour, or disappear."""
+    scene = highlight_scene()
+    image = render(scene)[..., :3]
+    covered = np.zeros(SIZE * SIZE, bool)
+    covered[np.asarray(prepare(scene).pixel)] = True
+    covered = covered.reshape(SIZE, SIZE)
+    answers = []
+    for change, (target, mask, what) in highlight_targets(image, covered).items():
+        explanations = explain(scene, target, groups=HIGHLIGHT_GROUPS, mask=mask)
+        best = explanations[0]
+        answers.append(Answer(
+            question=f"Q1 ({change}): how would you change ShadedCylinder to make the highlight "
+                     + {"broader": "broader", "brighter": "brighter", "colour": "a different colour",
+                        "disappear": "disappear"}[change] + "?",
+            answer=(f"target: {what}; solved for the smallest change of the light's and the material's values",
+                    *format_explanations(explanations).splitlines()),
+            numbers={"group": best.group, "cost_reduction": best.cost_reduction, "good": best.good,
+                     "values": {p: v if isinstance(v, str) else np.asarray(v).tolist() for p, v in best.values.items()},
+                     "before": {p: v if isinstance(v, str) else np.asarray(v).tolist() for p, v in best.before.items()},
+                     "runners_up": {e.group: e.bic - best.bic for e in explanations[1:]}},
+            expected=EXPECTED[change], ok=_check_highlight(change, explanations),
+        ))
+    return answers
+
+
+TRACKBALL = ((np.array([1.0, 0.0, 0.0]), 0.0), (np.array([1.0, 0.0, 0.0]), 40.0), (np.array([1.0, 1.0, 0.0]), -50.0))
+
+
+def _rotation(axis: np.ndarray, degrees: float) -> np.ndarray:
+    """Rodrigues' rotation matrix."""
+    k = axis / np.linalg.norm(axis)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    t = np.radians(degrees)
+    return np.eye(3) + np.sin(t) * K + (1 - np.cos(t)) * K @ K
+
+
+def trackball_views(scene: Scene) -> list[Scene]:
+    """The scene as the program shows it after each trackball rotation R: turning the scene by R
+    under a fixed camera is the camera turned by R⁻¹ about the centre (eye and up), while a light
+    set under the identity modelview (the eye frame) stays with the viewer."""
+    views = []
+    for axis, degrees in TRACKBALL:
+        inverse = _rotation(axis, degrees).T
+        c = scene.camera
+        views.append(with_camera(scene, {"eye": (inverse @ (c.eye - c.center) + c.center).tolist(),
+                                         "up": (inverse @ c.up).tolist(), "width": 48, "height": 48}))
+    return views
+
+
+@eqx.filter_jit
+def _frame_cost(models, targets, z0):
+    """½Σr² over all views after Levenberg–Marquardt on the light's position from z0."""
+    p = models[0].parameters[0]
+
+    def residuals(delta):
+        value = p.transform.decode(z0 + delta)
+        return jnp.concatenate([(m({p.path: value})[..., :3] - t).ravel() for m, t in zip(models, targets)])
+
+    return levenberg_marquardt(residuals, jnp.zeros_like(z0), 30)[1]
+
+
+def _fit_frame(views: list[Scene], targets, frame: str) -> float:
+    """The cost the light's position leaves when fitted to all views with the light in `frame`,
+    starting where view 0 sees the scene's light."""
+    scenes = [with_choices(v, {"lights.0.frame": frame}, reference=views[0].camera) for v in views]
+    models = [parametrize(s, ["lights.0.position"])[1].model for s in scenes]
+    p = models[0].parameters[0]
+    z0 = jnp.asarray(p.transform.encode(np.asarray(p.get(scenes[0].lighting))), jnp.result_type(float))
+    return float(_frame_cost(models, targets, z0))
+
+
+def question_frame() -> Answer:
+    """Q2: does the mouse rotate the light with the scene (world frame) or not (eye frame)?"""
+    views = trackball_views(default_scene())
+    targets = [jnp.asarray(render(v)[..., :3]) for v in views]
+    costs = {frame: _fit_frame(views, targets, frame) for frame in FRAMES}
+    frame = min(costs, key=costs.get)
+    other = "world" if frame == "eye" else "eye"
+    floor = sum(t.size for t in targets) * QUANTUM**2 / 24  # ½Σr² of 8-bit rounding alone
+    ratio = costs[other] / max(costs[frame], floor)
+    position = ", ".join(f"{x:.4g}" for x in default_scene().lights[0].position)
+    if frame == "eye":
+        words = ("Just the scene: the light stays with the viewer (eye frame), as GL_POSITION is set in init() "
+                 "under the identity modelview.")
+        change = ("To make the light turn with the scene, set it in display() after the trackball matrix:",
+                  "    glLoadIdentity(); gluLookAt(0, 0, 10, 0, 0, 0, 0, 1, 0); glMultMatrixf(trackball);",
+                  f"    glLightfv(GL_LIGHT0, GL_POSITION, {{{position}}});  // now in world frame, turned by the mouse")
+    else:
+        words = "The scene and the light together: GL_POSITION is set after the trackball matrix (world frame)."
+        change = ("To keep the light with the viewer, set GL_POSITION before it, under the identity modelview:",
+                  f"    glLoadIdentity(); glLightfv(GL_LIGHT0, GL_POSITION, {{{position}}});")
+    return Answer(
+        question="Q2: does the mouse rotate the scene and the light together, or just the scene?",
+        answer=(words, (f"the light's position fitted to {len(views)} trackball views in each frame: the {frame} frame "
+                f"leaves cost {costs[frame]:.3g}, the {other} frame {costs[other]:.3g}, {ratio:.3g}x the cost "
+                f"8-bit rounding alone would leave ({floor:.3g})"), *change),
+        numbers={"frame": frame, "costs": costs, "ratio": ratio},
+        expected="eye frame (the lecture's program sets the light in init())", ok=frame == "eye" and ratio > 100,
+    )
+
+
+NORMAL_TRANSFORMS = {
+    "non-uniform scale diag(2, 0.5, 1)": (np.diag([2.0, 0.5, 1.0]), True),
+    "shear x += 0.8·y": (np.array([[1.0, 0.8, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]), True),
+    "rotation 30° about z": (_rotation(np.array([0.0, 0.0, 1.0]), 30.0), False),
+    "uniform scale 2 (GL_NORMALIZE)": (2.0 * np.eye(3), False),
+}
+
+
+def normal_error(scene: Scene, M: np.ndarray) -> float:
+    """The largest RGB difference over the cylinder's vertices between lighting with normals
+    transformed by M^-T (GL's) and by M, both renormalised (GL_NORMALIZE), M the object's
+    model matrix under the scene's view."""
+    obj = scene.objects[0]
+    model = np.eye(4)
+    model[:3, :3] = M
+    mv = scene.camera.view_matrix() @ model
+    positions = eye_positions(mv, obj.mesh.vertices)
+    lighting = to_jax(scene.lighting)
+    lights = [light.in_eye_space(jnp.asarray(scene.camera.view_matrix())) for light in lighting.lights]
+
+    def colours(normals):
+        points = ShadingPoints(jnp.asarray(positions), jnp.asarray(normals))
+        return np.asarray(shade(lighting.light_model, lights, lighting.materials[0], lighting.back_materials[0], points)[0])
+
+    right = colours(eye_normals(mv, obj.mesh.normals, True))
+    wrong = colours(normalized(obj.mesh.normals @ mv[:3, :3].T))
+    return float(np.max(np.abs(right - wrong)[:, :3]))
+
+
+def question_normals() -> Answer:
+    """Q3: which transformations make normals need adjusting (M^-T instead of M)."""
+    scene = default_scene()
+    errors = {name: normal_error(scene, M) for name, (M, _) in NORMAL_TRANSFORMS.items()}
+    lines = [f"{name:<36} lighting error with M instead of M^-T: {error:.4f} ({255 * error:.1f} 8-bit steps)"
+             for name, error in errors.items()]
+    ok = all((errors[name] > 20 / 255) if large else (errors[name] < 1e-5) for name, (_, large) in NORMAL_TRANSFORMS.items())
+    return Answer(
+        question="Q3: describe two transformations after which the surface normals need adjustment.",
+        answer=(("A non-uniform scale and a shear: normals must be transformed by M^-T (the inverse transpose), "
+                "not M, or they stop being perpendicular to the surface; rotations and uniform scales keep "
+                "them perpendicular, and GL_NORMALIZE (or GL_RESCALE_NORMAL) restores a uniform scale's length."),
+                *lines),
+        numbers={"errors": errors},
+        expected="large (> 20 8-bit steps) for the non-uniform scale and the shear, zero for the rotation and the "
+                 "uniform scale with GL_NORMALIZE",
+        ok=ok,
+    )
+
+
+def quiz() -> list[Answer]:
+    """Every question's answer, in order."""
+    return [*question_highlight(), question_frame(), question_normals()]
+
+
+def format_answers(answers: list[Answer]) -> str:
+    blocks = []
+    for a in answers:
+        blocks.append("\n".join([a.question, *(f"  {line}" for line in a.answer),
+                                 f"  expected: {a.expected}: {'yes' if a.ok else 'NO'}"]))
+    return "\n\n".join(blocks)
+
+
+def answers_to_json(answers: list[Answer]) -> list[dict]:
+    return [{"question": a.question, "answer": list(a.answer), "numbers": a.numbers, "expected": a.expected, "ok": a.ok}
+            for a in answers]

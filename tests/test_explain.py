@@ -1,0 +1,179 @@
+"""explain: hidden one-group changes named first, pure noise left unexplained, one compiled
+program for scenes of one structure; and the lecture's quiz, each answer a test."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import phongfit
+from phongfit import _explain
+
+SEEDS = range(20)
+
+
+def two_object_scene(rng: np.random.Generator) -> phongfit.Scene:
+    """A sphere and a cylinder under a world-frame point light and an eye-frame spot, 48×48,
+    with lighting values drawn from `rng` (positions kept near where they are, so that every
+    scene has one structure)."""
+    jitter = lambda v: (np.asarray(v) * rng.uniform(0.93, 1.07, 3)).tolist()
+    colour = lambda low, high: [*rng.uniform(low, high, 3), 1.0]
+    translate = lambda x: [[1, 0, 0, x], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
+    material = lambda: {"ambient": colour(0.2, 0.5), "diffuse": colour(0.3, 0.8), "specular": colour(0.3, 0.7),
+                        "shininess": float(rng.uniform(10, 40))}
+    return phongfit.load_scene({
+        "camera": {"eye": [0.0, 0.0, 8.0], "fovy": 40.0, "width": 48, "height": 48},
+        "light_model": {"ambient": colour(0.1, 0.25)},
+        "lights": [
+            {"index": 0, "frame": "world", "position": [*jitter([3.0, 4.0, 5.0]), 1.0], "diffuse": colour(0.6, 1.0),
+             "specular": colour(0.5, 1.0), "linear_attenuation": 0.05},
+            {"index": 1, "frame": "eye", "position": [*jitter([-2.0, 3.0, 0.0]), 1.0], "diffuse": colour(0.4, 0.8),
+             "specular": colour(0.4, 0.8), "spot_direction": [2.0, -3.0, -8.0], "spot_cutoff": 35.0,
+             "spot_exponent": float(rng.uniform(5, 12))},
+        ],
+        "objects": [
+            {"name": "sphere", "mesh": {"primitive": "sphere", "subdivisions": 2}, "model_matrix": translate(-1.3),
+             "material": material()},
+            {"name": "cylinder", "mesh": {"primitive": "cylinder", "strips": 24}, "model_matrix": translate(1.3),
+             "material": material()},
+        ],
+    })
+
+
+def _factor(rng, shape=()):
+    """A visible change: ×0.5–0.75 or ×1.3–1.6."""
+    return np.where(rng.random(shape) < 0.5, rng.uniform(0.5, 0.75, shape), rng.uniform(1.3, 1.6, shape))
+
+
+def hidden_change(scene: phongfit.Scene, group, rng) -> phongfit.Scene:
+    """The scene with one value of `group` changed by a visible amount."""
+    if group.frame:
+        frame = next(light.frame for light in scene.lights if light.index == int(group.frame.split(".")[1]))
+        return dataclasses.replace(scene, lights=tuple(
+            dataclasses.replace(light, frame="eye" if frame == "world" else "world")
+            if f"lights.{light.index}.frame" == group.frame else light for light in scene.lights))
+    if group.name.endswith("colours"):
+        path = group.paths[rng.integers(1, 3)]  # a light's or a material's diffuse or specular
+    elif group.name.endswith("attenuation"):
+        path = group.paths[rng.integers(2)]  # k0 scaled, or k1 (0.05) raised
+    else:
+        path = group.paths[rng.integers(len(group.paths))]
+    params, render_fn = phongfit.parametrize(scene, [path])
+    value = np.asarray(params[path], np.float64)
+    if path.endswith("position"):
+        step = rng.normal(size=3)
+        value = value + 0.25 * np.linalg.norm(value) * step / np.linalg.norm(step)
+    elif path.endswith("spot_direction"):
+        axis = np.cross(value, rng.normal(size=3))
+        angle = np.radians(5.0)
+        axis /= np.linalg.norm(axis)
+        value = value * np.cos(angle) + np.cross(axis, value) * np.sin(angle)
+    elif path.endswith("linear_attenuation"):
+        value = value + 0.1
+    else:
+        value = value * _factor(rng, value.shape)
+    return scene.with_lighting(render_fn.model.with_params({path: value.astype(np.float32)}))
+
+
+def _eight_bit(image):
+    return np.round(255 * np.clip(np.asarray(image)[..., :3], 0, 1)) / 255
+
+
+@pytest.fixture(scope="module")
+def hidden():
+    """For each seed: the changed group's name and explain's answer."""
+    _explain._COMPILED.clear()
+    out = []
+    for seed in SEEDS:
+        rng = np.random.default_rng(seed)
+        scene = two_object_scene(rng)
+        groups = _explain.candidate_groups(scene)
+        group = groups[seed % len(groups)]
+        target = _eight_bit(phongfit.render(hidden_change(scene, group, rng)))
+        out.append((group.name, phongfit.explain(scene, target)))
+    return out
+
+
+def test_hidden_changes_are_named_first_with_one_compiled_program(hidden):
+    named = [changed == explanations[0].group and explanations[0].good for changed, explanations in hidden]
+    for (changed, explanations), ok in zip(hidden, named):
+        best = explanations[0]
+        print(f"{'ok ' if ok else 'MISS'} changed {changed:<28} named {best.group:<28} good={best.good} "
+              f"removed {100 * best.cost_reduction:.1f}%")
+    print(f"named first: {sum(named)} of {len(named)}")
+    assert sum(named) >= 18
+    assert len(_explain._COMPILED) == 1  # 20 scenes, one structure, one program
+
+
+def test_pure_noise_has_no_good_explanation():
+    rng = np.random.default_rng(100)
+    scene = two_object_scene(rng)
+    image = phongfit.render(scene)[..., :3]
+    explanations = phongfit.explain(scene, _eight_bit(image + rng.normal(0.0, 0.01, image.shape)))
+    assert not explanations[0].good
+    assert explanations[0].cost_reduction < 0.05
+    assert "no single group explains the difference" in _explain.format_explanations(explanations)
+
+
+def test_cli_explain_names_the_change_as_gl_calls(tmp_path, capsys):
+    from phongfit._cli import main
+
+    scene = two_object_scene(np.random.default_rng(0))
+    path = "objects.cylinder.material.shininess"
+    _, render_fn = phongfit.parametrize(scene, [path])
+    truth = 0.5 * float(scene.objects[1].material.shininess)
+    phongfit.write_image(tmp_path / "target.png", np.asarray(render_fn({path: np.float32(truth)})))
+    source = tmp_path / "scene.toml"
+    phongfit.save_scene(scene, source)
+    assert main(["explain", str(source), str(tmp_path / "target.png")]) == 0
+    out = capsys.readouterr().out
+    assert "explained by objects.cylinder shininess" in out
+    assert float(out.split("GL_SHININESS, ")[1].split(")")[0]) == pytest.approx(truth, rel=0.03)
+    assert main(["explain", str(source), str(tmp_path / "target.png"), "--group", "lights.9 position"]) == 2
+
+
+@pytest.fixture(scope="module")
+def highlight_answers():
+    from phongfit import _quiz
+
+    return {a.question.split("(")[1].split(")")[0]: a for a in _quiz.question_highlight()}
+
+
+def test_quiz_broader_highlight_is_a_lower_shininess(highlight_answers):
+    a = highlight_answers["broader"]
+    assert a.ok and a.numbers["group"] == "objects.cylinder shininess"
+    # per pixel, the highlight layer is s = (n·h)^10, so s^(1/1.6²) is (n·h)^(10/2.56)
+    assert a.numbers["values"]["objects.cylinder.material.shininess"] == pytest.approx(10 / 1.6**2, rel=0.02)
+
+
+@pytest.mark.parametrize("change, specular", [("brighter", [1.5, 1.5, 1.5]), ("colour", [0.3, 0.5, 1.0])])
+def test_quiz_brighter_or_recoloured_highlight_is_a_specular_colour(highlight_answers, change, specular):
+    a = highlight_answers[change]
+    assert a.ok and a.numbers["group"] in ("lights.0 colours", "objects.cylinder colours")
+    path = next(p for p in a.numbers["values"] if p.endswith("specular"))
+    assert a.numbers["values"][path] == pytest.approx(specular, abs=0.02)
+    assert any("GL_SPECULAR" in line for line in a.answer)
+
+
+def test_quiz_vanished_highlight_is_a_zero_specular_colour(highlight_answers):
+    a = highlight_answers["disappear"]
+    assert a.ok
+    assert any("GL_SPECULAR, {0, 0, 0, 1}" in line for line in a.answer)
+
+
+def test_quiz_light_is_in_the_eye_frame():
+    from phongfit import _quiz
+
+    a = _quiz.question_frame()
+    assert a.ok and a.numbers["frame"] == "eye" and a.numbers["ratio"] > 100
+    assert any("after the trackball matrix" in line for line in a.answer)
+
+
+def test_quiz_normals_need_the_inverse_transpose_for_non_uniform_scale_and_shear():
+    from phongfit import _quiz
+
+    a = _quiz.question_normals()
+    errors = a.numbers["errors"]
+    assert a.ok
+    assert errors["non-uniform scale diag(2, 0.5, 1)"] > 20 / 255 and errors["shear x += 0.8·y"] > 20 / 255
+    assert errors["rotation 30° about z"] < 1e-5 and errors["uniform scale 2 (GL_NORMALIZE)"] < 1e-5
