@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
-from jaxtyping import Array, Float
+from jaxtyping import Array, Float, Int
 
 from ._errors import SceneError
 from ._io import read_image
@@ -142,11 +142,14 @@ def _robust(loss: str, scale: float):
 
 
 class _Problem(eqx.Module):
-    """Residuals of all views as a function of the flat unknowns z."""
+    """Residuals of all views as a function of the flat unknowns z: at each view's fitted
+    `pixels` (flat indices into the image), whose colours are row `sources` of its covered
+    pixels' colours, or the clear colour (the row past them) for background pixels."""
 
     models: tuple[ImageModel, ...]
     targets: tuple[Float[Array, "P 3"], ...]
     pixels: tuple[Array, ...]
+    sources: tuple[Int[Array, " P"], ...]
     weights: tuple[Float[Array, " P"], ...]
     parameters: tuple[Parameter, ...] = eqx.field(static=True)
     loss: str = eqx.field(static=True)
@@ -157,7 +160,12 @@ class _Problem(eqx.Module):
 
     def renders(self, z):
         params = self.decode(z)
-        return [m(params).reshape(-1, 4)[p, :3] for m, p in zip(self.models, self.pixels)]
+        renders = []
+        for model, source in zip(self.models, self.sources):
+            r = model.renderer
+            colours = jnp.concatenate([r.colours(model.with_params(params)), r.clear_color[None]])
+            renders.append(colours[source, :3])
+        return renders
 
     def residuals(self, z):
         robust = _robust(self.loss, self.loss_scale)
@@ -176,6 +184,7 @@ class _Problem(eqx.Module):
             self,
             targets=tuple(grow(t, k, t[0]) for t, k in zip(self.targets, pad)),
             pixels=tuple(grow(p, k, p[0]) for p, k in zip(self.pixels, pad)),
+            sources=tuple(grow(s, k, s[0]) for s, k in zip(self.sources, pad)),
             weights=tuple(grow(w, k, 0.0) for w, k in zip(self.weights, pad)),
         )
 
@@ -413,24 +422,26 @@ def _setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], models=
            loss: str, loss_scale: float, starts: int | None, seed: int) -> _Setup:
     """The residuals of `targets` against the renders of `scenes` (their `models`, when the
     visibility has been traced already), and the starting points."""
-    views, images, pixels, eight_bit = [], [], [], True
+    views, images, pixels, sources, eight_bit = [], [], [], [], True
     for k, (s, t, m) in enumerate(zip(scenes, targets, masks)):
         model = models[k] if models is not None else parametrize(s, free)[1].model
         image, is_8bit = _load_target(t, s)
         eight_bit &= is_8bit
-        covered = np.zeros(s.camera.height * s.camera.width, bool)
-        covered[np.asarray(model.renderer.pixel)] = True
-        keep = np.ones_like(covered) if include_background else covered
+        covered = np.asarray(model.renderer.pixel)
+        row = np.full(s.camera.height * s.camera.width, len(covered))  # the clear colour's row
+        row[covered] = np.arange(len(covered))
+        keep = np.ones(row.size, bool) if include_background else row < len(covered)
         if m is not None:
             keep &= np.asarray(m, bool).reshape(-1)
         views.append(model)
         pixels.append(np.flatnonzero(keep))
+        sources.append(row[keep])
         images.append(image.reshape(-1, 3)[keep])
     parameters = views[0].parameters
     encode = flatten(parameters)[0]
     start_values = {p.path: np.asarray(p.get(views[0].lighting)) for p in parameters}
     problem = _Problem(tuple(views), tuple(map(jnp.asarray, images)), tuple(map(jnp.asarray, pixels)),
-                       tuple(jnp.ones(len(p), jnp.result_type(float)) for p in pixels), parameters, loss, loss_scale)
+                       tuple(jnp.asarray(s, jnp.int32) for s in sources), tuple(jnp.ones(len(p), jnp.result_type(float)) for p in pixels), parameters, loss, loss_scale)
     if starts is None:
         starts = 16 if any(map(_stepwise, parameters)) else 8 if any(
             p.path.endswith(".position") and p.transform.size == 3 for p in parameters) else 1
@@ -462,7 +473,7 @@ def _shard_pixels(problem: _Problem, devices) -> _Problem:
     put = lambda xs: tuple(jax.device_put(x, split) for x in xs)
     problem = jax.tree_util.tree_map(lambda x: jax.device_put(x, whole) if eqx.is_array(x) else x, problem)
     return dataclasses.replace(problem, targets=put(problem.targets), pixels=put(problem.pixels),
-                               weights=put(problem.weights))
+                               sources=put(problem.sources), weights=put(problem.weights))
 
 
 def fit(

@@ -31,13 +31,20 @@ class Renderer(eqx.Module):
     shape: tuple[int, int] = eqx.field(static=True)
 
     def __call__(self, lighting: Lighting) -> Float[Array, "H W 4"]:
+        height, width = self.shape
+        image = jnp.broadcast_to(self.clear_color, (height * width, 4)).at[self.pixel].set(self.colours(lighting))
+        return image.reshape(height, width, 4)
+
+    def colours(self, lighting: Lighting) -> Float[Array, "P 4"]:
+        """The colours of the covered pixels (`pixel`) alone: what a fit compares, without
+        the scatter into the whole image."""
         shaded = shade_objects(lighting, self.view, self.light_slots, self.points)
         table = jnp.concatenate([front for front, _ in shaded] + [back for _, back in shaded]
                                 or [jnp.zeros((0, 4), self.clear_color.dtype)])
-        colours = jnp.clip(jnp.einsum("pk,pkc->pc", self.weights, table[self.gather]), 0.0, 1.0)
-        height, width = self.shape
-        image = jnp.broadcast_to(self.clear_color, (height * width, 4)).at[self.pixel].set(colours)
-        return image.reshape(height, width, 4)
+        # c = Σ_k w_k·table[gather_k], channel by channel: XLA on CPU gathers rows of a computed
+        # (N, 4) table element by element, about 8x slower than four gathers from its columns
+        channels = [sum(self.weights[:, k] * table[:, c][self.gather[:, k]] for k in range(3)) for c in range(4)]
+        return jnp.clip(jnp.stack(channels, axis=-1), 0.0, 1.0)
 
 
 def vertex_points(scene: Scene) -> list[ShadingPoints]:
