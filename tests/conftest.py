@@ -46,11 +46,23 @@ def approx():
     return lambda expected: pytest.approx(np.asarray(expected, dtype=float), abs=2e-6)
 
 
-def write_summary(request, line: str) -> None:
-    """Print `line` on the terminal past pytest's output capture: a test file's case counts."""
-    reporter = request.config.pluginmanager.get_plugin("terminalreporter")
-    capture = request.config.pluginmanager.get_plugin("capturemanager")
-    if reporter is not None and capture is not None:
-        with capture.global_and_fixture_disabled():
-            reporter.ensure_newline()
-            reporter.write_line(line)
+
+COUNTED = "counted: "
+_COUNTS: dict[tuple[str, str], str] = {}
+
+
+def pytest_runtest_logreport(report):
+    """Keep the lines a test prints after "counted: " (its cases tried and passed); the last
+    such line per test file and label wins, so a running tally shows its final count. Reports
+    reach the controlling process under pytest-xdist too."""
+    for line in report.capstdout.splitlines():
+        if line.startswith(COUNTED):
+            label = line[len(COUNTED):].split(":", 1)[0]
+            _COUNTS[report.nodeid.split("::")[0], label] = line[len(COUNTED):]
+
+
+def pytest_terminal_summary(terminalreporter):
+    if _COUNTS:
+        terminalreporter.section("cases counted by the tests")
+        for (file, _), line in sorted(_COUNTS.items()):
+            terminalreporter.write_line(f"{file}: {line}")

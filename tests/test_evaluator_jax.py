@@ -11,9 +11,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import one_vertex_scene
 
 import phongfit
-from conftest import one_vertex_scene
 
 
 @pytest.fixture(scope="module")

@@ -5,6 +5,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from conftest import COUNTED
 
 import phongfit
 from phongfit import _explain
@@ -100,7 +101,7 @@ def test_hidden_changes_are_named_first_with_one_compiled_program(hidden):
         best = explanations[0]
         print(f"{'ok ' if ok else 'MISS'} changed {changed:<28} named {best.group:<28} good={best.good} "
               f"removed {100 * best.cost_reduction:.1f}%")
-    print(f"named first: {sum(named)} of {len(named)}")
+    print(f"{COUNTED}explain on 20 hidden changes: named first in {sum(named)} of {len(named)}")
     assert sum(named) >= 18
     assert len(_explain._COMPILED) == 1  # 20 scenes, one structure, one program
 

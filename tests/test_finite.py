@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import write_summary
+from conftest import COUNTED
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
@@ -200,12 +200,13 @@ def reference(rows, kind, local_viewer, specular, delta=1e-4):
 TALLY = {"cases": 0, "finite": 0, "gl_value": 0, "degenerate": 0}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def summary(request):
+@pytest.fixture(autouse=True)
+def summary():
+    """The running tally after each test: the last one printed is the file's count."""
     yield
     if TALLY["cases"]:
-        write_summary(request, f"test_finite: {TALLY['cases']} cases ({TALLY['degenerate']} on a degenerate point), "
-                      f"{TALLY['finite']} with finite values and gradients, {TALLY['gl_value']} equal to GL's")
+        print(f"{COUNTED}finite values and gradients: {TALLY['cases']} cases ({TALLY['degenerate']} on a degenerate point), "
+              f"{TALLY['finite']} with finite values and gradients, {TALLY['gl_value']} equal to GL's")
 
 
 unit_numbers = st.floats(-1.2, 1.2, allow_nan=False)

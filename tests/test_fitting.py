@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from conftest import COUNTED
 
 import phongfit
 from phongfit._problems import load_problem
@@ -100,7 +101,7 @@ def test_standard_errors_cover_the_truth_on_noisy_8bit_targets():
             z = np.abs(result.values[path] - problem.truth[path]) / result.stderr[path]
             covered += int(np.sum(z <= 3))
             total += z.size
-    print(f"\ntruth within 3 standard errors: {covered} of {total} values over {len(seeds)} seeds")
+    print(f"\n{COUNTED}noisy 8-bit targets: truth within 3 standard errors for {covered} of {total} values over {len(seeds)} seeds")
     assert covered >= 0.95 * total
 
 

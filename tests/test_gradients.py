@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import jax.test_util
 import numpy as np
 import pytest
-from conftest import one_vertex_scene, write_summary
+from conftest import COUNTED, one_vertex_scene
 
 import phongfit
 from phongfit import _cli
@@ -205,12 +205,13 @@ def jacobians(config):
 TALLY = {"components": 0, "passed": 0, "paths": 0}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def summary(request):
+@pytest.fixture(autouse=True)
+def summary():
+    """The running tally after each test: the last one printed is the file's count."""
     yield
     if TALLY["paths"]:
-        write_summary(request, f"test_gradients: {TALLY['paths']} paths in {len(CONFIGS)} scenes, "
-                      f"{TALLY['components']} components tried, {TALLY['passed']} within 1e-6")
+        print(f"{COUNTED}gradient checks: {TALLY['paths']} paths in {len(CONFIGS)} scenes, "
+              f"{TALLY['components']} components tried, {TALLY['passed']} within 1e-6")
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=str)

@@ -14,6 +14,7 @@ import tomllib
 import jax
 import numpy as np
 import pytest
+from conftest import COUNTED
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -77,7 +78,7 @@ class Tally:
 
     def report(self, minimum: int) -> None:
         total = sum(self.counts.values())
-        print(f"{self.name}: {total} cases: " + ", ".join(f"{n} {k}" for k, n in sorted(self.counts.items())))
+        print(f"{COUNTED}{self.name}: {total} cases: " + ", ".join(f"{n} {k}" for k, n in sorted(self.counts.items())))
         assert total >= minimum
 
 

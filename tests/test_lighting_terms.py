@@ -4,9 +4,9 @@ import math
 
 import numpy as np
 import pytest
+from conftest import lit, one_vertex_scene
 
 import phongfit
-from conftest import lit, one_vertex_scene
 
 BLACK = [0.0, 0.0, 0.0, 1.0]
 WHITE = [1.0, 1.0, 1.0, 1.0]

@@ -16,7 +16,7 @@ from jaxtyping import Array, Float, Int
 
 from ._errors import SceneError
 from ._io import read_image
-from ._lighting import shade_objects
+from ._lighting import Lighting, shade_objects
 from ._params import ImageModel, Parameter, flatten, parametrize, scene_scale
 from ._scene import Scene, load_scene
 
@@ -179,7 +179,7 @@ class _Problem(eqx.Module):
         """The same residuals with view v's pixels padded to `sizes[v]` by weight-0 copies of its
         first pixel: equal shapes for a batch of fits, or pixels divisible among devices."""
         pad = [s - len(p) for s, p in zip(sizes, self.pixels)]
-        grow = lambda x, k, fill: jnp.concatenate([x, jnp.broadcast_to(fill, (k, *x.shape[1:]))])
+        grow = lambda x, k, fill: np.concatenate([x, np.broadcast_to(fill, (k, *np.shape(x)[1:]))])
         return dataclasses.replace(
             self,
             targets=tuple(grow(t, k, t[0]) for t, k in zip(self.targets, pad)),
@@ -553,7 +553,7 @@ def fit(
         costs = costs.at[best].set(0.5 * jnp.sum(setup.problem(zs[best]) ** 2))
     best = _best(costs)
     evaluation = _evaluate(setup.problem, zs[best], z_starts[0])
-    return _finish(setup, zs[best], float(costs[best]), _pick(results, best), int(steps[best]), evaluation, intervals,
+    return _finish(setup, float(costs[best]), _pick(results, best), int(steps[best]), evaluation, intervals,
                    type(optimiser).__name__, compile_time, run_time, list(_LOG["costs"]))
 
 
@@ -626,7 +626,7 @@ def fit_many(
     evaluations = jax.device_get(_evaluate_batch(problems, zs[np.arange(batch), bests], z_starts[:, 0]))
     run_time = (time.perf_counter() - t0) / len(setups)
     return [
-        _finish(setup, zs[k, bests[k]], float(costs[k, bests[k]]), _pick(results, (k, bests[k])), int(steps[k, bests[k]]),
+        _finish(setup, float(costs[k, bests[k]]), _pick(results, (k, bests[k])), int(steps[k, bests[k]]),
                 _unpadded(evaluations, k, setup.problem, problems), {}, type(optimiser).__name__,
                 compile_time, run_time, [])
         for k, setup in enumerate(setups)
@@ -656,7 +656,8 @@ def _stacked(problems: Sequence[_Problem], devices) -> tuple[_Problem, int]:
 class _Evaluation(eqx.Module):
     """What a result needs of the model at the solution z: the residuals there and at the start,
     each view's fitted pixels, the Jacobian, the Jacobian D of the values in the file's units
-    with respect to z, and how many lit colour channels clamp at 1."""
+    with respect to z, how many lit colour channels clamp at 1, and the fitted values and
+    lighting (view 0's)."""
 
     residual: Float[Array, " M"]
     start_residual: Float[Array, " M"]
@@ -664,6 +665,8 @@ class _Evaluation(eqx.Module):
     jacobian: Float[Array, "M N"]
     units: Float[Array, "K N"]
     clamped: Array
+    values: dict[str, Array]
+    lighting: Lighting
 
 
 @eqx.filter_jit
@@ -674,8 +677,10 @@ def _evaluate(problem: _Problem, z, z0) -> _Evaluation:
         for front, back in shade_objects(model.with_params(problem.decode(z)), r.view, r.light_slots, r.points):
             clamped += jnp.sum(front[:, :3] >= 1.0) + jnp.sum(back[:, :3] >= 1.0)
     in_units = lambda z: jnp.concatenate([jnp.ravel(v) for v in problem.decode(z).values()])
-    return _Evaluation(problem.residuals(z), problem.residuals(z0), tuple(problem.renders(z)), jax.jacfwd(problem.residuals)(z),
-                       jax.jacfwd(in_units)(z), clamped)
+    values = problem.decode(z)
+    return _Evaluation(problem.residuals(z), problem.residuals(z0), tuple(problem.renders(z)),
+                       jax.jacfwd(problem.residuals)(z), jax.jacfwd(in_units)(z), clamped, values,
+                       problem.models[0].with_params(values))
 
 
 @eqx.filter_jit
@@ -691,10 +696,12 @@ def _unpadded(evaluation: _Evaluation, k: int, problem: _Problem, padded: _Probl
         rows.append(np.arange(offset, offset + 3 * len(own)))
         offset += 3 * pad.shape[-1]
     rows = np.concatenate(rows)
+    pick = lambda tree: jax.tree_util.tree_map(lambda x: x[k], tree)
     return _Evaluation(
         evaluation.residual[k, rows], evaluation.start_residual[k, rows],
         tuple(r[k, :len(own)] for r, own in zip(evaluation.renders, problem.pixels)),
-        evaluation.jacobian[k, rows], evaluation.units[k], evaluation.clamped[k],
+        evaluation.jacobian[k, rows], evaluation.units[k], evaluation.clamped[k], pick(evaluation.values),
+        pick(evaluation.lighting),
     )
 
 
@@ -722,13 +729,12 @@ def _verdict(outcome, name: str, residual: np.ndarray, jacobian: np.ndarray) -> 
                    f"{predicted:.2g}; raise max_steps)")
 
 
-def _finish(setup: _Setup, z, cost: float, outcome, num_steps: int, evaluation: _Evaluation, intervals: dict,
+def _finish(setup: _Setup, cost: float, outcome, num_steps: int, evaluation: _Evaluation, intervals: dict,
             name: str, compile_time: float, run_time: float, history: list[float]) -> FitResult:
-    """The FitResult of a solve that ended at `z`: values, standard errors, identifiability and
-    image quality."""
+    """The FitResult of a solve whose solution's `evaluation` is given: values, standard errors,
+    identifiability and image quality."""
     problem = setup.problem
-    decode = flatten(problem.parameters)[1]
-    values = {k: np.asarray(v) for k, v in decode(z).items()}
+    values = {k: np.asarray(v) for k, v in evaluation.values.items()}
     r0 = np.asarray(evaluation.start_residual, dtype=np.float64)
     jacobian = np.asarray(evaluation.jacobian, dtype=np.float64)
     residual = np.asarray(evaluation.residual, dtype=np.float64)
@@ -740,7 +746,7 @@ def _finish(setup: _Setup, z, cost: float, outcome, num_steps: int, evaluation: 
         stderr[path] = np.asarray((high - low) / (2 * np.sqrt(3.0)))
         entangled.append(f"{path} changes the image only in steps, as the cone passes a vertex: it lies in "
                          f"({low:.4g}, {high:.4g}], reported as its middle ± a uniform error")
-    fitted_scene = setup.scenes[0].with_lighting(problem.models[0].with_params(decode(z)))
+    fitted_scene = setup.scenes[0].with_lighting(evaluation.lighting)
     psnr, ssim, saturated = _quality(setup, evaluation, residual, jacobian)
     return FitResult(
         scene=fitted_scene,
