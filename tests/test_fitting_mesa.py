@@ -304,7 +304,7 @@ def _run_seeds(name: str, seeds: range, noise) -> tuple[list, list[str], str]:
 def _assert_coverage(name: str, seeds: int, noise, label: str) -> None:
     records, failures, solver = _run_seeds(name, range(seeds), noise=noise)
     covered, total, line = _summary(records)
-    print(f"\n{COUNTED}Mesa {label}, {name}, {seeds} seeds: {line}; {solver}")
+    print(f"\n{COUNTED}{label}, {name}, {seeds} seeds: {line}; {solver}")
     assert not failures, "fits that do not recover the truth:\n" + "\n".join(failures)
     assert covered >= COVERAGE * total, line
 
