@@ -116,6 +116,18 @@ def test_pure_noise_has_no_good_explanation():
     assert "no single group explains the difference" in _explain.format_explanations(explanations)
 
 
+def test_two_groups_changed_together_are_not_called_one_groups_doing():
+    scene = two_object_scene(np.random.default_rng(3))
+    paths = ["objects.cylinder.material.shininess", "objects.cylinder.material.specular"]
+    params, render_fn = phongfit.parametrize(scene, paths)
+    changed = {paths[0]: 0.4 * params[paths[0]], paths[1]: 0.5 * params[paths[1]]}
+    explanations = phongfit.explain(scene, _eight_bit(render_fn(changed)))
+    best = explanations[0]
+    assert best.group in ("objects.cylinder shininess", "objects.cylinder colours")
+    assert 0.5 < best.cost_reduction < _explain.GOOD_REDUCTION and not best.good
+    assert "no single group explains the difference" in _explain.format_explanations(explanations)
+
+
 def test_cli_explain_names_the_change_as_gl_calls(tmp_path, capsys):
     from phongfit._cli import main
 

@@ -20,7 +20,7 @@ from ._params import ImageModel, Parameter, flatten, resolve
 from ._scene import Scene, load_scene
 from ._transforms import NonNegative, UnitVector
 
-GOOD_REDUCTION = 0.9
+GOOD_REDUCTION = 0.98
 GOOD_EVIDENCE = 10.0
 SMALL = 100
 
@@ -228,8 +228,10 @@ def explain(
     float rounding. A frame group has no unknowns: it is the light's numbers read in the other
     frame.
 
-    An explanation is `good` when it removes at least 90% of the initial cost (a group leaving
-    more unexplained is at best part of the answer: another change, or several, is at work) and
+    An explanation is `good` when it removes at least 98% of the initial cost (a group leaving
+    more unexplained is at best part of the answer: another change, or several, is at work; a
+    shininess and a specular colour changed together left 3% and 29% to the best group alone in
+    the two cases measured, one group's own change under 1% after the fixed number of steps) and
     its evidence over no change, BIC₀ − BIC, is at least 10 (Kass and Raftery's "very strong";
     on pure noise a k-unknown group removes only about k/n of the cost, so its evidence is about
     −k·log n). When the first is not good, no group explains the difference.
