@@ -32,7 +32,10 @@ class Renderer(eqx.Module):
 
     def __call__(self, lighting: Lighting) -> Float[Array, "H W 4"]:
         height, width = self.shape
-        image = jnp.broadcast_to(self.clear_color, (height * width, 4)).at[self.pixel].set(self.colours(lighting))
+        # `pixel` is sorted and unique (one first hit per pixel, in raster order): saying so spares
+        # JAX's scatter the bookkeeping for repeated indices, which made a JVP 8x the forward pass
+        image = jnp.broadcast_to(self.clear_color, (height * width, 4)).at[self.pixel].set(
+            self.colours(lighting), indices_are_sorted=True, unique_indices=True)
         return image.reshape(height, width, 4)
 
     def colours(self, lighting: Lighting) -> Float[Array, "P 4"]:
