@@ -1,5 +1,7 @@
 """Image formation without a rasteriser: lit colours gathered through the fixed visibility."""
 
+import hashlib
+
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
@@ -59,7 +61,44 @@ def vertex_points(scene: Scene) -> list[ShadingPoints]:
 
 
 def prepare(scene: Scene) -> Renderer:
-    """Trace the scene's visibility once and build its `Renderer`."""
+    """Trace the scene's visibility once and build its `Renderer`.
+
+    A Renderer depends on the camera, the objects' geometry and shading modes, two-sided
+    lighting and which lights each object uses, never on the lighting values or a light's frame.
+    So it is kept for the last few geometries: the views of a fitting problem (its targets and
+    its fit), the hypotheses of a frame choice and the repeated explains of the quiz cast their
+    rays once."""
+    key = _geometry_key(scene)
+    if key not in _RENDERERS:
+        while len(_RENDERERS) >= KEPT_RENDERERS:
+            _RENDERERS.pop(next(iter(_RENDERERS)))
+        _RENDERERS[key] = _prepare(scene)
+    return _RENDERERS[key]
+
+
+KEPT_RENDERERS = 8
+_RENDERERS: dict[bytes, Renderer] = {}
+
+
+def _geometry_key(scene: Scene) -> bytes:
+    """A digest of everything `prepare` reads from `scene`, and of the float dtype its arrays
+    are made in (float32, or float64 under x64)."""
+    digest = hashlib.blake2b(repr(jnp.result_type(float)).encode())
+
+    def add(*values):
+        for v in values:
+            digest.update(np.ascontiguousarray(v).tobytes() if isinstance(v, np.ndarray) else repr(v).encode())
+
+    c = scene.camera
+    add(c.eye, c.center, c.up, c.fovy, c.near, c.far, c.width, c.height, c.aspect, c.clear_color,
+        scene.light_model.two_side)
+    for o in scene.objects:
+        add(o.model_matrix, o.mesh.vertices, o.mesh.normals, o.mesh.faces, o.normalize, o.shade_model, o.lighting,
+            scene.light_slots(o))
+    return digest.digest()
+
+
+def _prepare(scene: Scene) -> Renderer:
     vertices = vertex_points(scene)
     visibility = trace(scene.camera, [(p.position, o.mesh.faces) for p, o in zip(vertices, scene.objects)])
     points = []
