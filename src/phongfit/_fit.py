@@ -454,22 +454,22 @@ def _optimiser(solver: str, rtol: float, atol: float, report_steps: bool):
     return SOLVERS[solver](rtol=rtol, atol=atol, verbose=_log_step if report_steps else False), config
 
 
-def _device_mesh(devices, axis: str):
-    from jax.sharding import Mesh
+def _sharding(devices, split: bool = True):
+    """Arrays split along their first axis among `devices` (a list of JAX devices, or "all"), or
+    (`split` false) a copy on each: a one-axis `Mesh` and a `NamedSharding` on it."""
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-    return Mesh(np.asarray(jax.devices() if devices == "all" else list(devices)), (axis,))
+    mesh = Mesh(np.asarray(jax.devices() if devices == "all" else list(devices)), ("devices",))
+    return NamedSharding(mesh, PartitionSpec("devices") if split else PartitionSpec())
 
 
 def _shard_pixels(problem: _Problem, devices) -> _Problem:
     """The problem with every view's fitted pixels split evenly among `devices` (padded with
     weight-0 pixels to a multiple of their count) and the rest of it replicated: XLA then
     partitions the renders, the residuals and the Jacobian by pixel."""
-    from jax.sharding import NamedSharding, PartitionSpec
-
-    mesh = _device_mesh(devices, "pixels")
-    count = mesh.devices.size
+    split, whole = _sharding(devices), _sharding(devices, split=False)
+    count = split.mesh.devices.size
     problem = problem.padded([-(-len(p) // count) * count for p in problem.pixels])
-    split, whole = NamedSharding(mesh, PartitionSpec("pixels")), NamedSharding(mesh, PartitionSpec())
     put = lambda xs: tuple(jax.device_put(x, split) for x in xs)
     problem = jax.tree_util.tree_map(lambda x: jax.device_put(x, whole) if eqx.is_array(x) else x, problem)
     return dataclasses.replace(problem, targets=put(problem.targets), pixels=put(problem.pixels),
@@ -613,9 +613,7 @@ def fit_many(
     z_starts = jnp.asarray(np.stack([setups[min(k, len(setups) - 1)].z_starts for k in range(batch)]),
                            dtype=jnp.result_type(float))
     if devices is not None:
-        from jax.sharding import NamedSharding, PartitionSpec
-
-        z_starts = jax.device_put(z_starts, NamedSharding(_device_mesh(devices, "fits"), PartitionSpec("fits")))
+        z_starts = jax.device_put(z_starts, _sharding(devices))
     optimiser, config = _optimiser(solver, rtol, atol, False)
     t0 = time.perf_counter()
     compiled, dynamic = _compiled_solver(problems, z_starts, optimiser, config, max_steps, batched=True)
@@ -641,15 +639,12 @@ def _stacked(problems: Sequence[_Problem], devices) -> tuple[_Problem, int]:
     if any(static != parts[0][1] for _, static in parts):
         raise SceneError("fit_many", "", "the scenes differ in structure (objects, lights, image size or free paths); "
                          "fit_many needs scenes that differ only in values and geometry")
-    count = 1 if devices is None else _device_mesh(devices, "fits").devices.size
+    count = 1 if devices is None else _sharding(devices).mesh.devices.size
     batch = -(-len(parts) // count) * count
     dynamic = [parts[min(k, len(parts) - 1)][0] for k in range(batch)]
     stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *dynamic)
     if devices is not None:
-        from jax.sharding import NamedSharding, PartitionSpec
-
-        split = NamedSharding(_device_mesh(devices, "fits"), PartitionSpec("fits"))
-        stacked = jax.tree_util.tree_map(lambda x: jax.device_put(x, split), stacked)
+        stacked = jax.tree_util.tree_map(lambda x: jax.device_put(x, _sharding(devices)), stacked)
     return eqx.combine(stacked, parts[0][1]), batch
 
 
