@@ -139,3 +139,35 @@ def test_with_lighting_puts_new_values_back_into_the_scene(cylinder):
     assert updated.lights[0].position.tolist() == [-30.0, 60.0, 40.0, 1.0]
     assert scene.lights[0].position.tolist() == [50.0, 100.0, 30.0, 1.0]
     assert np.allclose(phongfit.render(updated), renderer(moved), atol=1e-6)
+
+
+def test_specular_lobes_loop_for_many_points_equals_the_per_light_evaluation(monkeypatch):
+    # above LOOP_MIN_POINTS the lobes are computed in a lax.map over the lights: same values and JVPs
+    from phongfit import _lighting
+
+    scene = phongfit.load_scene({
+        "camera": {"width": 8, "height": 8},
+        "light_model": {"local_viewer": True, "ambient": [0.1, 0.1, 0.1, 1.0]},
+        "lights": [
+            {"index": 0, "position": [1.0, 2.0, 3.0, 0.0]},
+            {"index": 1, "position": [-2.0, 1.0, 4.0, 1.0], "specular": [0.5, 0.7, 0.9, 1.0], "linear_attenuation": 0.2},
+            {"index": 2, "position": [0.0, 0.0, 5.0, 1.0], "spot_direction": [0.1, 0.0, -1.0], "spot_cutoff": 20.0,
+             "spot_exponent": 4.0},
+        ],
+        "objects": [{"mesh": {"primitive": "sphere", "subdivisions": 5},
+                     "material": {"specular": [1.0, 1.0, 1.0, 1.0], "shininess": 20.0}}],
+    })
+    renderer, lighting = phongfit.prepare(scene), phongfit.to_jax(scene.lighting)
+    assert max(len(p.position) for p in renderer.points) >= _lighting.LOOP_MIN_POINTS
+    tangent = jax.tree_util.tree_map(jnp.ones_like, lighting)
+
+    def shaded():
+        f = jax.jit(lambda lit: _lighting.shade_objects(lit, renderer.view, renderer.light_slots, renderer.points))
+        return jax.jvp(f, (lighting,), (tangent,))
+
+    looped = shaded()
+    monkeypatch.setattr(_lighting, "LOOP_MIN_POINTS", 10**9)
+    per_light = shaded()
+    for a, b in zip(jax.tree_util.tree_leaves(looped), jax.tree_util.tree_leaves(per_light)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
+        assert np.all(np.isfinite(np.asarray(a)))

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from . import _safe
 from ._geometry import mesh_in_eye_space, normalized
 from ._lighting import Lighting, ShadingPoints, to_jax, shade_objects
 from ._scene import Scene
@@ -49,7 +50,7 @@ class Renderer(eqx.Module):
         # c = Σ_k w_k·table[gather_k], channel by channel: XLA on CPU gathers rows of a computed
         # (N, 4) table element by element, about 8x slower than four gathers from its columns
         channels = [sum(self.weights[:, k] * table[:, c][self.gather[:, k]] for k in range(3)) for c in range(4)]
-        return jnp.clip(jnp.stack(channels, axis=-1), 0.0, 1.0)
+        return _safe.clamp_rounding(jnp.stack(channels, axis=-1))
 
 
 def vertex_points(scene: Scene) -> list[ShadingPoints]:

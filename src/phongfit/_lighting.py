@@ -89,6 +89,33 @@ def specular_factor(
     return jnp.where(lit, lobe, 0.0)
 
 
+LOOP_MIN_POINTS = 4096
+
+
+def specular_lobes(
+    light_model: LightModel,
+    lights: Sequence[Light],
+    material: Material,
+    vertex: Vector,
+    normal: Vector,
+    viewer: Vector,
+) -> list[Float[Array, "N"]]:
+    """`specular_factor` of each light. For many points, in a loop over the lights (lax.map of a
+    lax.switch on the light) that XLA does not fuse into the colour: XLA on CPU writes each
+    channel of the (N, 4) colour in a loop of its own, each of which would evaluate every
+    light's half vector, log and exp again; the loop evaluates them once, into a (lights, N)
+    buffer. (XLA runs a switch's branches on all cores, a scan's body on one.) For few points
+    the loop's own costs (its compilation, a while loop per evaluation, two per VJP) outweigh
+    that."""
+    lobes = [
+        lambda light=light: specular_factor(light_model, normal, light.direction(vertex), viewer, material.shininess)
+        for light in lights
+    ]
+    if not lights or jnp.size(vertex[0]) < LOOP_MIN_POINTS:
+        return [lobe() for lobe in lobes]
+    return list(jax.lax.map(lambda i: jax.lax.switch(i, lobes), jnp.arange(len(lights))))
+
+
 def shade_side(
     light_model: LightModel,
     lights: Sequence[Light],
@@ -96,17 +123,17 @@ def shade_side(
     points: ShadingPoints,
 ) -> Float[Array, "N 4"]:
     """The clamped RGBA colour of one side, for eye-space lights. Vectors and colours are
-    evaluated component by component (see _safe): one fused loop over the points on CPU."""
+    evaluated component by component (see _safe), the specular lobes once per light (see
+    specular_lobes)."""
     vertex, normal = _safe.components(points.position), _safe.components(points.normal)
     if light_model.local_viewer:
         viewer = tuple(-c for c in _safe.normalize(vertex))
     else:
         viewer = (0.0, 0.0, 1.0)
     colour = list(material.emission[:3] + material.ambient[:3] * light_model.ambient[:3])
-    for light in lights:
+    for light, specular in zip(lights, specular_lobes(light_model, lights, material, vertex, normal, viewer)):
         direction, factor = light.incident(vertex)
         diffuse = jnp.maximum(_safe.dot(normal, direction), 0.0)
-        specular = specular_factor(light_model, normal, direction, viewer, material.shininess)
         ambient = material.ambient[:3] * light.ambient[:3]
         diffuse_colour = material.diffuse[:3] * light.diffuse[:3]
         specular_colour = material.specular[:3] * light.specular[:3]

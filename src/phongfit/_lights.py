@@ -67,16 +67,23 @@ class Light(eqx.Module):
 
     def incident(self, vertex: _safe.Vector) -> tuple[_safe.Vector, Float[Array, "N"]]:
         """`incidence` on components (see _safe): what the evaluator calls."""
+        direction = self.direction(vertex)
         if self.directional:
-            direction = tuple(jnp.broadcast_to(c, vertex[0].shape) for c in _safe.normalize(_safe.components(self.position[:3])))
             factor = jnp.ones_like(vertex[0])
         else:
-            to_light = tuple(self.position[k] / self.position[3] - vertex[k] for k in range(3))
-            direction = _safe.normalize(to_light)
-            factor = attenuation(self, _safe.length(to_light))
+            factor = attenuation(self, _safe.length(self._to_light(vertex)))
         if self.spot:
             factor = factor * spot(self, direction)
         return direction, factor
+
+    def direction(self, vertex: _safe.Vector) -> _safe.Vector:
+        """L: P^ for a directional light, (P/w − V)^ for a positional one."""
+        if self.directional:
+            return tuple(jnp.broadcast_to(c, vertex[0].shape) for c in _safe.normalize(_safe.components(self.position[:3])))
+        return _safe.normalize(self._to_light(vertex))
+
+    def _to_light(self, vertex: _safe.Vector) -> _safe.Vector:
+        return tuple(self.position[k] / self.position[3] - vertex[k] for k in range(3))
 
 
 def attenuation(light: Light, distance: Float[Array, "N"]) -> Float[Array, "N"]:

@@ -4,12 +4,14 @@ that would change a single result.
 
 Vectors inside the evaluator are `Vector`s: x, y and z as separate arrays (structure of arrays),
 never (N, 3) arrays. XLA then sees scalar arithmetic per vertex and fuses the whole lighting
-equation into one vectorised loop over vertices. With (N, 3) arrays, sums over the last axis and
+equation into vectorised loops over vertices (one per colour channel: see
+_lighting.specular_lobes). With (N, 3) arrays, sums over the last axis and
 per-vertex values broadcast across the three components split it on CPU into dozens of
 memory-bound passes (XLA does not fuse a square root into a broadcast that would recompute it),
 about 4x slower at 1M vertices and 8 lights.
 """
 
+import jax
 import jax.numpy as jnp
 from jaxtyping import Array, Bool, Float
 
@@ -54,3 +56,16 @@ def power(x: Float[Array, "*N"], exponent: Float[Array, ""], where: Bool[Array, 
     pow on CPU is a scalar library call per element, 3x slower than its vectorised exp and log
     (Mesa's llvmpipe likewise computes pow as exp2(y·log2 x))."""
     return jnp.where(where, jnp.exp(exponent * jnp.log(jnp.where(where, x, 1.0))), 0.0)
+
+
+@jax.custom_jvp
+def clamp_rounding(x: Float[Array, "*N"]) -> Float[Array, "*N"]:
+    """clip(x, 0, 1) for an x in [0, 1] but for rounding (a convex combination of clamped
+    colours), with the derivative of the exact value, 1: a JVP or VJP then needs no mask from
+    the primal x, which for an image's interpolated colours is a second pass over its pixels."""
+    return jnp.clip(x, 0.0, 1.0)
+
+
+@clamp_rounding.defjvp
+def _clamp_rounding_jvp(primals, tangents):
+    return clamp_rounding(primals[0]), tangents[0]
