@@ -293,42 +293,56 @@ try:
     open("/proc/self/clear_refs", "w").write("5")
 except OSError:
     pass
+scene, target, free, cache = sys.argv[1], sys.argv[2], json.loads(sys.argv[3]), sys.argv[4]
 import jax
-cache = sys.argv[2]
 if cache:
     jax.config.update("jax_compilation_cache_dir", cache)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
-import numpy as np
 import phongfit
-from phongfit import _bench
 imported = time.perf_counter() - t0
 baseline = peak_kib()
-scene, target = _bench._target(int(sys.argv[1]))
-result = phongfit.fit(scene, target, _bench.FREE, starts=1)
-print(json.dumps({"total_s": time.perf_counter() - t0, "import_s": imported, "compile_s": result.compile_time,
-                  "run_s": result.run_time, "baseline_maxrss_kib": baseline,
+t1 = time.perf_counter()
+result = phongfit.fit(scene, target, free, starts=1)
+print(json.dumps({"total_s": time.perf_counter() - t0, "import_s": imported, "fit_s": time.perf_counter() - t1,
+                  "compile_s": result.compile_time, "run_s": result.run_time, "baseline_maxrss_kib": baseline,
                   "maxrss_kib": peak_kib()}))
 """
 
 
-def _child(size: int, cache: str) -> dict:
-    """A fresh interpreter that imports phongfit, renders a target and fits it (cold)."""
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(size), cache], capture_output=True, text=True, check=True)
+def fit_files(size: int, folder: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
+    """The ShadedCylinder at size² as a scene file and its target, rendered at TRUTH, as an EXR
+    float image in `folder`: what `phongfit fit SCENE --target IMG --free ...` reads."""
+    from ._io import write_image
+    from ._write import save_scene
+
+    scene, target = _target(size)
+    return save_scene(scene, folder / "scene.json"), write_image(folder / "target.exr", target)
+
+
+def _child(files: tuple[pathlib.Path, pathlib.Path], cache: str) -> dict:
+    """A fresh interpreter that imports phongfit and fits the scene file to the target file
+    (cold): its times for the imports, the whole fit, the solve's compilation and its run."""
+    scene, target = files
+    out = subprocess.run([sys.executable, "-c", _CHILD, str(scene), str(target), json.dumps(FREE), cache],
+                         capture_output=True, text=True, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def cold_and_warm(size: int) -> dict:
-    """The whole fit in fresh processes: without a cache, then twice with JAX's persistent
-    compilation cache in a new directory (the first fills it, the second is warm)."""
-    with tempfile.TemporaryDirectory() as cache:
-        row = {"size": size, "cold": _child(size, ""), "cache_fill": _child(size, cache), "warm": _child(size, cache)}
+    """The whole fit in fresh processes, from files written once here: without a cache, then
+    twice with JAX's persistent compilation cache in a new directory (the first fills it, the
+    second is warm)."""
+    with tempfile.TemporaryDirectory() as folder:
+        files, cache = fit_files(size, pathlib.Path(folder)), str(pathlib.Path(folder) / "cache")
+        row = {"size": size, "cold": _child(files, ""), "cache_fill": _child(files, cache), "warm": _child(files, cache)}
     _log(f"  cold fit {size}²: {row['cold']['total_s']:.1f} s in all; warm cache {row['warm']['total_s']:.1f} s")
     return row
 
 
 def memory(size: int) -> dict:
-    child = _child(size, "")
+    with tempfile.TemporaryDirectory() as folder:
+        child = _child(fit_files(size, pathlib.Path(folder)), "")
     peak = (child["maxrss_kib"] - child["baseline_maxrss_kib"]) / 1024
     _log(f"  memory {size}² fit: {peak:.0f} MiB over the {child['baseline_maxrss_kib'] / 1024:.0f} MiB after imports")
     return {"size": size, "peak_mib": child["maxrss_kib"] / 1024, "after_imports_mib": child["baseline_maxrss_kib"] / 1024,
@@ -481,9 +495,8 @@ def report(results: dict) -> str:
     lines += ["", *(_fit_lines(f) if isinstance(f, dict) else [f"fit: {f}"])]
     c = results["compile"]
     if isinstance(c, dict):
-        lines.append(f"  fresh process, whole fit at {c['size']}²: cold {c['cold']['total_s']:.2f} s (imports "
-                     f"{c['cold']['import_s']:.2f} s, compile {c['cold']['compile_s']:.2f} s); persistent cache warm "
-                     f"{c['warm']['total_s']:.2f} s (compile {c['warm']['compile_s']:.2f} s)")
+        lines.append(f"  fresh process, whole fit at {c['size']}² from a scene file and an EXR target: "
+                     f"cold {_cold_line(c['cold'])}; persistent cache warm {_cold_line(c['warm'])}")
     else:
         lines.append(f"  compile times: {c}")
     mem = results["memory"]
@@ -501,6 +514,12 @@ def report(results: dict) -> str:
               "targets (issue 6):"]
     lines += [f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['measured']}" for t in results["targets"]]
     return "\n".join(lines)
+
+
+def _cold_line(child: dict) -> str:
+    rest = child["fit_s"] - child["compile_s"] - child["run_s"]
+    return (f"{child['total_s']:.2f} s (imports {child['import_s']:.2f} s, solve compile {child['compile_s']:.2f} s, "
+            f"solve {child['run_s']:.2f} s, the rest of the fit {rest:.2f} s)")
 
 
 def _fit_lines(f: dict) -> list[str]:

@@ -341,6 +341,8 @@ def _compiled_solver(problem: _Problem, z_starts, optimiser, config: tuple, max_
 
         def solve_starts(dynamic):
             problem, z_starts = eqx.combine(dynamic, static)
+            if len(z_starts) == 1:  # batching the solver's loop would cost a third of its tracing and compiling
+                return jax.tree_util.tree_map(lambda x: x[None], solve(problem, z_starts[0]))
             return jax.vmap(lambda z: solve(problem, z))(z_starts)
 
         _COMPILED[key] = jax.jit(jax.vmap(solve_starts) if batched else solve_starts).lower(dynamic).compile()
@@ -664,8 +666,7 @@ class _Evaluation(eqx.Module):
     lighting: Lighting
 
 
-@eqx.filter_jit
-def _evaluate(problem: _Problem, z, z0) -> _Evaluation:
+def _evaluation(problem: _Problem, z, z0) -> _Evaluation:
     clamped = 0
     for model in problem.models:
         r = model.renderer
@@ -678,10 +679,16 @@ def _evaluate(problem: _Problem, z, z0) -> _Evaluation:
                        problem.models[0].with_params(values))
 
 
-@eqx.filter_jit
+# Programs that run once per fit: XLA's backend optimisations (LLVM -O3) would cost them more
+# compile time (about 0.8 s of the evaluation's 2 s) than they save in their one run.
+RUN_ONCE = {"xla_backend_optimization_level": 0}
+_evaluate = eqx.filter_jit(_evaluation, compiler_options=RUN_ONCE)
+
+
+@eqx.filter_jit(compiler_options=RUN_ONCE)
 def _evaluate_batch(problems: _Problem, zs, z0s) -> _Evaluation:
     dynamic, static = eqx.partition(problems, eqx.is_array)
-    return jax.vmap(lambda d, z, z0: _evaluate(eqx.combine(d, static), z, z0))(dynamic, zs, z0s)
+    return jax.vmap(lambda d, z, z0: _evaluation(eqx.combine(d, static), z, z0))(dynamic, zs, z0s)
 
 
 def _unpadded(evaluation: _Evaluation, k: int, problem: _Problem, padded: _Problem) -> _Evaluation:
@@ -870,10 +877,12 @@ def _explain(paths: list[str], owners: list[Parameter], scene: Scene) -> str:
 
 
 def _quality(setup: _Setup, evaluation: _Evaluation, residual: np.ndarray, jacobian: np.ndarray):
-    """PSNR and SSIM (scikit-image) of view 0's fitted pixels, and saturation: lit colour channels
-    clamped at 1 (no gradient reaches them), and residuals off by over half an 8-bit step whose
-    Jacobian row is zero (nothing the fit may change can move them)."""
-    from skimage.metrics import peak_signal_noise_ratio, structural_similarity
+    """PSNR (10·log10(1/MSE), colours in [0, 1]) and SSIM (scikit-image) of view 0's fitted
+    pixels, and saturation: lit colour channels clamped at 1 (no gradient reaches them), and
+    residuals off by over half an 8-bit step whose Jacobian row is zero (nothing the fit may
+    change can move them). (scikit-image's PSNR module imports scipy.stats, a quarter of a
+    second of every cold fit.)"""
+    from skimage.metrics import structural_similarity
 
     target, pixels = np.asarray(setup.problem.targets[0]), np.asarray(setup.problem.pixels[0])
     fitted = np.asarray(evaluation.renders[0])
@@ -884,7 +893,7 @@ def _quality(setup: _Setup, evaluation: _Evaluation, residual: np.ndarray, jacob
     full_fit[pixels] = fitted
     shape = (camera.height, camera.width, 3)
     exact = np.array_equal(target, fitted)
-    psnr = np.inf if exact else float(peak_signal_noise_ratio(target, fitted, data_range=1.0))
+    psnr = np.inf if exact else float(-10 * np.log10(np.mean((target - fitted) ** 2, dtype=np.float64)))
     ssim = float(structural_similarity(full_target.reshape(shape), full_fit.reshape(shape), data_range=1.0, channel_axis=-1))
     stuck = int(np.sum((np.abs(residual) > QUANTUM / 2) & ~np.any(jacobian != 0, axis=1)))
     return psnr, ssim, {"clamped": int(evaluation.clamped), "stuck": stuck}
