@@ -105,6 +105,16 @@ def test_standard_errors_cover_the_truth_on_noisy_8bit_targets():
     assert covered >= 0.95 * total
 
 
+def test_standard_errors_do_not_depend_on_the_order_of_the_free_paths():
+    problem = load_problem(ROOT / "fitting" / "highlight_shininess_specular.toml")
+    target = problem.targets(eight_bit=True, noise=0.01, seed=1)
+    scene = problem.views[0][0]
+    given, reversed_ = (phongfit.fit(scene, target, list(order)) for order in (problem.free, problem.free[::-1]))
+    for path in problem.free:
+        assert given.values[path] == pytest.approx(reversed_.values[path], rel=1e-4)
+        assert given.stderr[path] == pytest.approx(reversed_.stderr[path], rel=1e-3)
+
+
 def test_8bit_quantisation_alone_is_not_reported_as_exact():
     # A noise-free 8-bit target: the white-noise σ²(JᵀJ)⁻¹ alone would claim far too much.
     problem = load_problem(ROOT / "fitting" / "shaded_cylinder_light.toml")

@@ -68,8 +68,8 @@ class FitResult:
             lines.append(f"{path:<44} {_fmt(self.start[path]):>24} {_fmt(value):>24} {_fmt(self.stderr[path]):>22}")
         lines += [
             "",
-            f"solver: {self.message}; {'converged' if self.converged else 'NOT converged'} in {self.num_steps} steps "
-            f"(best of {self.starts} start{'s' if self.starts > 1 else ''})",
+            (f"solver: {self.message}; {'converged' if self.converged else 'NOT converged'} in {self.num_steps} steps "
+             f"(best of {self.starts} start{'s' if self.starts > 1 else ''})"),
             f"evaluations: {self.num_steps + 1} residual vectors and "
             + ("gradients (reverse mode)" if self.message.startswith("BFGS")
                else "Jacobians (each one linearisation, one JVP per unknown)"),
@@ -524,9 +524,9 @@ def fit(
     if choices:
         if len(choices) > 1:
             raise SceneError("--free", choices[1], "one frame at a time")
-        options = dict(solver=solver, mask=masks, include_background=include_background, loss=loss, loss_scale=loss_scale,
-                       rtol=rtol, atol=atol, max_steps=max_steps, starts=starts, seed=seed, verbose=verbose,
-                       history=history, devices=devices)
+        options = {"solver": solver, "mask": masks, "include_background": include_background, "loss": loss,
+                   "loss_scale": loss_scale, "rtol": rtol, "atol": atol, "max_steps": max_steps, "starts": starts,
+                   "seed": seed, "verbose": verbose, "history": history, "devices": devices}
         return _fit_choice(choices[0], scenes, targets, free, **options)
 
     setup = _setup(scenes, targets, masks, free, include_background=include_background, loss=loss,
@@ -810,7 +810,8 @@ def _uncertainty(problem: _Problem, r: Float[np.ndarray, " M"], jacobian: Float[
     variance = np.einsum("ij,jk,ik->i", D, cov, D)
     variance[np.abs(D[:, undetermined]).sum(axis=1) > 0] = np.inf
     stderr, offset = {}, 0
-    for path, value in values.items():
+    for path in (p.path for p in problem.parameters):  # D's order; `values` has been through a pytree
+        value = values[path]
         size = int(np.size(value))
         stderr[path] = np.sqrt(np.maximum(variance[offset:offset + size], 0.0)).reshape(np.shape(value))
         offset += size
