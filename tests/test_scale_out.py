@@ -3,6 +3,7 @@ fit's pixels, among devices changes nothing but the rounding."""
 
 import json
 import os
+import pathlib
 import subprocess
 import sys
 
@@ -10,6 +11,8 @@ import numpy as np
 import pytest
 
 import phongfit
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 FLOOR = {
     "camera": {"eye": [0.0, -8.0, 8.0], "center": [0.0, 0.0, 0.0], "up": [0.0, 0.0, 1.0], "width": 24, "height": 24},
@@ -53,6 +56,14 @@ def test_fit_many_refuses_scenes_of_different_structure():
     images = targets(one)[:1] + [np.zeros((24, 20, 3), np.float32)]
     with pytest.raises(phongfit.SceneError, match="differ in structure"):
         phongfit.fit_many([one, other], images, FREE)
+
+
+
+@pytest.mark.parametrize("path", ["lights.0.spot_cutoff", "lights.0.spot_direction"])
+def test_fit_many_refuses_what_only_fit_searches(path):
+    spot = phongfit.load_scene(ROOT / "fitting" / "scenes" / "spot_on_sphere.toml")
+    with pytest.raises(phongfit.SceneError, match=f"{path}.*does not batch; use fit"):
+        phongfit.fit_many(spot, [np.zeros((96, 96, 3), np.float32)], [path])
 
 
 SPLIT = """

@@ -3,6 +3,7 @@
 covariance and a plain-words account of what the images cannot determine."""
 
 import dataclasses
+import functools
 import pathlib
 import time
 from collections.abc import Mapping, Sequence
@@ -19,6 +20,7 @@ from ._io import read_image
 from ._lighting import Lighting, shade_objects
 from ._params import ImageModel, Parameter, flatten, parametrize, scene_scale
 from ._scene import Scene, load_scene
+from ._transforms import Interval
 
 SOLVERS = {
     "lm": optx.LevenbergMarquardt,
@@ -144,13 +146,15 @@ def _robust(loss: str, scale: float):
 class _Problem(eqx.Module):
     """Residuals of all views as a function of the flat unknowns z: at each view's fitted
     `pixels` (flat indices into the image), whose colours are row `sources` of its covered
-    pixels' colours, or the clear colour (the row past them) for background pixels."""
+    pixels' colours, or the clear colour (the row past them) for background pixels. A solver
+    moves only the unknowns where `moving` is 1: it sees no derivative for the others."""
 
     models: tuple[ImageModel, ...]
     targets: tuple[Float[Array, "P 3"], ...]
     pixels: tuple[Array, ...]
     sources: tuple[Int[Array, " P"], ...]
     weights: tuple[Float[Array, " P"], ...]
+    moving: Float[Array, " N"]
     parameters: tuple[Parameter, ...] = eqx.field(static=True)
     loss: str = eqx.field(static=True)
     loss_scale: float = eqx.field(static=True)
@@ -173,7 +177,7 @@ class _Problem(eqx.Module):
                                 for r, t, w in zip(self.renders(z), self.targets, self.weights)])
 
     def __call__(self, z, args=None):
-        return _through_jacobian(self.residuals)(z)
+        return _through_jacobian(self.residuals, self.moving)(z)
 
     def padded(self, sizes: Sequence[int]) -> "_Problem":
         """The same residuals with view v's pixels padded to `sizes[v]` by weight-0 copies of its
@@ -189,11 +193,12 @@ class _Problem(eqx.Module):
         )
 
 
-def _through_jacobian(f):
+def _through_jacobian(f, moving):
     """`f` with its JVP taken through its Jacobian J = ∂f/∂z, materialised by one `jacfwd`:
-    ṙ = J·ż. The derivatives are the same; what a solver linearises, transposes (for Jᵀr) and
-    materialises is then a matrix rather than the render's own linearisation and reverse mode,
-    so the compiled solve is a third of the size and compiles about three times faster."""
+    ṙ = J·(m ⊙ ż), m the 0/1 mask of the unknowns a solver may move. Where m is 1 the
+    derivatives are the same; what a solver linearises, transposes (for Jᵀr) and materialises
+    is then a matrix rather than the render's own linearisation and reverse mode, so the
+    compiled solve is a third of the size and compiles about three times faster."""
 
     @jax.custom_jvp
     def through(z):
@@ -202,12 +207,12 @@ def _through_jacobian(f):
     @through.defjvp
     def jvp(primals, tangents):
         (z,), (dz,) = primals, tangents
-        return f(z), jax.jacfwd(f)(z) @ dz
+        return f(z), jax.jacfwd(f)(z) @ (moving * dz)
 
     return through
 
 
-STEP_ROUNDS = 4
+STEP_ROUNDS, STEP_KEPT = 4, 4  # rounds, and the starts searched after the first (the best)
 
 
 def _stepwise(p: Parameter) -> bool:
@@ -233,8 +238,9 @@ def _cone_angles(problem: _Problem, z, parameter: Parameter) -> np.ndarray:
 def _refine_steps(problem: _Problem, z):
     """Each stepwise value moved to the middle of the interval, between two consecutive cone
     angles, where the cost is least, and that interval. The search is coarse to fine: the
-    intervals' middles at 64 quantiles of the cone angles first, then every interval within the
-    best coarse one's neighbours, each level as one vmapped batch of renders."""
+    intervals' middles at 64 quantiles of the bracket (at first, all the cone angles), then the
+    bracket narrowed to the best one's neighbours, until every interval in it is priced; each
+    level is one vmapped batch of renders."""
     intervals, offset = {}, 0
     z = np.asarray(z, dtype=np.float64)
     for p in problem.parameters:
@@ -242,24 +248,45 @@ def _refine_steps(problem: _Problem, z):
             t = p.transform
             events = np.unique(np.clip(_cone_angles(problem, jnp.asarray(z, jnp.result_type(float)), p), t.low, t.high))
             edges = np.unique(np.concatenate([[t.low], events, [t.high]]))
-            coarse = np.unique(np.linspace(0, len(edges) - 2, min(COARSE, len(edges) - 1)).round().astype(int))
-            costs = _interval_costs(problem, z, offset, t, edges, coarse)
-            k = int(np.argmin(costs))
-            lo, hi = coarse[max(k - 1, 0)], coarse[min(k + 1, len(coarse) - 1)]
-            fine = np.arange(lo, hi + 1)
-            costs = _interval_costs(problem, z, offset, t, edges, fine)
-            low = high = int(np.argmin(costs))
-            # neighbours with the same cost differ only in points no fitted pixel shows (the far
-            # side of an object inside the cone): the value is determined only to their union
-            same = np.isclose(costs, costs[low], rtol=1e-6, atol=0.0)
-            while low > 0 and same[low - 1]:
-                low -= 1
-            while high < len(costs) - 1 and same[high + 1]:
-                high += 1
-            intervals[p.path] = (float(edges[fine[low]]), float(edges[fine[high] + 1]))
+            price = functools.partial(_interval_costs, problem, z, offset, t, edges)
+            lo, hi = 0, len(edges) - 2
+            while True:
+                which = np.unique(np.linspace(lo, hi, min(COARSE, hi - lo + 1)).round().astype(int))
+                costs = price(which)
+                k = int(np.argmin(costs))
+                if len(which) == hi - lo + 1:
+                    break
+                lo, hi = which[max(k - 1, 0)], which[min(k + 1, len(which) - 1)]
+            low, high = _same_cost_run(price, which, costs, k, len(edges) - 1)
+            intervals[p.path] = (float(edges[low]), float(edges[high + 1]))
             z[offset] = t.encode(sum(intervals[p.path]) / 2)[0]
         offset += p.transform.size
     return z, intervals
+
+
+def _same_cost_run(price, which, costs, k: int, count: int) -> tuple[int, int]:
+    """The first and last of the consecutive intervals around interval which[k] that cost the
+    same as it, pricing more beyond `which` (of `count` in all) while the run reaches its ends.
+    Neighbours with the same cost differ only in points no fitted pixel shows (the far side of
+    an object inside the cone): the value is determined only to their union."""
+    low = high = k
+    while True:
+        same = np.isclose(costs, costs[k], rtol=1e-6, atol=0.0)
+        while low > 0 and same[low - 1]:
+            low -= 1
+        while high < len(costs) - 1 and same[high + 1]:
+            high += 1
+        if low == 0 and which[0] > 0:
+            more = np.arange(max(which[0] - COARSE, 0), which[0])
+        elif high == len(costs) - 1 and which[-1] < count - 1:
+            more = np.arange(which[-1] + 1, min(which[-1] + 1 + COARSE, count))
+        else:
+            return int(which[low]), int(which[high])
+        extra = price(more)
+        left = more[0] < which[0]
+        which, costs = (np.concatenate([more, which]), np.concatenate([extra, costs])) if left else (
+            np.concatenate([which, more]), np.concatenate([costs, extra]))
+        k, low, high = (k + len(more), low + len(more), high + len(more)) if left else (k, low, high)
 
 
 COARSE = 64
@@ -267,16 +294,101 @@ COARSE = 64
 
 def _interval_costs(problem: _Problem, z, offset: int, t, edges, which) -> np.ndarray:
     """The cost with the stepwise unknown at `offset` in the middle of each interval `which`."""
-    middles = (edges[which] + edges[which + 1]) / 2
-    padded = int(2 ** np.ceil(np.log2(len(middles))))  # few shapes, few compilations
-    candidates = np.tile(z, (padded, 1))
-    candidates[:, offset] = t.encode(np.concatenate([middles, np.full(padded - len(middles), middles[-1])]))
-    return np.asarray(_costs(problem, jnp.asarray(candidates, dtype=jnp.result_type(float))))[:len(middles)]
+    candidates = np.tile(z, (len(which), 1))
+    candidates[:, offset] = t.encode((edges[which] + edges[which + 1]) / 2)
+    return _batched(_costs, problem, candidates)
+
+
+def _batched(function, problem: _Problem, candidates: np.ndarray):
+    """`function(problem, rows)` at the rows of `candidates`, as one batch padded to a power of
+    two rows (few shapes, few compilations)."""
+    padded = int(2 ** np.ceil(np.log2(len(candidates))))
+    _LOG["trials"] += len(candidates)
+    rows = np.concatenate([candidates, np.repeat(candidates[-1:], padded - len(candidates), axis=0)])
+    out = function(problem, jnp.asarray(rows, dtype=jnp.result_type(float)))
+    return jax.tree_util.tree_map(lambda x: np.asarray(x, dtype=np.float64)[:len(candidates)], out)
 
 
 @eqx.filter_jit
 def _costs(problem: _Problem, zs):
     return jax.vmap(lambda z: 0.5 * jnp.sum(problem(z) ** 2))(zs)
+
+
+@eqx.filter_jit
+def _profiled_costs(problem: _Problem, zs):
+    """At each z, the Gauss–Newton step of the unknowns `problem.moving` marks, δ = −J⁺r (the
+    held unknowns' columns of J zeroed), and the cost the linearised model predicts after it,
+    ½‖r + Jδ‖²: the cost at the held values with the rest fitted again (variable projection)."""
+
+    def profiled(z):
+        r = problem.residuals(z)
+        J = jax.jacfwd(problem.residuals)(z) * problem.moving
+        step = -jnp.linalg.lstsq(J, r)[0]
+        return 0.5 * jnp.sum((r + J @ step) ** 2), z + step
+
+    return jax.vmap(profiled)(zs)
+
+
+CONE_ROUNDS, CONE_GAIN = 8, 1e-4  # at most, and the least relative fall in the cost a round must give to go on
+CONE_STEPS = (0.02, 0.5, 1e-5)  # first direction step (tangent units ≈ radians), first cutoff step (degrees), last direction step
+
+
+def _light_unknowns(problem: _Problem) -> dict[tuple[int, str], tuple[int, Parameter]]:
+    """(light index, key) → where the free light value's unknowns start in z, and its parameter."""
+    offsets = np.cumsum([0] + [p.transform.size for p in problem.parameters])
+    return {(p.slots[0].index, p.slots[0].attr): (int(o), p) for p, o in zip(problem.parameters, offsets)
+            if p.slots[0].field == "lights"}
+
+
+def _cones(problem: _Problem) -> list[tuple[int, int | None, Interval | None]]:
+    """For each light whose spot direction is free: where its two unknowns start in z, and where
+    its cutoff's does with the cutoff's transform (None, None when the cutoff is held)."""
+    unknowns = _light_unknowns(problem)
+    cones = []
+    for (light, key), (offset, _) in unknowns.items():
+        if key == "spot_direction":
+            cutoff, p = unknowns.get((light, "spot_cutoff"), (None, None))
+            cones.append((offset, cutoff, p and p.transform))
+    return cones
+
+
+def _rotation(rng, dims: int) -> np.ndarray:
+    """A random rotation (QR of a Gaussian matrix, signs fixed)."""
+    q, r = np.linalg.qr(rng.normal(size=(dims, dims)))
+    return q * np.sign(np.diag(r))
+
+
+def _search_cone(problem: _Problem, z, direction: int, cutoff: int | None, t: Interval | None) -> np.ndarray:
+    """A compass search over a spot's axis (its two tangent coordinates) and cutoff together, on
+    the exact cost with the unknowns `problem.moving` marks fitted again at each point
+    (`_profiled_costs`): the 2k + 1 points z and z ± h·Reᵢ (R a random rotation) as one batch,
+    moving to the best while it beats the centre, else halving h.
+
+    Moving the axis moves the cone's edge across vertices, which changes the image in steps the
+    gradient does not see (a vertex is in the cone or not), and the cutoff must move with it to
+    keep the other side of the edge in place; so the two are searched jointly, not followed.
+    The cells in which no vertex changes sides are thin slivers in these three coordinates:
+    turning the stencil lets the search enter them along any direction."""
+    z = np.asarray(z, dtype=np.float64)
+    dims = 2 + (cutoff is not None)
+    stencil = np.concatenate([np.zeros((1, dims)), np.eye(dims), -np.eye(dims)])
+    centre = 0
+    h = np.array([CONE_STEPS[0]] * 2 + [CONE_STEPS[1]] * (dims - 2))
+    rng = np.random.default_rng(0)
+    while h[0] >= CONE_STEPS[2]:
+        moves = stencil @ _rotation(rng, dims) * h
+        candidates = np.tile(z, (len(stencil), 1))
+        candidates[:, direction:direction + 2] += moves[:, :2]
+        if t is not None:
+            value = float(t.decode(jnp.asarray(z[cutoff:cutoff + 1])))
+            candidates[:, cutoff] = t.encode(value + moves[:, 2])
+        costs, stepped = _batched(_profiled_costs, problem, candidates)
+        best = int(np.argmin(costs))
+        if costs[best] < costs[centre]:
+            z = stepped[best]
+        else:
+            h = h / 2
+    return z
 
 
 def _starts(parameters: Sequence[Parameter], scenes: Sequence[Scene], z0: np.ndarray, count: int, seed: int) -> np.ndarray:
@@ -303,7 +415,7 @@ def _starts(parameters: Sequence[Parameter], scenes: Sequence[Scene], z0: np.nda
 
 
 _COMPILED: dict = {}
-_LOG: dict = {"costs": [], "print": False}
+_LOG: dict = {"costs": [], "print": False, "trials": 0}  # trials: the points the searches of `_search_steps` price
 
 
 def _log_step(**info) -> None:
@@ -443,7 +555,8 @@ def _setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], models=
     encode = flatten(parameters)[0]
     start_values = {p.path: np.asarray(p.get(views[0].lighting)) for p in parameters}
     problem = _Problem(tuple(views), tuple(map(jnp.asarray, images)), tuple(map(jnp.asarray, pixels)),
-                       tuple(jnp.asarray(s, jnp.int32) for s in sources), tuple(jnp.ones(len(p), jnp.result_type(float)) for p in pixels), parameters, loss, loss_scale)
+                       tuple(jnp.asarray(s, jnp.int32) for s in sources), tuple(jnp.ones(len(p), jnp.result_type(float)) for p in pixels),
+                       jnp.ones(len(encode(start_values)), jnp.result_type(float)), parameters, loss, loss_scale)
     if starts is None:
         starts = 16 if any(map(_stepwise, parameters)) else 8 if any(
             p.path.endswith(".position") and p.transform.size == 3 for p in parameters) else 1
@@ -542,21 +655,52 @@ def fit(
     zs, costs, results, steps = jax.block_until_ready(compiled(dynamic))
     run_time = time.perf_counter() - t0
 
-    intervals = {}
-    if any(map(_stepwise, setup.problem.parameters)):
-        # from every start, alternate: search the steps with the rest fixed, then follow the
-        # gradient for the rest, all starts at once through the same compiled solve
-        for _ in range(STEP_ROUNDS):
-            refined = np.stack([_refine_steps(setup.problem, zk)[0] for zk in np.asarray(zs)])
-            zs, costs, results, steps = jax.block_until_ready(compiled((dynamic[0], jnp.asarray(refined, zs.dtype))))
-        best = _best(costs)
-        z, intervals = _refine_steps(setup.problem, zs[best])
-        zs = zs.at[best].set(jnp.asarray(z, dtype=zs.dtype))
-        costs = costs.at[best].set(0.5 * jnp.sum(setup.problem(zs[best]) ** 2))
+    intervals, name = {}, type(optimiser).__name__
+    if any(map(_stepwise, setup.problem.parameters)) or _cones(setup.problem):
+        _LOG["trials"] = 0
+        zs, costs, results, steps, intervals = _search_steps(setup.problem, compiled, dynamic[0], (zs, costs, results, steps))
+        run_time = time.perf_counter() - t0
+        name += f" (the last of its solves, between searches of the values the gradient does not see: {_LOG['trials']} trial points)"
     best = _best(costs)
     evaluation = _evaluate(setup.problem, zs[best], z_starts[0])
     return _finish(setup, float(costs[best]), _pick(results, best), int(steps[best]), evaluation, intervals,
-                   type(optimiser).__name__, compile_time, run_time, list(_LOG["costs"]))
+                   name, compile_time, run_time, list(_LOG["costs"]))
+
+
+def _search_steps(problem: _Problem, solve, dynamic: _Problem, solved):
+    """What the gradient cannot find: from every start, alternate a search of the stepwise
+    values (the rest held) with the solve (all starts at once, through the same compiled
+    program); then, from the best, alternate each free spot axis's joint search with its cutoff
+    (`_search_cone`) with the solve of the rest, the axis held; last, each stepwise value's
+    interval. Returns `solved` at the end, with the best start's result in every row, and the
+    intervals."""
+    zs, costs, results, steps = solved
+    if any(map(_stepwise, problem.parameters)):
+        for first in [True] + [False] * (STEP_ROUNDS - 1):
+            refined = np.array(zs, dtype=np.float64)
+            for k in np.argsort(np.asarray(costs))[:None if first else STEP_KEPT]:
+                refined[k] = _refine_steps(problem, refined[k])[0]
+            zs, costs, results, steps = jax.block_until_ready(solve((dynamic, jnp.asarray(refined, zs.dtype))))
+    best = _best(costs)
+    zs, costs, results, steps = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x[best], x.shape), (zs, costs, results, steps))
+    cones = _cones(problem)
+    if cones:
+        moving = np.ones(zs.shape[1])
+        for direction, *_ in cones:
+            moving[direction:direction + 2] = 0
+        held = eqx.tree_at(lambda d: d.moving, dynamic, jnp.asarray(moving, zs.dtype))
+        searched = dataclasses.replace(problem, moving=held.moving)
+        for _ in range(CONE_ROUNDS):
+            z, before = np.asarray(zs[0]), float(costs[0])
+            for cone in cones:
+                z = _search_cone(searched, z, *cone)
+            zs, costs, results, steps = jax.block_until_ready(solve((held, jnp.broadcast_to(jnp.asarray(z, zs.dtype), zs.shape))))
+            if costs[0] > (1 - CONE_GAIN) * before:
+                break
+    z, intervals = _refine_steps(problem, zs[0])
+    zs = jnp.broadcast_to(jnp.asarray(z, dtype=zs.dtype), zs.shape)
+    costs = jnp.broadcast_to(0.5 * jnp.sum(problem(zs[0]) ** 2), costs.shape)
+    return zs, costs, results, steps, intervals
 
 
 def _best(costs) -> int:
@@ -607,10 +751,9 @@ def fit_many(
     models = {k: parametrize(s, free)[1].model for k, s in loaded.items()}  # one visibility per distinct scene
     setups = [_setup([loaded[id(s)]], [t], [m], free, [models[id(s)]], include_background=include_background,
                      loss=loss, loss_scale=loss_scale, starts=starts, seed=seed) for s, t, m in zip(scenes, targets, masks)]
-    for setup in setups:
-        if any(map(_stepwise, setup.problem.parameters)):
-            raise SceneError("--free", next(p.path for p in setup.problem.parameters if _stepwise(p)),
-                             "is fitted by an interval search that fit_many does not batch; use fit")
+    searched = [p.path for setup in setups[:1] for p in setup.problem.parameters if _stepwise(p) or p.slots[0].attr == "spot_direction"]
+    if searched:
+        raise SceneError("--free", searched[0], "is fitted by a search that fit_many does not batch; use fit")
     problems, batch = _stacked([s.problem for s in setups], devices)
     z_starts = jnp.asarray(np.stack([setups[min(k, len(setups) - 1)].z_starts for k in range(batch)]),
                            dtype=jnp.result_type(float))
@@ -743,11 +886,13 @@ def _finish(setup: _Setup, cost: float, outcome, num_steps: int, evaluation: _Ev
     converged, message = _verdict(outcome, name, residual, jacobian)
     D = np.asarray(evaluation.units, dtype=np.float64)
     stderr, entangled = _uncertainty(problem, residual, jacobian, D, values, setup.eight_bit, setup.scenes[0])
-    for path, (low, high) in intervals.items():
+    intervals = {path: _widened(problem, path, interval, stderr) for path, interval in intervals.items()}
+    for path, ((low, high), why) in intervals.items():
         values[path] = np.asarray((low + high) / 2)
         stderr[path] = np.asarray((high - low) / (2 * np.sqrt(3.0)))
         entangled.append(f"{path} changes the image only in steps, as the cone passes a vertex: it lies in "
-                         f"({low:.4g}, {high:.4g}], reported as its middle ± a uniform error")
+                         f"{_interval_text(low, high)}{why}, reported as its middle ± a uniform error")
+    intervals = {path: interval for path, (interval, _) in intervals.items()}
     fitted_scene = setup.scenes[0].with_lighting(evaluation.lighting)
     psnr, ssim, saturated = _quality(setup, evaluation, residual, jacobian)
     return FitResult(
@@ -773,6 +918,26 @@ def _finish(setup: _Setup, cost: float, outcome, num_steps: int, evaluation: _Ev
         intervals=intervals,
     )
 
+
+
+def _widened(problem: _Problem, path: str, interval: tuple[float, float], stderr: dict):
+    """A cutoff's interval, found with its spot's axis as fitted, widened on each side by three
+    standard errors of the axis's angle when the axis is free too: turning the axis by α moves
+    the cone's edge by at most α, and the cutoff that keeps it in place with it. Also the words
+    that say so (empty when the axis is held)."""
+    light = next(p.slots[0].index for p in problem.parameters if p.path == path)
+    axis = _light_unknowns(problem).get((light, "spot_direction"))
+    if axis is None:
+        return interval, ""
+    angle = 3 * np.degrees(np.sqrt(np.sum(np.square(stderr[axis[1].path]))))
+    return (interval[0] - angle, interval[1] + angle), (
+        f" ({_interval_text(*interval)} with the axis as fitted, widened by 3 of its standard errors, {angle:.2g}°)")
+
+
+def _interval_text(low: float, high: float) -> str:
+    """(low, high] with the fewest significant digits (4 at least) that tell its ends apart."""
+    digits = next((d for d in range(4, 10) if f"{low:.{d}g}" != f"{high:.{d}g}"), 10)
+    return f"({low:.{digits}g}, {high:.{digits}g}]"
 
 
 def _uncertainty(problem: _Problem, r: Float[np.ndarray, " M"], jacobian: Float[np.ndarray, "M N"],
