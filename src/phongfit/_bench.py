@@ -185,16 +185,17 @@ def derivatives(size: int, frees: list[list[str]], seconds: float) -> list[dict]
 
 
 def images(sizes, seconds: float) -> list[dict]:
-    """prepare (visibility, once) and one evaluation: all of it, and the vertex shading alone;
-    the gather is the difference."""
-    from ._image import prepare
+    """prepare (visibility, once; traced afresh, not taken from prepare's cache of recent
+    geometries) and one evaluation: all of it, and the vertex shading alone; the gather is the
+    difference."""
+    from ._image import _prepare
     from ._lighting import shade_objects
 
     rows = []
     for size in sizes:
         scene = cylinder(size)
         t0 = time.perf_counter()
-        renderer = prepare(scene)
+        renderer = _prepare(scene)
         prepare_s = time.perf_counter() - t0
         lighting = to_jax(scene.lighting)
         image = jax.jit(lambda r, t: r(t))
