@@ -1,10 +1,12 @@
 """Fitting: parametrize's render_fn, bounded values, the fitting problems' expected outcomes,
 honest standard errors on noisy 8-bit targets, and the CLI."""
 
+import copy
 import json
 import pathlib
 import subprocess
 import sys
+import tomllib
 
 import jax
 import jax.numpy as jnp
@@ -103,6 +105,20 @@ def test_standard_errors_cover_the_truth_on_noisy_8bit_targets():
             total += z.size
     print(f"\n{COUNTED}noisy 8-bit targets: truth within 3 standard errors for {covered} of {total} values over {len(seeds)} seeds")
     assert covered >= 0.95 * total
+
+
+def test_spot_axis_with_its_cutoff_held_is_searched_too():
+    # the axis moves the cone's edge across vertices even when the cutoff is not free
+    data = tomllib.loads((ROOT / "fitting" / "scenes" / "spot_on_sphere.toml").read_text())
+    data["lights"][0]["spot_cutoff"] = 12.0
+    axis = np.array([0.041854, 0.055806, -0.997564])
+    true = copy.deepcopy(data)
+    true["lights"][0].update(spot_direction=axis.tolist(), spot_exponent=8.0)
+    target = np.asarray(phongfit.render(phongfit.load_scene(true)))
+    result = phongfit.fit(phongfit.load_scene(data), target, ["lights.0.spot_direction", "lights.0.spot_exponent"])
+    assert np.max(np.abs(result.values["lights.0.spot_direction"] - axis)) < 1e-3
+    assert float(result.values["lights.0.spot_exponent"]) == pytest.approx(8.0, rel=1e-3)
+    assert result.cost < 1e-6
 
 
 def test_standard_errors_do_not_depend_on_the_order_of_the_free_paths():

@@ -330,6 +330,7 @@ def _profiled_costs(problem: _Problem, zs):
 
 
 CONE_ROUNDS, CONE_GAIN = 8, 1e-4  # at most, and the least relative fall in the cost a round must give to go on
+CONE_TURNS = 2  # stencils turned at random tried at each step size before it is halved
 CONE_STEPS = (0.02, 0.5, 1e-5)  # first direction step (tangent units ≈ radians), first cutoff step (degrees), last direction step
 
 
@@ -362,7 +363,8 @@ def _search_cone(problem: _Problem, z, direction: int, cutoff: int | None, t: In
     """A compass search over a spot's axis (its two tangent coordinates) and cutoff together, on
     the exact cost with the unknowns `problem.moving` marks fitted again at each point
     (`_profiled_costs`): the 2k + 1 points z and z ± h·Reᵢ (R a random rotation) as one batch,
-    moving to the best while it beats the centre, else halving h.
+    moving to the best while it beats the centre, else turning R again, and halving h after
+    CONE_TURNS turns in a row that found nothing better.
 
     Moving the axis moves the cone's edge across vertices, which changes the image in steps the
     gradient does not see (a vertex is in the cone or not), and the cutoff must move with it to
@@ -374,7 +376,7 @@ def _search_cone(problem: _Problem, z, direction: int, cutoff: int | None, t: In
     stencil = np.concatenate([np.zeros((1, dims)), np.eye(dims), -np.eye(dims)])
     centre = 0
     h = np.array([CONE_STEPS[0]] * 2 + [CONE_STEPS[1]] * (dims - 2))
-    rng = np.random.default_rng(0)
+    rng, misses = np.random.default_rng(0), 0
     while h[0] >= CONE_STEPS[2]:
         moves = stencil @ _rotation(rng, dims) * h
         candidates = np.tile(z, (len(stencil), 1))
@@ -385,9 +387,11 @@ def _search_cone(problem: _Problem, z, direction: int, cutoff: int | None, t: In
         costs, stepped = _batched(_profiled_costs, problem, candidates)
         best = int(np.argmin(costs))
         if costs[best] < costs[centre]:
-            z = stepped[best]
+            z, misses = stepped[best], 0
         else:
-            h = h / 2
+            misses += 1
+            if misses == CONE_TURNS:
+                h, misses = h / 2, 0
     return z
 
 
