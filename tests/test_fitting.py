@@ -107,6 +107,13 @@ def test_standard_errors_cover_the_truth_on_noisy_8bit_targets():
     assert covered >= 0.95 * total
 
 
+@pytest.mark.parametrize("solver", ["gauss-newton", "bfgs"])
+def test_searched_values_need_a_trust_region_solver(solver):
+    scene = phongfit.load_scene(ROOT / "fitting" / "scenes" / "spot_on_sphere.toml")
+    with pytest.raises(phongfit.SceneError, match="lights.0.spot_direction is fitted by a search.*lm or dogleg"):
+        phongfit.fit(scene, np.zeros((96, 96, 3), np.float32), ["lights.0.spot_direction"], solver=solver)
+
+
 def test_spot_axis_with_its_cutoff_held_is_searched_too():
     # the axis moves the cone's edge across vertices even when the cutoff is not free
     data = tomllib.loads((ROOT / "fitting" / "scenes" / "spot_on_sphere.toml").read_text())

@@ -11,6 +11,7 @@ from collections.abc import Mapping, Sequence
 import equinox as eqx
 import jax
 import jax.numpy as jnp
+import lineax as lx
 import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int
@@ -22,10 +23,14 @@ from ._params import ImageModel, Parameter, flatten, parametrize, scene_scale
 from ._scene import Scene, load_scene
 from ._transforms import Interval
 
+# Dogleg's and Gauss–Newton's undamped step is the minimum-norm J⁺r (by SVD): J has zero columns
+# for the values only a search moves (a spot cutoff, an axis held) and near-zero ones for values
+# entangled with others, where optimistix's default QR divides by zero.
+_MINIMUM_NORM = lx.AutoLinearSolver(well_posed=False)
 SOLVERS = {
     "lm": optx.LevenbergMarquardt,
-    "dogleg": optx.Dogleg,
-    "gauss-newton": optx.GaussNewton,
+    "dogleg": functools.partial(optx.Dogleg, linear_solver=_MINIMUM_NORM),
+    "gauss-newton": functools.partial(optx.GaussNewton, linear_solver=_MINIMUM_NORM),
     "bfgs": optx.BFGS,
 }
 LOSSES = ("linear", "huber", "cauchy")
@@ -648,6 +653,10 @@ def fit(
 
     setup = _setup(scenes, targets, masks, free, include_background=include_background, loss=loss,
                    loss_scale=loss_scale, starts=starts, seed=seed)
+    searched = _searched(setup.problem)
+    if searched and solver not in TRUST_REGION:
+        raise SceneError("--solver", solver, f"{searched[0]} is fitted by a search that alternates with a trust-region "
+                         f"solve ({' or '.join(TRUST_REGION)}): an undamped step jumps across the spot's cone edge")
     problem = setup.problem if devices is None else _shard_pixels(setup.problem, devices)
     z_starts = jnp.asarray(setup.z_starts, dtype=jnp.result_type(float))
     _LOG.update(costs=[], print=verbose)
@@ -660,7 +669,7 @@ def fit(
     run_time = time.perf_counter() - t0
 
     intervals, name = {}, type(optimiser).__name__
-    if any(map(_stepwise, setup.problem.parameters)) or _cones(setup.problem):
+    if searched:
         _LOG["trials"] = 0
         zs, costs, results, steps, intervals = _search_steps(setup.problem, compiled, dynamic[0], (zs, costs, results, steps))
         run_time = time.perf_counter() - t0
@@ -669,6 +678,15 @@ def fit(
     evaluation = _evaluate(setup.problem, zs[best], z_starts[0])
     return _finish(setup, float(costs[best]), _pick(results, best), int(steps[best]), evaluation, intervals,
                    name, compile_time, run_time, list(_LOG["costs"]))
+
+
+TRUST_REGION = ("lm", "dogleg")
+
+
+def _searched(problem: _Problem) -> list[str]:
+    """The free paths the gradient does not fit alone: stepwise values and spot axes."""
+    return [p.path for p in problem.parameters
+            if _stepwise(p) or (p.slots[0].field, p.slots[0].attr) == ("lights", "spot_direction")]
 
 
 def _search_steps(problem: _Problem, solve, dynamic: _Problem, solved):
@@ -755,7 +773,7 @@ def fit_many(
     models = {k: parametrize(s, free)[1].model for k, s in loaded.items()}  # one visibility per distinct scene
     setups = [_setup([loaded[id(s)]], [t], [m], free, [models[id(s)]], include_background=include_background,
                      loss=loss, loss_scale=loss_scale, starts=starts, seed=seed) for s, t, m in zip(scenes, targets, masks)]
-    searched = [p.path for setup in setups[:1] for p in setup.problem.parameters if _stepwise(p) or p.slots[0].attr == "spot_direction"]
+    searched = _searched(setups[0].problem) if setups else []
     if searched:
         raise SceneError("--free", searched[0], "is fitted by a search that fit_many does not batch; use fit")
     problems, batch = _stacked([s.problem for s in setups], devices)
