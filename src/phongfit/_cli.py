@@ -81,7 +81,7 @@ def _command_fit(args) -> int:
     if problem is not None:
         print(f"fitting problem {problem.name}: {problem.description}", flush=True)
         result = problem.solve(**options)
-        first_target = problem.targets()[0]
+        first_target = problem.targets()[0] if args.plot else None
     else:
         if not args.free:
             raise SceneError("--free", "", "name at least one parameter to fit, e.g. --free lights.0.position")
@@ -130,12 +130,6 @@ def _command_fit(args) -> int:
 def _command_check_grads(args) -> int:
     from ._gradcheck import check_gradients
 
-    if not args.free:
-        raise SceneError("--free", "", "name at least one value to check, e.g. --free lights.0.position")
-    if args.step is not None and not args.step > 0:
-        raise SceneError("--step", "", f"must be > 0; got {args.step}")
-    if not args.tolerance >= 0:
-        raise SceneError("--tolerance", "", f"must be >= 0; got {args.tolerance}")
     print(f"checking d(projected image)/d(value) for {', '.join(args.free)} in {args.scene}: forward-mode "
           "autodiff against central differences, float64", flush=True)
     checks = check_gradients(args.scene, args.free, step=args.step, tolerance=args.tolerance)

@@ -255,8 +255,7 @@ def explain(
     union = list(dict.fromkeys([*(p for g in available for p in g.paths), *(p for v in frames.values() for p in v)]))
     parameters = tuple(_canonical(resolve(scene, path)) for path in union)
     model = ImageModel(prepare(scene), to_jax(scene.lighting), parameters)
-    covered = np.zeros(scene.camera.height * scene.camera.width, bool)
-    covered[np.asarray(model.renderer.pixel)] = True
+    covered = model.renderer.covered().reshape(-1)
     pixels = np.flatnonzero(covered)
     keep = covered if mask is None else covered & np.asarray(mask, bool).reshape(-1)
     weights = np.repeat(keep[pixels, None], 3, axis=1).astype(np.float64)
@@ -299,14 +298,16 @@ def explain(
     information = lambda cost, k: m * np.log(max(2 * cost / max(m, 1), floor)) + k * np.log(max(m, 1))
     bic0 = information(start_cost, 0)
     explanations = []
+    by_path = {p.path: p for p in parameters}
+    decoded = lambda path, z: np.asarray(by_path[path].transform.decode(
+        jnp.asarray(z[offsets[path]:offsets[path] + by_path[path].transform.size])), np.float64)
     for g, z, cost, ok, k in zip(available, np.asarray(zs), np.asarray(costs, np.float64), np.asarray(converged), sizes):
-        fitted = {path: np.asarray(v, np.float64) for path, v in decode(jnp.asarray(z)).items()}
         if g.frame:
             index = int(g.frame.split(".")[1])
             frame = next(light.frame for light in scene.lights if light.index == index)
             values, was = {g.frame: FRAMES[1 - FRAMES.index(frame)]}, {g.frame: frame}
-        else:
-            values, was = {p: fitted[p] for p in g.paths}, {p: before[p] for p in g.paths}
+        else:  # only the group's own values: decoding all of them for every group was a fifth of a call
+            values, was = {p: decoded(p, z) for p in g.paths}, {p: before[p] for p in g.paths}
         reduction = float(np.clip(1 - cost / start_cost, 0.0, 1.0)) if start_cost > 0 else 0.0
         bic = information(float(cost), k)
         explanations.append(Explanation(

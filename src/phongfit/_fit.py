@@ -16,6 +16,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int
 
+from . import _safe
 from ._errors import SceneError
 from ._io import read_image
 from ._lighting import Lighting, shade_objects
@@ -235,8 +236,8 @@ def _cone_angles(problem: _Problem, z, parameter: Parameter) -> np.ndarray:
         axis = np.asarray(light.spot_direction) / np.linalg.norm(np.asarray(light.spot_direction))
         for slots, points in zip(model.renderer.light_slots, model.renderer.points):
             if k in slots:
-                direction, _ = light.incidence(points.position)
-                angles.append(np.degrees(np.arccos(np.clip(-np.asarray(direction) @ axis, -1.0, 1.0))))
+                direction = np.stack(light.direction(_safe.components(points.position)), axis=-1)
+                angles.append(np.degrees(np.arccos(np.clip(-direction @ axis, -1.0, 1.0))))
     return np.concatenate(angles) if angles else np.zeros(0)
 
 
@@ -468,7 +469,6 @@ def _compiled_solver(problem: _Problem, z_starts, optimiser, config: tuple, max_
 
         _COMPILED[key] = jax.jit(jax.vmap(solve_starts) if batched else solve_starts).lower(dynamic).compile()
     return _COMPILED[key], dynamic
-
 
 
 FRAMES = ("eye", "world")
@@ -721,7 +721,7 @@ def _search_steps(problem: _Problem, solve, dynamic: _Problem, solved):
                 break
     z, intervals = _refine_steps(problem, zs[0])
     zs = jnp.broadcast_to(jnp.asarray(z, dtype=zs.dtype), zs.shape)
-    costs = jnp.broadcast_to(0.5 * jnp.sum(problem(zs[0]) ** 2), costs.shape)
+    costs = jnp.broadcast_to(_costs(problem, zs[:1])[0], costs.shape)
     return zs, costs, results, steps, intervals
 
 
@@ -901,7 +901,8 @@ def _finish(setup: _Setup, cost: float, outcome, num_steps: int, evaluation: _Ev
     """The FitResult of a solve whose solution's `evaluation` is given: values, standard errors,
     identifiability and image quality."""
     problem = setup.problem
-    values = {k: np.asarray(v) for k, v in evaluation.values.items()}
+    # in the order of the free paths, as D's rows are: a dict comes back from jit with its keys sorted
+    values = {p.path: np.asarray(evaluation.values[p.path]) for p in problem.parameters}
     r0 = np.asarray(evaluation.start_residual, dtype=np.float64)
     jacobian = np.asarray(evaluation.jacobian, dtype=np.float64)
     residual = np.asarray(evaluation.residual, dtype=np.float64)
@@ -939,7 +940,6 @@ def _finish(setup: _Setup, cost: float, outcome, num_steps: int, evaluation: _Ev
         history=history,
         intervals=intervals,
     )
-
 
 
 def _widened(problem: _Problem, path: str, interval: tuple[float, float], stderr: dict):
@@ -997,8 +997,7 @@ def _uncertainty(problem: _Problem, r: Float[np.ndarray, " M"], jacobian: Float[
     variance = np.einsum("ij,jk,ik->i", D, cov, D)
     variance[np.abs(D[:, undetermined]).sum(axis=1) > 0] = np.inf
     stderr, offset = {}, 0
-    for path in (p.path for p in problem.parameters):  # D's order; `values` has been through a pytree
-        value = values[path]
+    for path, value in values.items():
         size = int(np.size(value))
         stderr[path] = np.sqrt(np.maximum(variance[offset:offset + size], 0.0)).reshape(np.shape(value))
         offset += size

@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ._errors import SceneError
 from ._params import ImageModel, parametrize, resolve
 from ._scene import Scene, load_scene
 
@@ -78,6 +79,12 @@ def check_gradients(
     relative size 1e-10 can be seen. A vertex on a kink of GL's equation (n·L = 0, the spot cone's
     edge) within a step of the value gets its component flagged too: there the image has no
     derivative."""
+    if not free:
+        raise SceneError("--free", "", "name at least one value to check, e.g. --free lights.0.position")
+    if step is not None and not step > 0:
+        raise SceneError("--step", "", f"must be > 0; got {step}")
+    if not tolerance >= 0:
+        raise SceneError("--tolerance", "", f"must be >= 0; got {tolerance}")
     scene = scene if isinstance(scene, Scene) else load_scene(scene)
     with _float64():
         params, render_fn = parametrize(scene, free)

@@ -41,6 +41,12 @@ class Renderer(eqx.Module):
             self.colours(lighting), indices_are_sorted=True, unique_indices=True)
         return image.reshape(height, width, 4)
 
+    def covered(self) -> Bool[np.ndarray, "H W"]:
+        """Which pixels a triangle covers (those `pixel` lists)."""
+        covered = np.zeros(self.shape[0] * self.shape[1], bool)
+        covered[np.asarray(self.pixel)] = True
+        return covered.reshape(self.shape)
+
     def colours(self, lighting: Lighting) -> Float[Array, "P 4"]:
         """The colours of the covered pixels (`pixel`) alone: what a fit compares, without
         the scatter into the whole image."""

@@ -52,21 +52,13 @@ class ShadingPoints(eqx.Module):
     normal: Float[Array, "N 3"]
 
 
-def half_vector(direction: Float[Array, "N 3"], viewer: Float[Array, "N 3"]) -> Float[Array, "N 3"]:
+def half_vector(direction: Vector, viewer: Vector) -> Vector:
     """h = (L + v)^, v = (0, 0, 1) for an infinite viewer, −V^ for a local one."""
-    return _safe.stacked(_half_vector(_safe.components(direction), _safe.components(viewer)))
-
-
-def _half_vector(direction: Vector, viewer: Vector) -> Vector:
     return _safe.normalize(tuple(d + v for d, v in zip(direction, viewer)))
 
 
-def reflection(direction: Float[Array, "N 3"], normal: Float[Array, "N 3"]) -> Float[Array, "N 3"]:
+def reflection(direction: Vector, normal: Vector) -> Vector:
     """r = 2(n·L)n − L: L mirrored about n, for the lecture's (v·r)^α."""
-    return _safe.stacked(_reflection(_safe.components(direction), _safe.components(normal)))
-
-
-def _reflection(direction: Vector, normal: Vector) -> Vector:
     twice = 2.0 * _safe.dot(normal, direction)
     return tuple(twice * n - d for n, d in zip(normal, direction))
 
@@ -80,9 +72,9 @@ def specular_factor(
 ) -> Float[Array, "N"]:
     """f_i·(n ⊙ h)^s (or f_i·(v ⊙ r)^s), f_i = [n·L > 0], with 0^0 = 1 as Mesa's LIT gives."""
     if light_model.specular == "blinn":
-        cosine = _safe.dot(normal, _half_vector(direction, viewer))
+        cosine = _safe.dot(normal, half_vector(direction, viewer))
     else:
-        cosine = _safe.dot(viewer, _reflection(direction, normal))
+        cosine = _safe.dot(viewer, reflection(direction, normal))
     lit = _safe.dot(normal, direction) > 0
     positive = cosine > 0
     lobe = jnp.where(positive, _safe.power(cosine, shininess, positive), shininess == 0)

@@ -59,14 +59,10 @@ class Light(eqx.Module):
             (m @ self.position, m[:3, :3] @ self.spot_direction, jnp.eye(4, dtype=m.dtype)),
         )
 
-    def incidence(self, vertex: Float[Array, "N 3"]) -> tuple[Float[Array, "N 3"], Float[Array, "N"]]:
-        """For an eye-space light: the unit vector L from each vertex towards the light, and the
-        factor att·spot that scales the light's ambient, diffuse and specular terms."""
-        direction, factor = self.incident(_safe.components(vertex))
-        return _safe.stacked(direction), factor
-
     def incident(self, vertex: _safe.Vector) -> tuple[_safe.Vector, Float[Array, "N"]]:
-        """`incidence` on components (see _safe): what the evaluator calls."""
+        """For an eye-space light: the unit vector L from each vertex towards the light, and the
+        factor att·spot that scales the light's ambient, diffuse and specular terms (on
+        components, see _safe)."""
         direction = self.direction(vertex)
         if self.directional:
             factor = jnp.ones_like(vertex[0])
@@ -95,14 +91,9 @@ def attenuation(light: Light, distance: Float[Array, "N"]) -> Float[Array, "N"]:
     )
 
 
-def spot_factor(light: Light, direction: Float[Array, "N 3"]) -> Float[Array, "N"]:
+def spot(light: Light, direction: _safe.Vector) -> Float[Array, "N"]:
     """spot = s^exponent with s = (−L)·ŝ, where s > max(cos(cutoff), 0) (Mesa's test is
     strict), else 0."""
-    return spot(light, _safe.components(direction))
-
-
-def spot(light: Light, direction: _safe.Vector) -> Float[Array, "N"]:
-    """`spot_factor` on components."""
     axis = _safe.normalize(_safe.components(light.spot_direction))
     s = -_safe.dot(direction, axis)
     cos_cutoff = jnp.maximum(jnp.cos(jnp.radians(light.spot_cutoff)), 0.0)

@@ -126,9 +126,7 @@ def question_highlight() -> list[Answer]:
     """Q1: how to make the highlight broader, brighter, a different colour, or disappear."""
     scene = highlight_scene()
     image = render(scene)[..., :3]
-    covered = np.zeros(SIZE * SIZE, bool)
-    covered[np.asarray(prepare(scene).pixel)] = True
-    covered = covered.reshape(SIZE, SIZE)
+    covered = prepare(scene).covered()
     answers = []
     for change, (target, mask, what) in highlight_targets(image, covered).items():
         explanations = explain(scene, target, groups=HIGHLIGHT_GROUPS, mask=mask)

@@ -208,9 +208,7 @@ def sensitivity(scene: Scene, free: Sequence[str] | None = None) -> Sensitivity:
         paths += [parameter.path] * value.size
         values += value.tolist()
         scales += [typical_scale(parameter, value)] * value.size
-    covered = np.zeros(image.shape[0] * image.shape[1], bool)
-    covered[np.asarray(model.renderer.pixel)] = True
-    covered = covered.reshape(image.shape[:2])
+    covered = model.renderer.covered()
     specular = (image - unspecular)[..., :3].sum(-1)
     highlight = covered & (specular > 0) & (specular >= specular.max() / 2)
     return Sensitivity(scene.source, tuple(labels), tuple(paths), np.asarray(values), np.asarray(scales),
