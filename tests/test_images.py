@@ -114,3 +114,21 @@ def test_re_rendering_new_lighting_reuses_visibility_and_compiles_once():
     b = render_fn(dim)
     assert len(calls) == 1
     assert float(a[8, 8, 0]) == pytest.approx(0.8) and float(b[8, 8, 0]) == pytest.approx(0.4)
+
+
+def test_prepare_tells_apart_geometries_given_as_large_jax_arrays():
+    # prepare keeps recent Renderers by a digest of the geometry: a jax.Array of over 1000
+    # elements prints elided, so two meshes differing only in their middle rows must still differ
+    import dataclasses
+
+    import jax.numpy as jnp
+
+    scene = phongfit.load_scene({"camera": {"width": 32, "height": 32}, "objects": [{"mesh": {"primitive": "sphere"}}]})
+    mesh = scene.objects[0].mesh
+    vertices = jnp.asarray(mesh.vertices)
+    as_jax = lambda v: dataclasses.replace(
+        scene, objects=[dataclasses.replace(scene.objects[0], mesh=dataclasses.replace(mesh, vertices=v))])
+    one, other = as_jax(vertices), as_jax(vertices.at[5:-5].multiply(1.3))
+    assert vertices.size > 1000
+    assert phongfit.prepare(one) is not phongfit.prepare(other)
+    assert not np.array_equal(np.asarray(phongfit.render(one)), np.asarray(phongfit.render(other)))

@@ -3,6 +3,7 @@
 import hashlib
 
 import equinox as eqx
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
@@ -94,7 +95,11 @@ def _geometry_key(scene: Scene) -> bytes:
 
     def add(*values):
         for v in values:
-            digest.update(np.ascontiguousarray(v).tobytes() if isinstance(v, np.ndarray) else repr(v).encode())
+            if isinstance(v, (np.ndarray, jax.Array)):  # by value: repr elides large arrays
+                v = np.ascontiguousarray(v)
+                digest.update(f"{v.dtype.str}{v.shape}".encode() + v.tobytes())
+            else:
+                digest.update(repr(v).encode())
 
     c = scene.camera
     add(c.eye, c.center, c.up, c.fovy, c.near, c.far, c.width, c.height, c.aspect, c.clear_color,
