@@ -108,9 +108,10 @@ def phongfit_shader(lights: list[dict], material=MATERIAL, ambient=AMBIENT):
         "objects": [{"mesh": {"primitive": "plane"}, "material": material}],
     })
     lighting = to_jax(scene.lighting)
-    eye = [light.in_eye_space(jnp.eye(4)) for light in lighting.lights]
-    evaluate = jax.jit(lambda p: shade(lighting.light_model, eye, lighting.materials[0], lighting.materials[0], p)[0])
-    return lambda position, normal: evaluate(ShadingPoints(position, normal))
+    # the lighting is an argument, as in a render or a fit, not constants folded into the program
+    evaluate = jax.jit(lambda t, p: shade(t.light_model, [light.in_eye_space(jnp.eye(4)) for light in t.lights],
+                                          t.materials[0], t.materials[0], p)[0])
+    return lambda position, normal: evaluate(lighting, ShadingPoints(position, normal))
 
 
 def forward(vertex_counts, light_counts, seconds: float) -> list[dict]:
@@ -127,8 +128,10 @@ def forward(vertex_counts, light_counts, seconds: float) -> list[dict]:
             ours = np.asarray(evaluate(p, n))
             row = {"V": v, "L": count, "vertex_lights": v * count}
             row["phongfit_s"] = best_time(lambda f=evaluate, p=p, n=n: f(p, n).block_until_ready(), seconds)
-            row["numpy_s"] = best_time(lambda x=position, n=normal, l=lights: numpy_shade(x, n, l), seconds, repeats=1)
-            row["numpy_max_diff"] = float(np.max(np.abs(numpy_shade(position, normal, lights) - ours)))
+            last = {}  # the colours of the timed NumPy runs, compared below without another run
+            row["numpy_s"] = best_time(lambda x=position, n=normal, l=lights: last.update(c=numpy_shade(x, n, l)), seconds,
+                                       repeats=1)
+            row["numpy_max_diff"] = float(np.max(np.abs(last["c"] - ours)))
             if gl_reason is None:
                 draw = _bench_gl.PointsDraw(position, normal, lights, MATERIAL, AMBIENT)
                 row["gl_s"] = best_time(draw, seconds)
@@ -225,8 +228,7 @@ def _compiles(f) -> tuple[object, int]:
     count = [0]
 
     def listen(event, duration, **kwargs):
-        if event == "/jax/compilation_cache/compile_requests_use_cache" or event.endswith("backend_compile_duration"):
-            count[0] += event.endswith("backend_compile_duration")
+        count[0] += event.endswith("backend_compile_duration")
 
     jax.monitoring.register_event_duration_secs_listener(listen)
     try:
