@@ -162,8 +162,10 @@ def _command_sensitivity(args) -> None:
         print(f"{label:<44} {e['scale']:>9.3g} {e['highlight']:>10.4g} {e['elsewhere']:>10.4g} "
               f"{e['highlight_share']:>19.2f}")
     print(f"wrote {result.plot(args.output, force=args.force).resolve()}")
+    args.written.append(args.output)
     if args.json:
         print(f"wrote {result.write_json(args.json, force=args.force).resolve()}")
+        args.written.append(args.json)
 
 
 def _command_bench(args) -> None:
