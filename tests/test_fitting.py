@@ -240,3 +240,25 @@ def test_multi_start_finds_a_light_a_single_bad_start_misses():
     print(f"\nsingle start: cost {single.cost:.3g}; 8 starts: cost {multi.cost:.3g}")
     assert multi.cost < 1e-6 and not problem.check(multi)
     assert multi.cost <= single.cost
+
+
+@pytest.mark.parametrize("solver", ["lm", "bfgs"])
+def test_the_jacobian_a_solve_returns_is_the_one_at_its_best_solution(solver):
+    # The Gauss–Newton solvers' Jacobian is read from their state at the last accepted point;
+    # BFGS's is evaluated. Both must be those of the best start's solution, which a fit reports.
+    from phongfit import _fit
+
+    problem = load_problem(ROOT / "fitting" / "shaded_cylinder_light.toml")
+    free = list(problem.free)
+    setup = _fit._setup([problem.views[0][0]], [problem.targets()[0]], [None], free, include_background=False,
+                        loss="linear", loss_scale=0.05, starts=4, seed=0)
+    optimiser, config = _fit._optimiser(solver, 1e-7, 1e-9, False)
+    z_starts = jnp.asarray(setup.z_starts, jnp.float32)
+    compiled, dynamic = _fit._compiled_solver(setup.problem, z_starts, optimiser, config, 30)
+    (zs, costs, _, _), (residual, jacobian) = compiled(dynamic)
+    best = int(_fit._best(costs))
+    assert len(set(np.round(np.asarray(costs), 6))) > 1  # the starts end apart: picking the best matters
+    at_best = setup.problem.residuals(zs[best])
+    np.testing.assert_allclose(residual, at_best, atol=1e-6)
+    expected = jax.jacfwd(setup.problem.residuals)(zs[best])
+    np.testing.assert_allclose(jacobian, expected, rtol=1e-4, atol=1e-6 * float(jnp.max(jnp.abs(expected))))

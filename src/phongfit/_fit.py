@@ -169,13 +169,7 @@ class _Problem(eqx.Module):
         return flatten(self.parameters)[1](z)
 
     def renders(self, z):
-        params = self.decode(z)
-        renders = []
-        for model, source in zip(self.models, self.sources):
-            r = model.renderer
-            colours = jnp.concatenate([r.colours(model.with_params(params)), r.clear_color[None]])
-            renders.append(colours[source, :3])
-        return renders
+        return _renders(self, z)
 
     def residuals(self, z):
         robust = _robust(self.loss, self.loss_scale)
@@ -197,6 +191,19 @@ class _Problem(eqx.Module):
             sources=tuple(grow(s, k, s[0]) for s, k in zip(self.sources, pad)),
             weights=tuple(grow(w, k, 0.0) for w, k in zip(self.weights, pad)),
         )
+
+
+@eqx.filter_jit
+def _renders(problem: _Problem, z) -> list[Float[Array, "P 3"]]:
+    """Each view's colours at its fitted pixels, jitted on its own: a solve calls the residuals
+    and their derivatives many times while it is traced, and this traces the render once."""
+    params = problem.decode(z)
+    renders = []
+    for model, source in zip(problem.models, problem.sources):
+        r = model.renderer
+        colours = jnp.concatenate([r.colours(model.with_params(params)), r.clear_color[None]])
+        renders.append(colours[source, :3])
+    return renders
 
 
 def _through_jacobian(f, moving):
@@ -448,8 +455,10 @@ def _on_step(step, cost) -> None:
 def _compiled_solver(problem: _Problem, z_starts, optimiser, config: tuple, max_steps: int, batched: bool = False):
     """The whole multi-start solve as one compiled XLA program, compiled once per structure
     (parameters, scene layout, shapes, shardings, and the solver `config` the optimiser was made
-    from): a new target or start re-uses it. `batched`: `problem` and `z_starts` carry a leading
-    axis of independent fits, all solved in the one program."""
+    from): a new target or start re-uses it. It returns every start's solution, cost, outcome and
+    steps, and the residuals and Jacobian at the best start's solution (`_at_solution`).
+    `batched`: `problem` and `z_starts` carry a leading axis of independent fits, all solved in
+    the one program."""
     dynamic, static = eqx.partition((problem, z_starts), eqx.is_array)
     leaves = jax.tree_util.tree_leaves(dynamic)
     layout = tuple((x.shape, x.dtype, getattr(x, "sharding", None)) for x in leaves)
@@ -458,17 +467,32 @@ def _compiled_solver(problem: _Problem, z_starts, optimiser, config: tuple, max_
 
         def solve(problem, z):
             solution = optx.least_squares(problem, optimiser, z, max_steps=max_steps, throw=False)
-            r = problem(solution.value)
-            return solution.value, 0.5 * jnp.sum(r * r), solution.result, solution.stats["num_steps"]
+            r, jacobian = _at_solution(problem, solution)
+            return (solution.value, 0.5 * jnp.sum(r * r), solution.result, solution.stats["num_steps"]), (r, jacobian)
 
         def solve_starts(dynamic):
             problem, z_starts = eqx.combine(dynamic, static)
             if len(z_starts) == 1:  # batching the solver's loop would cost a third of its tracing and compiling
-                return jax.tree_util.tree_map(lambda x: x[None], solve(problem, z_starts[0]))
-            return jax.vmap(lambda z: solve(problem, z))(z_starts)
+                solved, at_best = solve(problem, z_starts[0])
+                solved = jax.tree_util.tree_map(lambda x: x[None], solved)
+            else:
+                solved, at_solutions = jax.vmap(lambda z: solve(problem, z))(z_starts)
+                at_best = jax.tree_util.tree_map(lambda x: x[_best(solved[1])], at_solutions)
+            return solved, at_best
 
         _COMPILED[key] = jax.jit(jax.vmap(solve_starts) if batched else solve_starts).lower(dynamic).compile()
     return _COMPILED[key], dynamic
+
+
+def _at_solution(problem: _Problem, solution: optx.Solution) -> tuple[Float[Array, " M"], Float[Array, "M N"]]:
+    """The residuals r and their Jacobian J at the solution. The Gauss–Newton solvers (lm,
+    dogleg, gauss-newton) hold both for their last accepted point, which is the solution: J is
+    read from its linearisation, J·(m ⊙ ż) (`_through_jacobian`), at the unit vectors, with no
+    render traced or compiled again. BFGS holds only the cost's gradient: r and J are evaluated."""
+    f_info = solution.state.f_info
+    if isinstance(f_info, optx.FunctionInfo.ResidualJac):
+        return f_info.residual, f_info.jac.as_matrix()
+    return problem.residuals(solution.value), jax.jacfwd(problem.residuals)(solution.value)
 
 
 FRAMES = ("eye", "world")
@@ -532,13 +556,15 @@ class _Setup:
     eight_bit: bool
 
 
-def _check_options(solver: str, loss: str, free: Sequence[str]) -> None:
+def _check_options(solver: str, loss: str, free: Sequence[str], max_steps: int) -> None:
     if solver not in SOLVERS:
         raise SceneError("--solver", "", f"must be one of {', '.join(SOLVERS)}; got {solver!r}")
     if loss not in LOSSES:
         raise SceneError("--loss", "", f"must be one of {', '.join(LOSSES)}; got {loss!r}")
     if not free:
         raise SceneError("--free", "", "name at least one parameter to fit")
+    if max_steps < 1:
+        raise SceneError("--max-steps", "", f"must be at least 1; got {max_steps}")
 
 
 def _setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], models=None, *, include_background: bool,
@@ -635,7 +661,7 @@ def fit(
     `devices` (a list of JAX devices, or "all") splits the fitted pixels among them: for images
     too large for one device. The result is the same as on one device, to rounding.
     """
-    _check_options(solver, loss, free)
+    _check_options(solver, loss, free, max_steps)
     scenes = list(scene) if isinstance(scene, (list, tuple)) else [scene]
     targets = list(target) if isinstance(target, (list, tuple)) else [target]
     masks = list(mask) if isinstance(mask, (list, tuple)) else [mask] * len(scenes)
@@ -665,17 +691,18 @@ def fit(
     compiled, dynamic = _compiled_solver(problem, z_starts, optimiser, config, max_steps)
     compile_time = time.perf_counter() - t0
     t0 = time.perf_counter()
-    zs, costs, results, steps = jax.block_until_ready(compiled(dynamic))
+    (zs, costs, results, steps), at_best = jax.block_until_ready(compiled(dynamic))
     run_time = time.perf_counter() - t0
 
     intervals, name = {}, type(optimiser).__name__
     if searched:
         _LOG["trials"] = 0
         zs, costs, results, steps, intervals = _search_steps(setup.problem, compiled, dynamic[0], (zs, costs, results, steps))
+        at_best = None  # the searches moved the solution
         run_time = time.perf_counter() - t0
         name += f" (the last of its solves, between searches of the values the gradient does not see: {_LOG['trials']} trial points)"
-    best = _best(costs)
-    evaluation = _evaluate(setup.problem, zs[best], z_starts[0])
+    best = int(_best(costs))
+    evaluation = _evaluate(setup.problem, zs[best], z_starts[0], at_best)
     return _finish(setup, float(costs[best]), _pick(results, best), int(steps[best]), evaluation, intervals,
                    name, compile_time, run_time, list(_LOG["costs"]))
 
@@ -702,8 +729,8 @@ def _search_steps(problem: _Problem, solve, dynamic: _Problem, solved):
             refined = np.array(zs, dtype=np.float64)
             for k in np.argsort(np.asarray(costs))[:None if first else STEP_KEPT]:
                 refined[k] = _refine_steps(problem, refined[k])[0]
-            zs, costs, results, steps = jax.block_until_ready(solve((dynamic, jnp.asarray(refined, zs.dtype))))
-    best = _best(costs)
+            zs, costs, results, steps = jax.block_until_ready(solve((dynamic, jnp.asarray(refined, zs.dtype)))[0])
+    best = int(_best(costs))
     zs, costs, results, steps = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x[best], x.shape), (zs, costs, results, steps))
     cones = _cones(problem)
     if cones:
@@ -716,7 +743,7 @@ def _search_steps(problem: _Problem, solve, dynamic: _Problem, solved):
             z, before = np.asarray(zs[0]), float(costs[0])
             for cone in cones:
                 z = _search_cone(searched, z, *cone)
-            zs, costs, results, steps = jax.block_until_ready(solve((held, jnp.broadcast_to(jnp.asarray(z, zs.dtype), zs.shape))))
+            zs, costs, results, steps = jax.block_until_ready(solve((held, jnp.broadcast_to(jnp.asarray(z, zs.dtype), zs.shape)))[0])
             if costs[0] > (1 - CONE_GAIN) * before:
                 break
     z, intervals = _refine_steps(problem, zs[0])
@@ -725,8 +752,9 @@ def _search_steps(problem: _Problem, solve, dynamic: _Problem, solved):
     return zs, costs, results, steps, intervals
 
 
-def _best(costs) -> int:
-    return int(jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf)))
+def _best(costs):
+    """The index of the least finite cost."""
+    return jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf))
 
 
 def _pick(results, index):
@@ -759,7 +787,7 @@ def fit_many(
 
     `devices` (a list of JAX devices, or "all") splits the fits among them.
     """
-    _check_options(solver, loss, free)
+    _check_options(solver, loss, free, max_steps)
     targets = list(targets)
     scenes = list(scenes) if isinstance(scenes, (list, tuple)) else [scenes] * len(targets)
     masks = list(masks) if isinstance(masks, (list, tuple)) else [masks] * len(targets)
@@ -786,9 +814,9 @@ def fit_many(
     compiled, dynamic = _compiled_solver(problems, z_starts, optimiser, config, max_steps, batched=True)
     compile_time = time.perf_counter() - t0
     t0 = time.perf_counter()
-    zs, costs, results, steps = jax.block_until_ready(compiled(dynamic))
-    bests = np.array([_best(c) for c in costs])
-    evaluations = jax.device_get(_evaluate_batch(problems, zs[np.arange(batch), bests], z_starts[:, 0]))
+    (zs, costs, results, steps), at_bests = jax.block_until_ready(compiled(dynamic))
+    bests = np.array([int(_best(c)) for c in costs])
+    evaluations = jax.device_get(_evaluate_batch(problems, zs[np.arange(batch), bests], z_starts[:, 0], at_bests))
     run_time = (time.perf_counter() - t0) / len(setups)
     return [
         _finish(setup, float(costs[k, bests[k]]), _pick(results, (k, bests[k])), int(steps[k, bests[k]]),
@@ -831,7 +859,9 @@ class _Evaluation(eqx.Module):
     lighting: Lighting
 
 
-def _evaluation(problem: _Problem, z, z0) -> _Evaluation:
+def _evaluation(problem: _Problem, z, z0, at_z=None) -> _Evaluation:
+    """The `_Evaluation` at z; `at_z`: the residuals and Jacobian there, when already known."""
+    residual, jacobian = at_z if at_z is not None else (problem.residuals(z), jax.jacfwd(problem.residuals)(z))
     clamped = 0
     for model in problem.models:
         r = model.renderer
@@ -839,8 +869,8 @@ def _evaluation(problem: _Problem, z, z0) -> _Evaluation:
             clamped += jnp.sum(front[:, :3] >= 1.0) + jnp.sum(back[:, :3] >= 1.0)
     in_units = lambda z: jnp.concatenate([jnp.ravel(v) for v in problem.decode(z).values()])
     values = problem.decode(z)
-    return _Evaluation(problem.residuals(z), problem.residuals(z0), tuple(problem.renders(z)),
-                       jax.jacfwd(problem.residuals)(z), jax.jacfwd(in_units)(z), clamped, values,
+    return _Evaluation(residual, problem.residuals(z0), tuple(problem.renders(z)),
+                       jacobian, jax.jacfwd(in_units)(z), clamped, values,
                        problem.models[0].with_params(values))
 
 
@@ -851,9 +881,9 @@ _evaluate = eqx.filter_jit(_evaluation, compiler_options=RUN_ONCE)
 
 
 @eqx.filter_jit(compiler_options=RUN_ONCE)
-def _evaluate_batch(problems: _Problem, zs, z0s) -> _Evaluation:
+def _evaluate_batch(problems: _Problem, zs, z0s, at_zs) -> _Evaluation:
     dynamic, static = eqx.partition(problems, eqx.is_array)
-    return jax.vmap(lambda d, z, z0: _evaluation(eqx.combine(d, static), z, z0))(dynamic, zs, z0s)
+    return jax.vmap(lambda d, z, z0, at_z: _evaluation(eqx.combine(d, static), z, z0, at_z))(dynamic, zs, z0s, at_zs)
 
 
 def _unpadded(evaluation: _Evaluation, k: int, problem: _Problem, padded: _Problem) -> _Evaluation:
