@@ -753,8 +753,8 @@ def _search_steps(problem: _Problem, solve, dynamic: _Problem, solved):
 
 
 def _best(costs):
-    """The index of the least finite cost."""
-    return jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf))
+    """The index of the least finite cost (along the last axis)."""
+    return jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf), axis=-1)
 
 
 def _pick(results, index):
@@ -815,8 +815,9 @@ def fit_many(
     compile_time = time.perf_counter() - t0
     t0 = time.perf_counter()
     (zs, costs, results, steps), at_bests = jax.block_until_ready(compiled(dynamic))
-    bests = np.array([int(_best(c)) for c in costs])
+    bests = np.asarray(_best(costs))
     evaluations = jax.device_get(_evaluate_batch(problems, zs[np.arange(batch), bests], z_starts[:, 0], at_bests))
+    costs, steps = jax.device_get((costs, steps))
     run_time = (time.perf_counter() - t0) / len(setups)
     return [
         _finish(setup, float(costs[k, bests[k]]), _pick(results, (k, bests[k])), int(steps[k, bests[k]]),
@@ -837,7 +838,7 @@ def _stacked(problems: Sequence[_Problem], devices) -> tuple[_Problem, int]:
     count = 1 if devices is None else _sharding(devices).mesh.devices.size
     batch = -(-len(parts) // count) * count
     dynamic = [parts[min(k, len(parts) - 1)][0] for k in range(batch)]
-    stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *dynamic)
+    stacked = jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.stack(xs)), *dynamic)
     if devices is not None:
         stacked = jax.tree_util.tree_map(lambda x: jax.device_put(x, _sharding(devices)), stacked)
     return eqx.combine(stacked, parts[0][1]), batch
