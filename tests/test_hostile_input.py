@@ -555,6 +555,8 @@ def test_existing_outputs_and_inputs_are_never_replaced(small_fit, tmp_path, cap
     before = view.read_bytes()
     assert "is an input" in refused(capsys, "fit", problem, "-o", view, "--force")  # a problem's view
     assert "name the same file" in refused(capsys, "fit", problem, "-o", tmp_path / "a.json", "--report", tmp_path / "a.json")
+    assert "name the same file" in refused(capsys, "sensitivity", scene, "-o", tmp_path / "a.json", "--json", tmp_path / "a.json")
+    assert "is an input" in refused(capsys, "sensitivity", scene, "-o", tmp_path / "b.png", "--json", scene, "--force")
     assert view.read_bytes() == before and not (tmp_path / "a.json").exists()
 
 

@@ -8,14 +8,26 @@ import time
 from ._errors import SceneError
 
 
+def _check_outputs(outputs, inputs, force: bool) -> None:
+    """Refuse, before any work, outputs (the options given) that name one file twice, that are
+    an input, or (without --force) that exist."""
+    outputs = [pathlib.Path(o) for o in outputs if o]
+    resolved = [o.resolve() for o in outputs]
+    if len(set(resolved)) != len(resolved):
+        raise FileExistsError(f"{', '.join(map(str, outputs))}: name the same file; choose one file each")
+    inputs = {pathlib.Path(p).resolve() for p in inputs if p}
+    for output, path in zip(outputs, resolved):
+        if path in inputs:
+            raise FileExistsError(f"{output}: is an input; choose another output")
+        if output.exists() and not force:
+            raise FileExistsError(f"{output}: exists; pass --force to replace it")
+
+
 def _render_to(scene, source: str, output: pathlib.Path, force: bool) -> None:
     from ._io import write_image
     from ._render import render
 
-    if source and output.resolve() == pathlib.Path(source).resolve():
-        raise FileExistsError(f"{output}: is the input scene file; choose another output")
-    if output.exists() and not force:
-        raise FileExistsError(f"{output}: exists; pass --force to replace it")
+    _check_outputs([output], [source], force)
     camera = scene.camera
     print(f"rendering {source or 'the built-in ShadedCylinder'}: {camera.width}x{camera.height}, "
           f"{len(scene.objects)} object(s), {len(scene.lights)} light(s)", flush=True)
@@ -67,14 +79,7 @@ def _command_fit(args) -> int:
     inputs = [pathlib.Path(args.scene), *map(pathlib.Path, args.extra_scene), *map(pathlib.Path, args.target)]
     if problem is not None:  # its views' scene files and targets are inputs too
         inputs += [pathlib.Path(p) for scene, target in problem.views for p in (scene.source, target) if p]
-    chosen = [pathlib.Path(o).resolve() for o in filter(None, (args.output, args.report, args.plot))]
-    if len(set(chosen)) != len(chosen):
-        raise FileExistsError("-o, --report and --plot name the same file; choose one file each")
-    for output in filter(None, (args.output, args.report, args.plot)):
-        if any(pathlib.Path(output).resolve() == p.resolve() for p in inputs):
-            raise FileExistsError(f"{output}: is an input; choose another output")
-        if pathlib.Path(output).exists() and not args.force:
-            raise FileExistsError(f"{output}: exists; pass --force to replace it")
+    _check_outputs([args.output, args.report, args.plot], inputs, args.force)
     options = dict(solver=args.solver, starts=args.starts, loss=args.loss, max_steps=args.max_steps,
                    verbose=sys.stdout.isatty(), history=bool(args.plot))
     options = {k: v for k, v in options.items() if v is not None}
@@ -146,13 +151,7 @@ def _command_sensitivity(args) -> None:
     from ._scene import load_scene
     from ._sensitivity import sensitivity
 
-    for output in filter(None, (args.output, args.json)):
-        if pathlib.Path(output).resolve() == pathlib.Path(args.scene).resolve():
-            raise FileExistsError(f"{output}: is the input scene file; choose another output")
-        if pathlib.Path(output).exists() and not args.force:
-            raise FileExistsError(f"{output}: exists; pass --force to replace it")
-    if args.output and args.json and pathlib.Path(args.output).resolve() == pathlib.Path(args.json).resolve():
-        raise FileExistsError(f"{args.output}: given as both -o and --json; choose two files")
+    _check_outputs([args.output, args.json], [args.scene], args.force)
     result = sensitivity(load_scene(args.scene), args.free or None)
     print(f"d(image)/d(value) for {len(result.labels)} components of {args.scene}, forward mode; effect = "
           "scale x mean |dR|+|dG|+|dB| per pixel, in the highlight "
