@@ -876,7 +876,8 @@ def _evaluation(problem: _Problem, z, z0, at_z=None) -> _Evaluation:
 
 
 # Programs that run once per fit: XLA's backend optimisations (LLVM -O3) would cost them more
-# compile time (about 0.8 s of the evaluation's 2 s) than they save in their one run.
+# compile time (about 0.2 s of the evaluation's 0.7 s in a fresh process) than they save in
+# their one run.
 RUN_ONCE = {"xla_backend_optimization_level": 0}
 _evaluate = eqx.filter_jit(_evaluation, compiler_options=RUN_ONCE)
 
