@@ -262,3 +262,48 @@ def test_the_jacobian_a_solve_returns_is_the_one_at_its_best_solution(solver):
     np.testing.assert_allclose(residual, at_best, atol=1e-6)
     expected = jax.jacfwd(setup.problem.residuals)(zs[best])
     np.testing.assert_allclose(jacobian, expected, rtol=1e-4, atol=1e-6 * float(jnp.max(jnp.abs(expected))))
+
+
+def test_a_noisy_fit_stops_once_stationary_where_plain_lm_runs_to_max_steps(monkeypatch):
+    # On noisy targets plain optimistix LM rejects step after step at the float32 floor of the
+    # cost's change (optimistix #195); the stationarity test ends the solve with the same values.
+    import optimistix as optx
+
+    from phongfit import _fit
+
+    problem = load_problem(ROOT / "fitting" / "two_objects_two_lights.toml")
+    stopped = problem.solve(eight_bit=True, noise=0.01, seed=1)
+    monkeypatch.setitem(_fit.SOLVERS, "lm", optx.LevenbergMarquardt)
+    monkeypatch.setattr(_fit, "_COMPILED", {})
+    plain = problem.solve(eight_bit=True, noise=0.01, seed=1)
+    print(f"\nsteps: {plain.num_steps} plain ({plain.message}), {stopped.num_steps} with the stationarity test")
+    assert "max_steps" in plain.message
+    assert stopped.converged and "max_steps" not in stopped.message and stopped.num_steps <= 10
+    for path in problem.free:
+        assert np.all(np.abs(stopped.values[path] - plain.values[path]) <= 0.01 * stopped.stderr[path])
+
+
+def test_the_stationarity_test_is_the_gauss_newton_decrease():
+    # r = u + v, u in the range of J and v orthogonal to it: a full Gauss–Newton step lowers the
+    # cost by ½‖u‖², which the test, computed from the scaled normal equations, must set against
+    # STATIONARY·½σ̂², for a J with very different column scales and for one with a held column.
+    import lineax as lx
+    import optimistix as optx
+
+    from phongfit import _solvers
+
+    rng = np.random.default_rng(0)
+    m, n = 200, 4
+    k = _solvers.STATIONARY / (m - n)
+    for held in (False, True):
+        J = rng.normal(size=(m, n)) * np.array([1.0, 30.0, 0.01, 2.0]) * np.array([1, not held, 1, 1])
+        basis = np.linalg.qr(J[:, np.abs(J).sum(axis=0) > 0])[0]
+        v = rng.normal(size=m)
+        v -= basis @ (basis.T @ v)
+        u = basis @ rng.normal(size=basis.shape[1])
+        for c, expected in ((0.95, True), (1.05, False)):
+            # ½‖u‖² = c·STATIONARY·½(‖u‖² + ‖v‖²)/(m − n)
+            r = u * np.sqrt(c * k * (v @ v) / (1 - c * k) / (u @ u)) + v
+            f_info = optx.FunctionInfo.ResidualJac(jnp.asarray(r, jnp.float32),
+                                                   lx.MatrixLinearOperator(jnp.asarray(J, jnp.float32)))
+            assert bool(_solvers._stationary(f_info)) is expected

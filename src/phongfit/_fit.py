@@ -11,7 +11,6 @@ from collections.abc import Mapping, Sequence
 import equinox as eqx
 import jax
 import jax.numpy as jnp
-import lineax as lx
 import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float, Int
@@ -22,18 +21,9 @@ from ._io import read_image
 from ._lighting import Lighting, shade_objects
 from ._params import ImageModel, Parameter, flatten, parametrize, scene_scale
 from ._scene import Scene, load_scene
+from ._solvers import SOLVERS, last_accepted, least_decrease, solver_name
 from ._transforms import Interval
 
-# Dogleg's and Gauss–Newton's undamped step is the minimum-norm J⁺r (by SVD): J has zero columns
-# for the values only a search moves (a spot cutoff, an axis held) and near-zero ones for values
-# entangled with others, where optimistix's default QR divides by zero.
-_MINIMUM_NORM = lx.AutoLinearSolver(well_posed=False)
-SOLVERS = {
-    "lm": optx.LevenbergMarquardt,
-    "dogleg": functools.partial(optx.Dogleg, linear_solver=_MINIMUM_NORM),
-    "gauss-newton": functools.partial(optx.GaussNewton, linear_solver=_MINIMUM_NORM),
-    "bfgs": optx.BFGS,
-}
 LOSSES = ("linear", "huber", "cauchy")
 QUANTUM = 1.0 / 255.0
 
@@ -489,7 +479,7 @@ def _at_solution(problem: _Problem, solution: optx.Solution) -> tuple[Float[Arra
     dogleg, gauss-newton) hold both for their last accepted point, which is the solution: J is
     read from its linearisation, J·(m ⊙ ż) (`_through_jacobian`), at the unit vectors, with no
     render traced or compiled again. BFGS holds only the cost's gradient: r and J are evaluated."""
-    f_info = solution.state.f_info
+    f_info = last_accepted(solution.state)
     if isinstance(f_info, optx.FunctionInfo.ResidualJac):
         return f_info.residual, f_info.jac.as_matrix()
     return problem.residuals(solution.value), jax.jacfwd(problem.residuals)(solution.value)
@@ -694,7 +684,7 @@ def fit(
     (zs, costs, results, steps), at_best = jax.block_until_ready(compiled(dynamic))
     run_time = time.perf_counter() - t0
 
-    intervals, name = {}, type(optimiser).__name__
+    intervals, name = {}, solver_name(optimiser)
     if searched:
         _LOG["trials"] = 0
         zs, costs, results, steps, intervals = _search_steps(setup.problem, compiled, dynamic[0], (zs, costs, results, steps))
@@ -821,7 +811,7 @@ def fit_many(
     run_time = (time.perf_counter() - t0) / len(setups)
     return [
         _finish(setup, float(costs[k, bests[k]]), _pick(results, (k, bests[k])), int(steps[k, bests[k]]),
-                _unpadded(evaluations, k, setup.problem, problems), {}, type(optimiser).__name__,
+                _unpadded(evaluations, k, setup.problem, problems), {}, solver_name(optimiser),
                 compile_time, run_time, [])
         for k, setup in enumerate(setups)
     ]
@@ -904,24 +894,20 @@ def _unpadded(evaluation: _Evaluation, k: int, problem: _Problem, padded: _Probl
     )
 
 
-STATIONARY = 1e-6
-
 
 def _verdict(outcome, name: str, residual: np.ndarray, jacobian: np.ndarray) -> tuple[bool, str]:
     """Whether the solve converged, and why it stopped, in words.
 
-    optimistix tests for convergence only after an accepted step, so a solve that reaches the
-    float32 floor of its cost, where every further step is rejected, runs on to `max_steps`
-    (optimistix issue #195). Such a solve is converged when it is stationary: a full Gauss–Newton
-    step δ = J⁺r would lower the cost by ½‖Jδ‖² ≤ 1e-6 of the cost ½‖r‖², below what float32
-    residuals resolve."""
+    A solve that ran to `max_steps` is converged all the same when it is stationary: when a full
+    Gauss–Newton step δ = J⁺r, here in float64, would lower the cost by ½‖Jδ‖² ≤ `least_decrease`
+    (BFGS has no such test of its own; the Gauss–Newton solvers' is `StopWhenStationary`'s)."""
     if outcome == optx.RESULTS.successful:
         return True, name
     if outcome != optx.RESULTS.nonlinear_max_steps_reached:
         return False, f"{name} ({optx.RESULTS[outcome]})"
     step = np.linalg.lstsq(jacobian, residual, rcond=None)[0]
     predicted, cost = 0.5 * float(np.sum((jacobian @ step) ** 2)), 0.5 * float(residual @ residual)
-    if predicted <= STATIONARY * cost:
+    if predicted <= least_decrease(cost, *jacobian.shape):
         return True, (f"{name} (stopped at max_steps, stationary: a Gauss-Newton step would lower the cost by "
                       f"{predicted:.2g}, {predicted / cost:.1g} of it)")
     return False, (f"{name} (max_steps reached while the cost still falls: a Gauss-Newton step would lower it by "

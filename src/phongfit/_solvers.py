@@ -1,0 +1,106 @@
+"""The least-squares solvers a fit may use, by name, and the stopping test the Gauss–Newton
+ones share."""
+
+import functools
+from typing import Any
+
+import equinox as eqx
+import jax.numpy as jnp
+import lineax as lx
+import optimistix as optx
+from jaxtyping import Array, Bool
+
+# A solve is stationary when a full Gauss–Newton step δ = J⁺r would lower the cost ½‖r‖² by no
+# more than this fraction of ½σ̂²: δ is then 1/100 of a standard error long (in the metric of
+# the covariance σ̂²(JᵀJ)⁻¹).
+STATIONARY = 1e-4
+
+
+def least_decrease(cost, residuals: int, unknowns: int):
+    """The decrease of the cost ½‖r‖² below which a step is not worth taking: STATIONARY·½σ̂²,
+    σ̂² = ‖r‖²/(m − n) the residuals' variance."""
+    return STATIONARY * cost / max(residuals - unknowns, 1)
+
+
+class StationaryState(eqx.Module):
+    """The wrapped solver's state, and whether its last accepted point is stationary."""
+
+    inner: Any
+    stationary: Bool[Array, ""]
+
+
+class StopWhenStationary(optx.AbstractLeastSquaresSolver):
+    """`solver` (a Gauss–Newton solver: LM, dogleg, Gauss–Newton) that also stops, successful,
+    once it is stationary at its last accepted point: once a full Gauss–Newton step would lower
+    the cost by ½‖J J⁺ r‖² ≤ `least_decrease`. optimistix's own test needs an accepted step that
+    changes y and the residuals by less than rtol and atol. On noisy targets, where the residuals
+    stay large, a float32 solve may not get there before max_steps: near the optimum every step
+    is rejected, as the cost's rounding exceeds what the step gains (optimistix issue #195).
+    On noise-free targets optimistix's test ends the solve, not this one: the float32 rounding
+    left in the residuals there is not noise about an optimum that a Gauss–Newton step sees."""
+
+    solver: optx.AbstractLeastSquaresSolver
+
+    @property
+    def rtol(self) -> float:
+        return self.solver.rtol
+
+    @property
+    def atol(self) -> float:
+        return self.solver.atol
+
+    @property
+    def norm(self):
+        return self.solver.norm
+
+    def init(self, fn, y, args, options, f_struct, aux_struct, tags):
+        return StationaryState(self.solver.init(fn, y, args, options, f_struct, aux_struct, tags), jnp.array(False))
+
+    def step(self, fn, y, args, options, state, tags):
+        # tested here, not in `terminate`, which optimistix also calls (and compiles) before the loop
+        y, inner, aux = self.solver.step(fn, y, args, options, state.inner, tags)
+        return y, StationaryState(inner, _stationary(inner.f_info)), aux
+
+    def terminate(self, fn, y, args, options, state, tags):
+        done, result = self.solver.terminate(fn, y, args, options, state.inner, tags)
+        return done | state.stationary, optx.RESULTS.where(done, result, optx.RESULTS.successful)
+
+    def postprocess(self, fn, y, aux, args, options, state, tags, result):
+        return self.solver.postprocess(fn, y, aux, args, options, state.inner, tags, result)
+
+
+def _stationary(f_info: optx.FunctionInfo.ResidualJac):
+    """The test above, with ½‖J J⁺ r‖² = ½ gᵀ(JᵀJ)⁺g (g = Jᵀr) from the normal equations scaled to
+    unit diagonal: an n×n system for n unknowns, not a factorisation of J at every step."""
+    r, J = f_info.residual, f_info.jac.as_matrix()
+    g, normal = J.T @ r, J.T @ J
+    scale = jnp.where(jnp.diag(normal) > 0, jnp.reciprocal(jnp.sqrt(jnp.diag(normal))), 0.0)
+    scaled = scale[:, None] * normal * scale[None, :]
+    predicted = 0.5 * (scale * g) @ jnp.linalg.pinv(scaled, hermitian=True) @ (scale * g)
+    return predicted <= least_decrease(0.5 * (r @ r), *J.shape)
+
+
+def _stopping(solver):
+    return lambda **options: StopWhenStationary(solver(**options))
+
+
+# Dogleg's and Gauss–Newton's undamped step is the minimum-norm J⁺r (by SVD): J has zero columns
+# for the values only a search moves (a spot cutoff, an axis held) and near-zero ones for values
+# entangled with others, where optimistix's default QR divides by zero.
+_MINIMUM_NORM = lx.AutoLinearSolver(well_posed=False)
+SOLVERS: dict[str, Any] = {
+    "lm": _stopping(optx.LevenbergMarquardt),
+    "dogleg": _stopping(functools.partial(optx.Dogleg, linear_solver=_MINIMUM_NORM)),
+    "gauss-newton": _stopping(functools.partial(optx.GaussNewton, linear_solver=_MINIMUM_NORM)),
+    "bfgs": optx.BFGS,
+}
+
+
+def solver_name(solver) -> str:
+    """The optimistix solver's class name, through the stopping test."""
+    return type(solver.solver if isinstance(solver, StopWhenStationary) else solver).__name__
+
+
+def last_accepted(state) -> optx.FunctionInfo:
+    """What a solver's final state holds of the function at its last accepted point."""
+    return (state.inner if isinstance(state, StationaryState) else state).f_info
