@@ -423,11 +423,13 @@ def run(quick: bool = False) -> dict:
     results["batched"] = skipped if quick else batched(64, 32)
     large = max(r["V"] for r in results["forward"]) // 10  # smaller V measures fixed costs
     forward_rows = [r for r in results["forward"] if r["V"] >= large]
+    # below 256² an evaluation's dispatch, not its pixels, is most of its time, and the gather (a
+    # difference of two such times) can read 0
+    image_rows = [r for r in results["images"] if r["pixels"] >= max(x["pixels"] for x in results["images"]) // 16]
     results["exponents"] = {
         "time_vs_vertex_lights": exponent([r["vertex_lights"] for r in forward_rows], [r["phongfit_s"] for r in forward_rows]),
-        "evaluation_vs_pixels": exponent([r["pixels"] for r in results["images"]], [r["evaluate_s"] for r in results["images"]]),
-        "gather_vs_pixels": exponent([r["pixels"] for r in results["images"]],
-                                     [max(r["gather_s"], 1e-7) for r in results["images"]]),
+        "evaluation_vs_pixels": exponent([r["pixels"] for r in image_rows], [r["evaluate_s"] for r in image_rows]),
+        "gather_vs_pixels": exponent([r["pixels"] for r in image_rows], [max(r["gather_s"], 1e-7) for r in image_rows]),
     }
     results["targets"] = targets(results)
     return results
@@ -513,7 +515,8 @@ def report(results: dict) -> str:
         lines.append(f"  batched: {b if isinstance(b, str) else b['status']}")
     e = results["exponents"]
     lines += ["", (f"exponents (log-log fit): forward time ~ (V·L)^{e['time_vs_vertex_lights']:.2f} (the two largest V); "
-                   f"evaluation ~ pixels^{e['evaluation_vs_pixels']:.2f}; gather ~ pixels^{e['gather_vs_pixels']:.2f}"), "",
+                   f"evaluation ~ pixels^{e['evaluation_vs_pixels']:.2f}, gather ~ pixels^{e['gather_vs_pixels']:.2f} "
+                   "(the sizes from a sixteenth of the largest's pixels up)"), "",
               "targets (issue 6):"]
     lines += [f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['measured']}" for t in results["targets"]]
     return "\n".join(lines)
