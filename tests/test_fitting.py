@@ -285,8 +285,9 @@ def test_a_noisy_fit_stops_once_stationary_where_plain_lm_runs_to_max_steps(monk
 
 def test_the_stationarity_test_is_the_gauss_newton_decrease():
     # r = u + v, u in the range of J and v orthogonal to it: a full Gauss–Newton step lowers the
-    # cost by ½‖u‖², which the test, computed from the scaled normal equations, must set against
-    # STATIONARY·½σ̂², for a J with very different column scales and for one with a held column.
+    # cost by ½‖u‖², which the test must set against STATIONARY·½σ̂², for a J with very different
+    # column scales, for one with a held (zero) column, and with u along the weak direction of
+    # two columns 0.1° apart, which float32 normal equations cannot resolve.
     import lineax as lx
     import optimistix as optx
 
@@ -295,12 +296,17 @@ def test_the_stationarity_test_is_the_gauss_newton_decrease():
     rng = np.random.default_rng(0)
     m, n = 200, 4
     k = _solvers.STATIONARY / (m - n)
-    for held in (False, True):
-        J = rng.normal(size=(m, n)) * np.array([1.0, 30.0, 0.01, 2.0]) * np.array([1, not held, 1, 1])
-        basis = np.linalg.qr(J[:, np.abs(J).sum(axis=0) > 0])[0]
+    for case in ("scales", "held", "entangled"):
+        J = rng.normal(size=(m, n)) * np.array([1.0, 30.0, 0.01, 2.0])
+        if case == "held":
+            J[:, 1] = 0.0
+        if case == "entangled":
+            J[:, 3] = J[:, 0] / np.linalg.norm(J[:, 0]) + 1.7e-3 * rng.normal(size=m) / np.sqrt(m)
+        basis, values, _ = np.linalg.svd(J[:, np.abs(J).sum(axis=0) > 0] / np.linalg.norm(J, axis=0)[np.abs(J).sum(axis=0) > 0],
+                                         full_matrices=False)
         v = rng.normal(size=m)
         v -= basis @ (basis.T @ v)
-        u = basis @ rng.normal(size=basis.shape[1])
+        u = basis[:, -1] if case == "entangled" else basis @ rng.normal(size=basis.shape[1])
         for c, expected in ((0.95, True), (1.05, False)):
             # ½‖u‖² = c·STATIONARY·½(‖u‖² + ‖v‖²)/(m − n)
             r = u * np.sqrt(c * k * (v @ v) / (1 - c * k) / (u @ u)) + v

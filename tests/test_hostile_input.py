@@ -434,6 +434,21 @@ def test_bad_target_images(small_fit, tmp_path, capsys):
     tally.report(len(made))
 
 
+def test_target_arrays_of_integers_are_read_as_image_files_are(small_fit, tmp_path):
+    """A uint8 array is k/255, as its PNG is read, and fits as that PNG does (8-bit); other
+    integer or boolean arrays are refused, naming their dtype."""
+    scene, target = small_fit
+    png = phongfit.write_image(tmp_path / "target.png", phongfit.read_image(target))
+    pixels = (phongfit.read_image(png) * 255).round().astype(np.uint8)
+    as_array, as_file = (phongfit.fit(scene, t, [SHININESS]) for t in (pixels, png))
+    assert as_array.eight_bit and as_file.eight_bit
+    assert as_array.values[SHININESS] == pytest.approx(as_file.values[SHININESS], rel=1e-6)
+    assert as_array.values[SHININESS] == pytest.approx(25.0, rel=1e-2)
+    for wrong in (pixels.astype(np.int32), pixels > 0):
+        with pytest.raises(phongfit.SceneError, match=f"target array: .*uint8 or uint16; got ndarray of {wrong.dtype}"):
+            phongfit.fit(scene, wrong, [SHININESS])
+
+
 # -- size caps ---------------------------------------------------------------------------------
 
 

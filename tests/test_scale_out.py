@@ -30,6 +30,14 @@ def targets(scene):
     return [np.asarray(render_fn({FREE[0]: np.asarray(t, np.float32)})) for t in TRUTHS]
 
 
+def eight_bit_without_a_pixel(image):
+    """The target in 8 bits, and a mask of all but one pixel: a pixel count that 4 devices do not
+    divide, so that the split fit pads its residuals."""
+    mask = np.ones(image.shape[:2], bool)
+    mask[12, 12] = False
+    return (np.clip(image[..., :3], 0, 1) * 255).round().astype(np.uint8), mask
+
+
 @pytest.fixture(scope="module")
 def unsplit():
     """`fit_many` over all targets, and `fit` on each alone (one compilation each)."""
@@ -70,15 +78,19 @@ SPLIT = """
 import json, sys
 import jax, phongfit
 sys.path.insert(0, {tests!r})
-from test_scale_out import FLOOR, FREE, targets
+from test_scale_out import FLOOR, FREE, eight_bit_without_a_pixel, targets
 scene = phongfit.load_scene(FLOOR)
 images = targets(scene)
 many = phongfit.fit_many(scene, images, FREE, starts=2, devices="all")
 one = phongfit.fit(scene, images[0], FREE, starts=2, devices="all")
+eight, mask = eight_bit_without_a_pixel(images[0])
+masked = phongfit.fit(scene, eight, FREE, starts=2, devices="all", mask=mask)
 print(json.dumps({{
     "devices": jax.device_count(),
     "many": [[r.values[FREE[0]].tolist(), r.num_steps] for r in many],
     "one": one.values[FREE[0]].tolist(), "stderr": one.stderr[FREE[0]].tolist(),
+    "masked": masked.values[FREE[0]].tolist(), "masked_stderr": masked.stderr[FREE[0]].tolist(),
+    "masked_residuals": masked.residuals,
 }}))
 """
 
@@ -97,3 +109,9 @@ def test_splitting_fits_and_pixels_among_four_cpu_devices_gives_the_unsplit_resu
         assert 0 < steps <= 100
     np.testing.assert_allclose(out["one"], alone[0].values[FREE[0]], rtol=1e-5)
     np.testing.assert_allclose(out["stderr"], alone[0].stderr[FREE[0]], rtol=1e-2, atol=1e-6)
+    scene = phongfit.load_scene(FLOOR)
+    eight, mask = eight_bit_without_a_pixel(targets(scene)[0])
+    masked = phongfit.fit(scene, eight, FREE, starts=2, mask=mask)
+    assert out["masked_residuals"] == masked.residuals and masked.residuals % 12  # padded for 4 devices
+    np.testing.assert_allclose(out["masked"], masked.values[FREE[0]], rtol=1e-5)
+    np.testing.assert_allclose(out["masked_stderr"], masked.stderr[FREE[0]], rtol=1e-2)

@@ -13,8 +13,9 @@ def _check_outputs(outputs, inputs, force: bool) -> None:
     an input, or (without --force) that exist."""
     outputs = [pathlib.Path(o) for o in outputs if o]
     resolved = [o.resolve() for o in outputs]
-    if len(set(resolved)) != len(resolved):
-        raise FileExistsError(f"{', '.join(map(str, outputs))}: name the same file; choose one file each")
+    twice = [str(o) for o, path in zip(outputs, resolved) if resolved.count(path) > 1]
+    if twice:
+        raise FileExistsError(f"{', '.join(twice)}: name the same file; choose one file each")
     inputs = {pathlib.Path(p).resolve() for p in inputs if p}
     for output, path in zip(outputs, resolved):
         if path in inputs:

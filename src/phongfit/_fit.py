@@ -21,7 +21,7 @@ from ._io import read_image
 from ._lighting import Lighting, shade_objects
 from ._params import ImageModel, Parameter, flatten, parametrize, scene_scale
 from ._scene import Scene, load_scene
-from ._solvers import SOLVERS, last_accepted, least_decrease, solver_name
+from ._solvers import SOLVERS, STATIONARY, last_accepted, least_decrease, solver_name
 from ._transforms import Interval
 
 LOSSES = ("linear", "huber", "cauchy")
@@ -106,9 +106,15 @@ def _load_target(target, scene: Scene) -> tuple[np.ndarray, bool]:
         image = read_image(target)
     else:
         try:
-            image = np.asarray(target, dtype=np.float32)
+            image = np.asarray(target)
+            if image.dtype in (np.uint8, np.uint16):  # k/255 or k/65535, as an image file's are read
+                image = image / np.float32(np.iinfo(image.dtype).max)
+            elif not np.issubdtype(image.dtype, np.floating):
+                raise TypeError
+            image = image.astype(np.float32)
         except (TypeError, ValueError):
-            raise SceneError(name, "", f"must be an image file or an (H, W, 3|4) array; got {type(target).__name__}") from None
+            raise SceneError(name, "", "must be an image file or an (H, W, 3|4) array of floats, uint8 or uint16; got "
+                             f"{type(target).__name__}{f' of {image.dtype}' if isinstance(target, np.ndarray) else ''}") from None
     # 8-bit: every value k/255 (a 16-bit PNG's are not); of files, only PNGs are taken as 8-bit
     on_grid = bool(np.all(np.abs(image * 255 - np.round(image * 255)) < 1e-4))
     eight_bit = on_grid and (not is_file or pathlib.Path(target).suffix.lower() == ".png")
@@ -639,7 +645,7 @@ def fit(
 
     `scene` and `target` may be lists of equal length (views or lighting conditions sharing the
     free values). Targets are image files (EXR/TIFF/HDR float, PNG 8-bit) or (H, W, 3|4)
-    arrays; `mask` (one boolean (H, W) per view) picks the pixels to fit, which by default are
+    arrays (floats, or uint8 and uint16 read as k/255 and k/65535, as their PNGs would be); `mask` (one boolean (H, W) per view) picks the pixels to fit, which by default are
     those an object covers. The residuals are the RGB differences, optionally through a robust
     `loss` ("huber" or "cauchy", with `loss_scale` in colour units).
 
@@ -691,6 +697,8 @@ def fit(
         at_best = None  # the searches moved the solution
         run_time = time.perf_counter() - t0
         name += f" (the last of its solves, between searches of the values the gradient does not see: {_LOG['trials']} trial points)"
+    elif devices is not None:  # the solve's residuals were padded for the devices
+        at_best = tuple(np.asarray(x)[_own_rows(setup.problem, problem)] for x in at_best)
     best = int(_best(costs))
     evaluation = _evaluate(setup.problem, zs[best], z_starts[0], at_best)
     return _finish(setup, float(costs[best]), _pick(results, best), int(steps[best]), evaluation, intervals,
@@ -828,9 +836,8 @@ def _stacked(problems: Sequence[_Problem], devices) -> tuple[_Problem, int]:
     count = 1 if devices is None else _sharding(devices).mesh.devices.size
     batch = -(-len(parts) // count) * count
     dynamic = [parts[min(k, len(parts) - 1)][0] for k in range(batch)]
-    stacked = jax.tree_util.tree_map(lambda *xs: jnp.asarray(np.stack(xs)), *dynamic)
-    if devices is not None:
-        stacked = jax.tree_util.tree_map(lambda x: jax.device_put(x, _sharding(devices)), stacked)
+    place = jnp.asarray if devices is None else functools.partial(jax.device_put, device=_sharding(devices))
+    stacked = jax.tree_util.tree_map(lambda *xs: place(np.stack(xs)), *dynamic)
     return eqx.combine(stacked, parts[0][1]), batch
 
 
@@ -878,13 +885,19 @@ def _evaluate_batch(problems: _Problem, zs, z0s, at_zs) -> _Evaluation:
     return jax.vmap(lambda d, z, z0, at_z: _evaluation(eqx.combine(d, static), z, z0, at_z))(dynamic, zs, z0s, at_zs)
 
 
-def _unpadded(evaluation: _Evaluation, k: int, problem: _Problem, padded: _Problem) -> _Evaluation:
-    """Fit k's evaluation in a batch of padded problems, cut to `problem`'s own residuals."""
+def _own_rows(problem: _Problem, padded: _Problem) -> np.ndarray:
+    """Which residuals of `padded` (`problem.padded(...)`, or one fit of a batch of them) are
+    `problem`'s own, in order."""
     rows, offset = [], 0
     for own, pad in zip(problem.pixels, padded.pixels):
         rows.append(np.arange(offset, offset + 3 * len(own)))
         offset += 3 * pad.shape[-1]
-    rows = np.concatenate(rows)
+    return np.concatenate(rows)
+
+
+def _unpadded(evaluation: _Evaluation, k: int, problem: _Problem, padded: _Problem) -> _Evaluation:
+    """Fit k's evaluation in a batch of padded problems, cut to `problem`'s own residuals."""
+    rows = _own_rows(problem, padded)
     pick = lambda tree: jax.tree_util.tree_map(lambda x: x[k], tree)
     return _Evaluation(
         evaluation.residual[k, rows], evaluation.start_residual[k, rows],
@@ -907,11 +920,12 @@ def _verdict(outcome, name: str, residual: np.ndarray, jacobian: np.ndarray) -> 
         return False, f"{name} ({optx.RESULTS[outcome]})"
     step = np.linalg.lstsq(jacobian, residual, rcond=None)[0]
     predicted, cost = 0.5 * float(np.sum((jacobian @ step) ** 2)), 0.5 * float(residual @ residual)
+    length = np.sqrt(predicted / least_decrease(cost, *jacobian.shape) * STATIONARY) if predicted > 0 else 0.0
     if predicted <= least_decrease(cost, *jacobian.shape):
-        return True, (f"{name} (stopped at max_steps, stationary: a Gauss-Newton step would lower the cost by "
-                      f"{predicted:.2g}, {predicted / cost:.1g} of it)")
-    return False, (f"{name} (max_steps reached while the cost still falls: a Gauss-Newton step would lower it by "
-                   f"{predicted:.2g}; raise max_steps)")
+        return True, (f"{name} (stopped at max_steps, stationary: a Gauss-Newton step would move the values by "
+                      f"{length:.2g} standard errors)")
+    return False, (f"{name} (max_steps reached while the cost still falls: a Gauss-Newton step would move the "
+                   f"values by {length:.2g} standard errors; raise max_steps)")
 
 
 def _finish(setup: _Setup, cost: float, outcome, num_steps: int, evaluation: _Evaluation, intervals: dict,

@@ -63,20 +63,31 @@ class StopWhenStationary(optx.AbstractLeastSquaresSolver):
 
     def terminate(self, fn, y, args, options, state, tags):
         done, result = self.solver.terminate(fn, y, args, options, state.inner, tags)
-        return done | state.stationary, optx.RESULTS.where(done, result, optx.RESULTS.successful)
+        return done | state.stationary, result
 
     def postprocess(self, fn, y, aux, args, options, state, tags, result):
         return self.solver.postprocess(fn, y, aux, args, options, state.inner, tags, result)
 
 
 def _stationary(f_info: optx.FunctionInfo.ResidualJac):
-    """The test above, with ½‖J J⁺ r‖² = ½ gᵀ(JᵀJ)⁺g (g = Jᵀr) from the normal equations scaled to
-    unit diagonal: an n×n system for n unknowns, not a factorisation of J at every step."""
+    """The test above. ½‖J J⁺ r‖² is half the squared length of r's projection on the range of
+    J, here Σⱼ(qⱼ·r)² over an orthonormal basis qⱼ of J's columns made by Gram–Schmidt twice
+    over (stable to float32's resolution): from J itself, not JᵀJ, so that weakly determined
+    directions, whose JᵀJ eigenvalues float32 cannot resolve, still count. Matrix products only:
+    XLA on CPU runs a LAPACK factorisation of a batch on its own thread pool, and two of them at
+    once, this and the solver's own, wait on each other when they fill the pool."""
     r, J = f_info.residual, f_info.jac.as_matrix()
-    g, normal = J.T @ r, J.T @ J
-    scale = jnp.where(jnp.diag(normal) > 0, jnp.reciprocal(jnp.sqrt(jnp.diag(normal))), 0.0)
-    scaled = scale[:, None] * normal * scale[None, :]
-    predicted = 0.5 * (scale * g) @ jnp.linalg.pinv(scaled, hermitian=True) @ (scale * g)
+    basis = []
+    for column in J.T:
+        length = jnp.sqrt(column @ column)
+        v = column / jnp.where(length > 0, length, 1.0)
+        for _ in range(2):
+            for q in basis:
+                v = v - (q @ v) * q
+        remaining = jnp.sqrt(v @ v)
+        independent = remaining > len(J.T) * jnp.finfo(J.dtype).eps
+        basis.append(jnp.where(independent, v / jnp.where(independent, remaining, 1.0), 0.0))
+    predicted = 0.5 * sum((q @ r) ** 2 for q in basis)
     return predicted <= least_decrease(0.5 * (r @ r), *J.shape)
 
 
