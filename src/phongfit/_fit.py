@@ -113,8 +113,8 @@ def _load_target(target, scene: Scene) -> tuple[np.ndarray, bool]:
                 raise TypeError
             image = image.astype(np.float32)
         except (TypeError, ValueError):
-            raise SceneError(name, "", "must be an image file or an (H, W, 3|4) array of floats, uint8 or uint16; got "
-                             f"{type(target).__name__}{f' of {image.dtype}' if isinstance(target, np.ndarray) else ''}") from None
+            got = type(target).__name__ + (f" of {target.dtype}" if hasattr(target, "dtype") else "")
+            raise SceneError(name, "", f"must be an image file or an (H, W, 3|4) array of floats, uint8 or uint16; got {got}") from None
     # 8-bit: every value k/255 (a 16-bit PNG's are not); of files, only PNGs are taken as 8-bit
     on_grid = bool(np.all(np.abs(image * 255 - np.round(image * 255)) < 1e-4))
     eight_bit = on_grid and (not is_file or pathlib.Path(target).suffix.lower() == ".png")
@@ -645,8 +645,9 @@ def fit(
 
     `scene` and `target` may be lists of equal length (views or lighting conditions sharing the
     free values). Targets are image files (EXR/TIFF/HDR float, PNG 8-bit) or (H, W, 3|4)
-    arrays (floats, or uint8 and uint16 read as k/255 and k/65535, as their PNGs would be); `mask` (one boolean (H, W) per view) picks the pixels to fit, which by default are
-    those an object covers. The residuals are the RGB differences, optionally through a robust
+    arrays (floats, or uint8 and uint16 read as k/255 and k/65535, as their PNGs would be);
+    `mask` (one boolean (H, W) per view) picks the pixels to fit, which by default are those an
+    object covers. The residuals are the RGB differences, optionally through a robust
     `loss` ("huber" or "cauchy", with `loss_scale` in colour units).
 
     `starts`: with a light position free, the fit starts from the scene and `starts − 1` more
