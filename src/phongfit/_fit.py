@@ -699,7 +699,8 @@ def fit(
         run_time = time.perf_counter() - t0
         name += f" (the last of its solves, between searches of the values the gradient does not see: {_LOG['trials']} trial points)"
     elif devices is not None:  # the solve's residuals were padded for the devices
-        at_best = tuple(np.asarray(x)[_own_rows(setup.problem, problem)] for x in at_best)
+        rows = _own_rows(setup.problem, problem)
+        at_best = tuple(np.asarray(x)[rows] for x in at_best)
     best = int(_best(costs))
     evaluation = _evaluate(setup.problem, zs[best], z_starts[0], at_best)
     return _finish(setup, float(costs[best]), _pick(results, best), int(steps[best]), evaluation, intervals,
@@ -921,8 +922,9 @@ def _verdict(outcome, name: str, residual: np.ndarray, jacobian: np.ndarray) -> 
         return False, f"{name} ({optx.RESULTS[outcome]})"
     step = np.linalg.lstsq(jacobian, residual, rcond=None)[0]
     predicted, cost = 0.5 * float(np.sum((jacobian @ step) ** 2)), 0.5 * float(residual @ residual)
-    length = np.sqrt(predicted / least_decrease(cost, *jacobian.shape) * STATIONARY) if predicted > 0 else 0.0
-    if predicted <= least_decrease(cost, *jacobian.shape):
+    threshold = least_decrease(cost, *jacobian.shape)
+    length = np.sqrt(STATIONARY * predicted / threshold) if predicted > 0 else 0.0  # in standard errors
+    if predicted <= threshold:
         return True, (f"{name} (stopped at max_steps, stationary: a Gauss-Newton step would move the values by "
                       f"{length:.2g} standard errors)")
     return False, (f"{name} (max_steps reached while the cost still falls: a Gauss-Newton step would move the "
@@ -1131,7 +1133,7 @@ def plot_fit(result: FitResult, target, path, force: bool = False):
     from ._render import render
 
     fitted = render(result.scene)[..., :3]
-    target = read_image(target)[..., :3] if isinstance(target, (str, pathlib.Path)) else np.asarray(target)[..., :3]
+    target = _load_target(target, result.scene)[0]
     residual = (fitted - target).mean(axis=-1)
     limit = max(float(np.abs(residual).max()), 1e-12)
     figure, axes = plt.subplots(1, 4, figsize=(16, 4.2))

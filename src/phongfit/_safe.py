@@ -22,10 +22,6 @@ def components(v: Float[Array, "*N 3"]) -> Vector:
     return v[..., 0], v[..., 1], v[..., 2]
 
 
-def stacked(v: Vector) -> Float[Array, "*N 3"]:
-    return jnp.stack(jnp.broadcast_arrays(*v), axis=-1)
-
-
 def dot(a: Vector, b: Vector) -> Float[Array, "*N"]:
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
