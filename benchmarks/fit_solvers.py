@@ -31,8 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import phongfit
-from phongfit._params import flatten
-from phongfit._transforms import Interval, NonNegative, Scaled
+from phongfit.internals import Interval, NonNegative, Scaled, flatten
 
 try:
     import optax
@@ -59,11 +58,11 @@ class Problem:
     name: str
     scene: object
     free: list
-    truth: dict          # path -> np.ndarray (float32), the scene file's units
-    start: dict          # path -> np.ndarray (float32)
+    truth: dict  # path -> np.ndarray (float32), the scene file's units
+    start: dict  # path -> np.ndarray (float32)
     render_fn: object
-    pixels: np.ndarray   # covered flat pixel indices
-    target: np.ndarray   # (H, W, 4) float32 render at the truth
+    pixels: np.ndarray  # covered flat pixel indices
+    target: np.ndarray  # (H, W, 4) float32 render at the truth
 
     @property
     def size(self):
@@ -117,19 +116,21 @@ def run_lm(problem: Problem, repeats: int) -> list[dict]:
     for call in (1, 2):
         result = phongfit.fit(problem.scene, problem.target, problem.free, starts=1)
         check = problem.residual({k: jnp.asarray(v, jnp.float32) for k, v in result.values.items()})
-        rows.append({
-            "method": "optimistix LM" + (" (2nd call)" if call == 2 else ""),
-            "problem": problem.name,
-            "steps": result.num_steps,
-            "evals": result.num_steps + 1,
-            "compile_s": result.compile_time,
-            "run_s": result.run_time,
-            "cost": result.cost,
-            "cost_recomputed": float(0.5 * jnp.sum(check * check)),
-            "error": problem.error(result.values),
-            "converged": result.converged,
-            "values": {k: np.asarray(v).tolist() for k, v in result.values.items()},
-        })
+        rows.append(
+            {
+                "method": "optimistix LM" + (" (2nd call)" if call == 2 else ""),
+                "problem": problem.name,
+                "steps": result.num_steps,
+                "evals": result.num_steps + 1,
+                "compile_s": result.compile_time,
+                "run_s": result.run_time,
+                "cost": result.cost,
+                "cost_recomputed": float(0.5 * jnp.sum(check * check)),
+                "error": problem.error(result.values),
+                "converged": result.converged,
+                "values": {k: np.asarray(v).tolist() for k, v in result.values.items()},
+            }
+        )
     warm = [rows[1]["run_s"]]
     for _ in range(max(repeats, 1) - 1):
         warm.append(phongfit.fit(problem.scene, problem.target, problem.free, starts=1).run_time)
@@ -149,11 +150,11 @@ def run_scipy(problem: Problem) -> dict:
     low, high = [], []
     for p, size in zip(problem.render_fn.model.parameters, sizes):
         t = p.transform
-        if isinstance(t, Interval):          # shininess in [0, 128]
+        if isinstance(t, Interval):  # shininess in [0, 128]
             bounds = (t.low, t.high)
-        elif isinstance(t, NonNegative):     # colours >= 0, as phongfit constrains them
+        elif isinstance(t, NonNegative):  # colours >= 0, as phongfit constrains them
             bounds = (0.0, np.inf)
-        elif isinstance(t, Scaled):          # positions unbounded
+        elif isinstance(t, Scaled):  # positions unbounded
             bounds = (-np.inf, np.inf)
         else:
             raise NotImplementedError(f"no natural-units bounds for {p.path} ({type(t).__name__})")
@@ -221,7 +222,7 @@ def run_adam(problem: Problem, target_cost: float, max_steps: int, budget_s: flo
 
     state0 = optimiser.init(z0)
     t0 = time.perf_counter()
-    step = jax.jit(step).lower(z0, state0).compile()   # one program for every learning rate
+    step = jax.jit(step).lower(z0, state0).compile()  # one program for every learning rate
     compile_s = time.perf_counter() - t0
     final_cost = jax.jit(lambda z: 0.5 * m * loss(z))
     final_cost(z0).block_until_ready()
@@ -241,9 +242,15 @@ def run_adam(problem: Problem, target_cost: float, max_steps: int, budget_s: flo
     per_step = (time.perf_counter() - t0) / 50
     per_lr_budget = budget_s / len(ADAM_LEARNING_RATES)
     steps_cap = min(max_steps, max(1, int(per_lr_budget / per_step)))
-    log(f"  adam: {per_step * 1e3:.2f} ms/step measured, so {max_steps} steps take ~{per_step * max_steps:.0f} s per "
-        "learning rate" + (f"; over the budget: capping at {steps_cap} steps ({per_lr_budget:.1f} s each) and "
-                           "extrapolating" if steps_cap < max_steps else ""))
+    log(
+        f"  adam: {per_step * 1e3:.2f} ms/step measured, so {max_steps} steps take ~{per_step * max_steps:.0f} s per "
+        "learning rate"
+        + (
+            f"; over the budget: capping at {steps_cap} steps ({per_lr_budget:.1f} s each) and extrapolating"
+            if steps_cap < max_steps
+            else ""
+        )
+    )
 
     def one_run(lr):
         state = optimiser.init(z0)
@@ -254,7 +261,7 @@ def run_adam(problem: Problem, target_cost: float, max_steps: int, budget_s: flo
         k = 0
         while k < steps_cap:
             z_next, state, value, _ = step(z, state)
-            cost = float(value) * m / 2               # ½Σr² at z (before this update): loss.item()
+            cost = float(value) * m / 2  # ½Σr² at z (before this update): loss.item()
             if cost <= target_cost:
                 reached = k
                 break
@@ -265,7 +272,7 @@ def run_adam(problem: Problem, target_cost: float, max_steps: int, budget_s: flo
         # step whose values are within TARGET_ERROR of the truth; its time ≈ that step × the timed rate.
         replay, replay_state, err_step = z0, optimiser.init(z0), None
         replay_state.hyperparams["learning_rate"] = jnp.asarray(lr, replay_state.hyperparams["learning_rate"].dtype)
-        evals = k + 1 if reached is not None else k    # value+gradient evaluations; k updates reach z
+        evals = k + 1 if reached is not None else k  # value+gradient evaluations; k updates reach z
         for j in range(evals):
             replay, replay_state, _, values = step(replay, replay_state)
             if np.max(np.abs(np.asarray(values, np.float64) - truth)) / scale <= TARGET_ERROR:
@@ -306,9 +313,9 @@ def run_adam(problem: Problem, target_cost: float, max_steps: int, budget_s: flo
         rates = sorted(r["learning_rate"] for r in sweep)
         best_lr = min(sweep, key=rank)["learning_rate"]
         if best_lr == rates[-1]:
-            sweep.append(one_run(float(f"{rates[-1] * (10 ** 0.5):.2g}")))
+            sweep.append(one_run(float(f"{rates[-1] * (10**0.5):.2g}")))
         elif best_lr == rates[0]:
-            sweep.append(one_run(float(f"{rates[0] / (10 ** 0.5):.2g}")))
+            sweep.append(one_run(float(f"{rates[0] / (10**0.5):.2g}")))
         else:
             break
     sweep.sort(key=lambda r: r["learning_rate"])
@@ -360,8 +367,11 @@ def summarise(results: dict) -> dict:
     out = {}
     for name, r in results.items():
         lm, lm2, fd, adam = r["lm"][0], r["lm"][1], r["scipy"], r["adam"]
-        adam_time = adam["run_s"] if adam["steps_cap"] == adam["max_steps"] or adam["reached_target_cost"] \
+        adam_time = (
+            adam["run_s"]
+            if adam["steps_cap"] == adam["max_steps"] or adam["reached_target_cost"]
             else adam["extrapolated_max_steps_s"]
+        )
         out[name] = {
             "lm_vs_adam_speed": adam_time / lm["run_s"],
             "lm_2nd_vs_adam_speed": adam_time / lm2["run_s"],
@@ -384,9 +394,12 @@ def summarise(results: dict) -> dict:
         "lm_10x_faster_than_adam": {
             "holds": speed >= TARGET_SPEEDUP,
             "measured": f"{speed:.1f}x with LM's median warm run time (1st call {s['lm_vs_adam_speed']:.1f}x, "
-                        f"2nd call {s['lm_2nd_vs_adam_speed']:.1f}x); Adam "
-                        + ("reached LM's cost" if s["adam_reached_lm_cost"] else
-                           "never reached LM's cost, so the true ratio is larger"),
+            f"2nd call {s['lm_2nd_vs_adam_speed']:.1f}x); Adam "
+            + (
+                "reached LM's cost"
+                if s["adam_reached_lm_cost"]
+                else "never reached LM's cost, so the true ratio is larger"
+            ),
         },
         "lm_10x_fewer_evals_than_fd": {
             "holds": s["fd_vs_lm_evals"] >= TARGET_EVAL_RATIO,
@@ -407,18 +420,39 @@ def table(header: dict, results: dict, summary: dict) -> str:
         "",
     ]
     for name, r in results.items():
-        lines.append(f"{name}: {r['size']}, {r['residuals']} residuals, {r['unknowns']} unknowns ({', '.join(r['free'])}); "
-                     f"truth {_short(r['truth'])}, start {_short(r['start'])}")
+        lines.append(
+            f"{name}: {r['size']}, {r['residuals']} residuals, {r['unknowns']} unknowns ({', '.join(r['free'])}); "
+            f"truth {_short(r['truth'])}, start {_short(r['start'])}"
+        )
     lines.append("")
-    cols = ["method", "problem", "steps", "model evals", "compile s", "run s", "final cost ½Σr²", "final rel. param error"]
+    cols = [
+        "method",
+        "problem",
+        "steps",
+        "model evals",
+        "compile s",
+        "run s",
+        "final cost ½Σr²",
+        "final rel. param error",
+    ]
     rows = []
     for name, r in results.items():
         for row in [*r["lm"], r["scipy"], r["adam"]]:
             steps = str(row["steps"])
             if row.get("steps_cap") is not None and row["steps_cap"] < row["max_steps"]:
                 steps += f" (cap; {row['max_steps']} extrapolated {row['extrapolated_max_steps_s']:.0f} s)"
-            rows.append([row["method"], name, steps, str(row["evals"]), f"{row['compile_s']:.2f}",
-                         f"{row['run_s']:.3f}", f"{row['cost']:.3g}", f"{row['error']:.2e}"])
+            rows.append(
+                [
+                    row["method"],
+                    name,
+                    steps,
+                    str(row["evals"]),
+                    f"{row['compile_s']:.2f}",
+                    f"{row['run_s']:.3f}",
+                    f"{row['cost']:.3g}",
+                    f"{row['error']:.2e}",
+                ]
+            )
     widths = [max(len(c), *(len(r[i]) for r in rows)) for i, c in enumerate(cols)]
     fmt = lambda cells: " | ".join(c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(cells, widths)))
     lines += [fmt(cols), "-+-".join("-" * w for w in widths), *map(fmt, rows)]
@@ -440,28 +474,48 @@ def table(header: dict, results: dict, summary: dict) -> str:
     ]
     for name, r in results.items():
         for row in r["adam_sweep"]:
-            reached = f"reached LM's cost at step {row['steps']}" if row["reached_target_cost"] else "did not reach LM's cost"
-            at = (f"; error <= 1e-3 from step {row['error_1e-3_step']} (~{row['error_1e-3_s']:.2f} s)"
-                  if row["error_1e-3_step"] is not None else "; error never <= 1e-3")
-            lines.append(f"  {name:<30} lr {row['learning_rate']:<6g} {row['steps']:>5} steps {row['run_s']:7.2f} s  "
-                         f"cost {row['cost']:.3g}  error {row['error']:.2e}  ({reached}{at})")
+            reached = (
+                f"reached LM's cost at step {row['steps']}" if row["reached_target_cost"] else "did not reach LM's cost"
+            )
+            at = (
+                f"; error <= 1e-3 from step {row['error_1e-3_step']} (~{row['error_1e-3_s']:.2f} s)"
+                if row["error_1e-3_step"] is not None
+                else "; error never <= 1e-3"
+            )
+            lines.append(
+                f"  {name:<30} lr {row['learning_rate']:<6g} {row['steps']:>5} steps {row['run_s']:7.2f} s  "
+                f"cost {row['cost']:.3g}  error {row['error']:.2e}  ({reached}{at})"
+            )
     lines += ["", "ratios:"]
     for name, s in summary["ratios"].items():
         r = results[name]
         adam = r["adam"]
-        how = "to LM's cost" if s["adam_reached_lm_cost"] else (
-            f"to its {adam['max_steps']}-step end" + (" (extrapolated)" if s["adam_time_extrapolated"] else "")
-            + f", never reaching LM's cost {r['lm'][0]['cost']:.3g}")
-        lines.append(f"  {name}: LM {s['lm_warm_median_vs_adam_speed']:.1f}x faster than Adam (median warm LM run "
-                     f"{s['lm_warm_median_s']:.3f} s of {len(r['lm'][1]['warm_run_s'])} calls; 1st call "
-                     f"{s['lm_vs_adam_speed']:.1f}x, 2nd call {s['lm_2nd_vs_adam_speed']:.1f}x); Adam {s['adam_time_s']:.2f} s {how}")
-        lines.append(f"  {name}: LM {s['fd_vs_lm_evals']:.1f}x fewer model evals than finite differences "
-                     f"({r['scipy']['evals']} vs {r['lm'][0]['evals']}); LM forward passes counting JVPs: {s['lm_jvp_evals']}")
+        how = (
+            "to LM's cost"
+            if s["adam_reached_lm_cost"]
+            else (
+                f"to its {adam['max_steps']}-step end"
+                + (" (extrapolated)" if s["adam_time_extrapolated"] else "")
+                + f", never reaching LM's cost {r['lm'][0]['cost']:.3g}"
+            )
+        )
+        lines.append(
+            f"  {name}: LM {s['lm_warm_median_vs_adam_speed']:.1f}x faster than Adam (median warm LM run "
+            f"{s['lm_warm_median_s']:.3f} s of {len(r['lm'][1]['warm_run_s'])} calls; 1st call "
+            f"{s['lm_vs_adam_speed']:.1f}x, 2nd call {s['lm_2nd_vs_adam_speed']:.1f}x); "
+            f"Adam {s['adam_time_s']:.2f} s {how}"
+        )
+        lines.append(
+            f"  {name}: LM {s['fd_vs_lm_evals']:.1f}x fewer model evals than finite differences "
+            f"({r['scipy']['evals']} vs {r['lm'][0]['evals']}); LM forward passes counting JVPs: {s['lm_jvp_evals']}"
+        )
     lines += ["", "issue targets (shaded_cylinder light-position problem):"]
     labels = {
         "lm_1e-3_in_30_steps": f"LM reaches {TARGET_ERROR:g} relative parameter error in <= {TARGET_STEPS} steps",
         "lm_10x_faster_than_adam": f"LM runs >= {TARGET_SPEEDUP:g}x faster than Adam to the same cost",
-        "lm_10x_fewer_evals_than_fd": f"LM needs >= {TARGET_EVAL_RATIO:g}x fewer model evaluations than the finite-difference fit",
+        "lm_10x_fewer_evals_than_fd": (
+            f"LM needs >= {TARGET_EVAL_RATIO:g}x fewer model evaluations than the finite-difference fit"
+        ),
     }
     for key, label in labels.items():
         t = summary["targets"][key]
@@ -470,18 +524,30 @@ def table(header: dict, results: dict, summary: dict) -> str:
 
 
 def _short(values: dict) -> str:
-    return "{" + ", ".join(f"{k.split('.')[-1]}: {np.round(np.asarray(v, np.float64), 4).tolist()}" for k, v in values.items()) + "}"
+    return (
+        "{"
+        + ", ".join(f"{k.split('.')[-1]}: {np.round(np.asarray(v, np.float64), 4).tolist()}" for k, v in values.items())
+        + "}"
+    )
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--json", action="store_true", help="print the results as JSON instead of the table")
     parser.add_argument("--adam-steps", type=int, default=5000, help="Adam's step limit per learning rate (5000)")
-    parser.add_argument("--adam-budget", type=float, default=120.0,
-                        help="seconds for the whole Adam learning-rate sweep on one problem; over it, steps are capped "
-                             "and the full run extrapolated (120)")
-    parser.add_argument("--repeats", type=int, default=5,
-                        help="warm phongfit.fit calls (from the 2nd) whose median run time the ratios use (5)")
+    parser.add_argument(
+        "--adam-budget",
+        type=float,
+        default=120.0,
+        help="seconds for the whole Adam learning-rate sweep on one problem; over it, steps are capped "
+        "and the full run extrapolated (120)",
+    )
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=5,
+        help="warm phongfit.fit calls (from the 2nd) whose median run time the ratios use (5)",
+    )
     args = parser.parse_args(argv)
 
     header = machine()

@@ -45,8 +45,10 @@ was = float(params[path])
 changed = was / 2 if was > 0 else 20.0
 target = np.asarray(render_fn({path: np.asarray(changed, np.float32)}))
 try:
-    print(f"target: {name}'s GL_SHININESS {was:g} -> {changed:g}; "
-          f"wrote {phongfit.write_image(output / 'target.png', target, force=args.force)}")
+    print(
+        f"target: {name}'s GL_SHININESS {was:g} -> {changed:g}; "
+        f"wrote {phongfit.write_image(output / 'target.png', target, force=args.force)}"
+    )
 
     # 2. Which one change explains the difference?
     print("\nexplaining the difference between the scene's render and the target:")
@@ -54,8 +56,10 @@ try:
 
     # 3. What each value does to the image.
     result = phongfit.sensitivity(scene)
-    print(f"\nsensitivity of {len(result.labels)} values: the highlight is {int(result.highlight.sum())} pixels, "
-          f"the rest of the objects {int(result.elsewhere.sum())}")
+    print(
+        f"\nsensitivity of {len(result.labels)} values: the highlight is {int(result.highlight.sum())} pixels, "
+        f"the rest of the objects {int(result.elsewhere.sum())}"
+    )
     print(f"wrote {result.plot(output / 'sensitivity.png', force=args.force)}")
     print(f"wrote {result.write_json(output / 'sensitivity.json', force=args.force)}")
 except FileExistsError as error:

@@ -22,8 +22,14 @@ import phongfit
 scene = phongfit.load_scene(
     {
         "camera": {
-            "eye": [0.0, 0.0, 10.0], "center": [0.0, 0.0, 0.0], "up": [0.0, 1.0, 0.0],
-            "fovy": 30.0, "near": 1.0, "far": 20.0, "width": 256, "height": 256,
+            "eye": [0.0, 0.0, 10.0],
+            "center": [0.0, 0.0, 0.0],
+            "up": [0.0, 1.0, 0.0],
+            "fovy": 30.0,
+            "near": 1.0,
+            "far": 20.0,
+            "width": 256,
+            "height": 256,
             "clear_color": [0.7, 0.7, 0.7, 1.0],
         },
         "light_model": {"ambient": [0.4, 0.4, 0.4, 1.0], "two_side": True},

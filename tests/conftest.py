@@ -46,7 +46,6 @@ def approx():
     return lambda expected: pytest.approx(np.asarray(expected, dtype=float), abs=2e-6)
 
 
-
 COUNTED = "counted: "
 _COUNTS: dict[tuple[str, str], str] = {}
 
@@ -57,8 +56,8 @@ def pytest_runtest_logreport(report):
     reach the controlling process under pytest-xdist too."""
     for line in report.capstdout.splitlines():
         if line.startswith(COUNTED):
-            label = line[len(COUNTED):].split(":", 1)[0]
-            _COUNTS[report.nodeid.split("::")[0], label] = line[len(COUNTED):]
+            label = line[len(COUNTED) :].split(":", 1)[0]
+            _COUNTS[report.nodeid.split("::")[0], label] = line[len(COUNTED) :]
 
 
 def pytest_terminal_summary(terminalreporter):

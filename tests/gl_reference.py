@@ -76,18 +76,26 @@ def _fv(values) -> np.ndarray:
 
 # -- GL state from a Scene ---------------------------------------------------------------------
 
-_LIGHT_DEFAULTS = {
-    GL.GL_AMBIENT: (0.0, 0.0, 0.0, 1.0),
-    GL.GL_POSITION: (0.0, 0.0, 1.0, 0.0),
-    GL.GL_SPOT_DIRECTION: (0.0, 0.0, -1.0),
-} if AVAILABLE else {}
+_LIGHT_DEFAULTS = (
+    {
+        GL.GL_AMBIENT: (0.0, 0.0, 0.0, 1.0),
+        GL.GL_POSITION: (0.0, 0.0, 1.0, 0.0),
+        GL.GL_SPOT_DIRECTION: (0.0, 0.0, -1.0),
+    }
+    if AVAILABLE
+    else {}
+)
 
-_MATERIAL_DEFAULTS = {
-    GL.GL_AMBIENT: (0.2, 0.2, 0.2, 1.0),
-    GL.GL_DIFFUSE: (0.8, 0.8, 0.8, 1.0),
-    GL.GL_SPECULAR: (0.0, 0.0, 0.0, 1.0),
-    GL.GL_EMISSION: (0.0, 0.0, 0.0, 1.0),
-} if AVAILABLE else {}
+_MATERIAL_DEFAULTS = (
+    {
+        GL.GL_AMBIENT: (0.2, 0.2, 0.2, 1.0),
+        GL.GL_DIFFUSE: (0.8, 0.8, 0.8, 1.0),
+        GL.GL_SPECULAR: (0.0, 0.0, 0.0, 1.0),
+        GL.GL_EMISSION: (0.0, 0.0, 0.0, 1.0),
+    }
+    if AVAILABLE
+    else {}
+)
 
 
 def _reset_state() -> None:
@@ -116,9 +124,21 @@ def _reset_state() -> None:
     GL.glLightModeli(GL.GL_LIGHT_MODEL_LOCAL_VIEWER, GL.GL_FALSE)
     GL.glLightModeli(GL.GL_LIGHT_MODEL_TWO_SIDE, GL.GL_FALSE)
     GL.glLightModeli(GL.GL_LIGHT_MODEL_COLOR_CONTROL, GL.GL_SINGLE_COLOR)
-    for cap in (GL.GL_NORMALIZE, GL.GL_RESCALE_NORMAL, GL.GL_COLOR_MATERIAL, GL.GL_CULL_FACE,
-                GL.GL_LIGHTING, GL.GL_DEPTH_TEST, GL.GL_BLEND, GL.GL_DITHER, GL.GL_FOG, GL.GL_TEXTURE_2D,
-                GL.GL_ALPHA_TEST, GL.GL_SCISSOR_TEST, GL.GL_STENCIL_TEST):
+    for cap in (
+        GL.GL_NORMALIZE,
+        GL.GL_RESCALE_NORMAL,
+        GL.GL_COLOR_MATERIAL,
+        GL.GL_CULL_FACE,
+        GL.GL_LIGHTING,
+        GL.GL_DEPTH_TEST,
+        GL.GL_BLEND,
+        GL.GL_DITHER,
+        GL.GL_FOG,
+        GL.GL_TEXTURE_2D,
+        GL.GL_ALPHA_TEST,
+        GL.GL_SCISSOR_TEST,
+        GL.GL_STENCIL_TEST,
+    ):
         GL.glDisable(cap)
     GL.glFrontFace(GL.GL_CCW)
     GL.glShadeModel(GL.GL_SMOOTH)
@@ -181,6 +201,7 @@ def _set_object_state(scene, obj) -> None:
 
 # -- feedback: per-vertex colours ----------------------------------------------------------------
 
+
 def _draw_arrays(mode, vertices: np.ndarray, normals: np.ndarray) -> None:
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     normals = np.ascontiguousarray(normals, dtype=np.float64)
@@ -219,7 +240,7 @@ def _feedback(draw, capacity: int) -> list[tuple[int, np.ndarray]]:
             n = 1
         else:
             raise RuntimeError(f"unknown feedback token {token} at {k - 1}")
-        out.append((token, data[k:k + n * _VERTEX_FLOATS].reshape(n, _VERTEX_FLOATS)))
+        out.append((token, data[k : k + n * _VERTEX_FLOATS].reshape(n, _VERTEX_FLOATS)))
         k += n * _VERTEX_FLOATS
     return out
 
@@ -310,6 +331,7 @@ def _back_feedback(scene, obj, vertices, normals, eye, reach) -> np.ndarray:
 
 
 # -- images ----------------------------------------------------------------------------------
+
 
 def _setup_camera(scene) -> None:
     camera = scene.camera
@@ -430,5 +452,5 @@ def interior_pixels(ids: np.ndarray) -> np.ndarray:
     same = ids >= 0
     for dy in range(3):
         for dx in range(3):
-            same &= padded[dy:dy + h, dx:dx + w] == ids
+            same &= padded[dy : dy + h, dx : dx + w] == ids
     return same

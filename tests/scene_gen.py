@@ -102,8 +102,13 @@ def _primitive(rng, name: str) -> dict:
     if name == "sphere":
         return {"primitive": "sphere", "radius": float(rng.uniform(0.6, 1.3)), "subdivisions": int(rng.integers(1, 3))}
     if name == "torus":
-        return {"primitive": "torus", "major_radius": float(rng.uniform(0.8, 1.2)),
-                "minor_radius": float(rng.uniform(0.2, 0.45)), "major_sections": 16, "minor_sections": 8}
+        return {
+            "primitive": "torus",
+            "major_radius": float(rng.uniform(0.8, 1.2)),
+            "minor_radius": float(rng.uniform(0.2, 0.45)),
+            "major_sections": 16,
+            "minor_sections": 8,
+        }
     if name == "box":
         return {"primitive": "box", "extents": rng.uniform(0.8, 2.0, 3).tolist()}
     if name == "plane":
@@ -121,8 +126,11 @@ def vertex_scene(seed: int, n_lights: int = 8, n_objects: int = 3) -> dict:
     rng = np.random.default_rng(seed)
     eye = _unit(rng.normal(size=3)) * rng.uniform(6.0, 10.0)
     scene: dict = {
-        "camera": {"eye": eye.tolist(), "center": rng.normal(scale=0.3, size=3).tolist(),
-                   "up": [0.0, 1.0, 0.0] if abs(_unit(eye)[1]) < 0.9 else [1.0, 0.0, 0.0]},
+        "camera": {
+            "eye": eye.tolist(),
+            "center": rng.normal(scale=0.3, size=3).tolist(),
+            "up": [0.0, 1.0, 0.0] if abs(_unit(eye)[1]) < 0.9 else [1.0, 0.0, 0.0],
+        },
         "light_model": {
             "ambient": _colour(rng, 0.0, 0.6) if rng.random() < 0.7 else [1.3, 0.1, 0.7, 1.0],
             "local_viewer": bool(rng.random() < 0.5),
@@ -184,20 +192,44 @@ def two_sided_scene(size: int = 128) -> dict:
     plane[:3, 3] = [2.4, -0.3, -0.5]
     back = {"ambient_and_diffuse": [0.2, 0.5, 0.9, 1.0], "specular": [0.8, 0.8, 0.8, 1.0], "shininess": 30.0}
     return {
-        "camera": {"eye": [0.0, 5.5, 5.5], "center": [0.6, 0.0, 0.0], "up": [0.0, 1.0, 0.0], "fovy": 40.0,
-                   "width": size, "height": size, "clear_color": [0.3, 0.3, 0.3, 1.0]},
+        "camera": {
+            "eye": [0.0, 5.5, 5.5],
+            "center": [0.6, 0.0, 0.0],
+            "up": [0.0, 1.0, 0.0],
+            "fovy": 40.0,
+            "width": size,
+            "height": size,
+            "clear_color": [0.3, 0.3, 0.3, 1.0],
+        },
         "light_model": {"ambient": [0.3, 0.3, 0.3, 1.0], "two_side": True, "local_viewer": True},
         "lights": [
             {"index": 0, "frame": "eye", "position": [3.0, 6.0, 4.0, 1.0], "specular": [1.0, 1.0, 1.0, 1.0]},
-            {"index": 1, "frame": "world", "position": [-1.0, 1.0, -0.5, 0.0], "diffuse": [0.5, 0.4, 0.3, 1.0],
-             "specular": [0.3, 0.3, 0.3, 1.0]},
+            {
+                "index": 1,
+                "frame": "world",
+                "position": [-1.0, 1.0, -0.5, 0.0],
+                "diffuse": [0.5, 0.4, 0.3, 1.0],
+                "specular": [0.3, 0.3, 0.3, 1.0],
+            },
         ],
         "objects": [
-            {"name": "cylinder", "mesh": {"primitive": "cylinder", "strips": 24},
-             "material": {"ambient_and_diffuse": [0.8, 0.3, 0.2, 1.0], "specular": [1.0, 1.0, 1.0, 1.0], "shininess": 10.0},
-             "back_material": back},
-            {"name": "plane", "mesh": {"primitive": "plane", "size": [2.0, 2.5]}, "model_matrix": plane.tolist(),
-             "material": {"ambient_and_diffuse": [0.9, 0.9, 0.2, 1.0]}, "back_material": back},
+            {
+                "name": "cylinder",
+                "mesh": {"primitive": "cylinder", "strips": 24},
+                "material": {
+                    "ambient_and_diffuse": [0.8, 0.3, 0.2, 1.0],
+                    "specular": [1.0, 1.0, 1.0, 1.0],
+                    "shininess": 10.0,
+                },
+                "back_material": back,
+            },
+            {
+                "name": "plane",
+                "mesh": {"primitive": "plane", "size": [2.0, 2.5]},
+                "model_matrix": plane.tolist(),
+                "material": {"ambient_and_diffuse": [0.9, 0.9, 0.2, 1.0]},
+                "back_material": back,
+            },
         ],
     }
 
@@ -208,11 +240,23 @@ def image_scene(seed: int, size: int = 96) -> dict:
     rng = np.random.default_rng(seed)
     eye = np.array([rng.uniform(-3, 3), rng.uniform(1.0, 4.0), rng.uniform(7.0, 9.0)])
     scene: dict = {
-        "camera": {"eye": eye.tolist(), "center": [0.0, 0.0, 0.0], "up": [0.0, 1.0, 0.0],
-                   "fovy": 40.0, "near": 1.0, "far": 30.0, "width": size, "height": size,
-                   "clear_color": [0.1, 0.2, 0.3, 1.0]},
-        "light_model": {"ambient": _colour(rng, 0.0, 0.4), "local_viewer": bool(rng.random() < 0.5),
-                        "two_side": True, "specular": "blinn"},
+        "camera": {
+            "eye": eye.tolist(),
+            "center": [0.0, 0.0, 0.0],
+            "up": [0.0, 1.0, 0.0],
+            "fovy": 40.0,
+            "near": 1.0,
+            "far": 30.0,
+            "width": size,
+            "height": size,
+            "clear_color": [0.1, 0.2, 0.3, 1.0],
+        },
+        "light_model": {
+            "ambient": _colour(rng, 0.0, 0.4),
+            "local_viewer": bool(rng.random() < 0.5),
+            "two_side": True,
+            "specular": "blinn",
+        },
     }
     indices = rng.permutation(8)[:5]
     scene["lights"] = [
@@ -226,15 +270,17 @@ def image_scene(seed: int, size: int = 96) -> dict:
         scale = rng.uniform(0.5, 1.5, 3).tolist() if normalize is True else [float(rng.uniform(0.7, 1.0))] * 3
         if normalize is False:
             scale = [1.0, 1.0, 1.0]
-        objects.append({
-            "name": name,
-            "mesh": _primitive(rng, name),
-            "model_matrix": _affine(rng, scale=scale, translate=where),
-            "normalize": normalize,
-            "shade_model": "flat" if k == 2 else "smooth",
-            "material": _material(rng),
-            "back_material": _material(rng),
-        })
+        objects.append(
+            {
+                "name": name,
+                "mesh": _primitive(rng, name),
+                "model_matrix": _affine(rng, scale=scale, translate=where),
+                "normalize": normalize,
+                "shade_model": "flat" if k == 2 else "smooth",
+                "material": _material(rng),
+                "back_material": _material(rng),
+            }
+        )
     scene["objects"] = objects
     return scene
 
@@ -279,8 +325,14 @@ def comparable_vertices(scene, obj, *, dot_margin=1e-4, spot_margin=1e-4, mesa_q
     length = np.linalg.norm(n, axis=1)
     ok = np.ones(len(eye), bool)
     side_ok = [np.ones(len(eye), bool), np.ones(len(eye), bool)]
-    why = {"long_normal": 0, "n_dot_L": 0, "spot_edge": 0, "n_dot_h": 0,
-           "mesa_zero_shininess": 0, "mesa_degenerate_lit": 0}
+    why = {
+        "long_normal": 0,
+        "n_dot_L": 0,
+        "spot_edge": 0,
+        "n_dot_h": 0,
+        "mesa_zero_shininess": 0,
+        "mesa_degenerate_lit": 0,
+    }
     if obj.normalize is not True:
         bad = length > 1.0 + 1e-6
         why["long_normal"] = int(bad.sum())
@@ -326,7 +378,11 @@ def comparable_vertices(scene, obj, *, dot_margin=1e-4, spot_margin=1e-4, mesa_q
                 bad = (sign * nl > -dot_margin) & (sign * nh < 1e-4)
                 why["mesa_zero_shininess"] += int((bad & ok & side_ok[side]).sum())
                 side_ok[side] &= ~bad
-            attenuated = (light.constant_attenuation, light.linear_attenuation, light.quadratic_attenuation) != (1.0, 0.0, 0.0)
+            attenuated = (light.constant_attenuation, light.linear_attenuation, light.quadratic_attenuation) != (
+                1.0,
+                0.0,
+                0.0,
+            )
             if mesa_quirks and not uses_lit and ((attenuated and p[3] != 0) or light.spot_cutoff != 180.0):
                 bad = sign * nl > -dot_margin
                 why["mesa_degenerate_lit"] += int((bad & ok & side_ok[side]).sum())

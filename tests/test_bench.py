@@ -7,7 +7,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from phongfit import _bench, _cli
+from phongfit.internals import main
+from phongfit.tools import bench as _bench
 
 
 def test_numpy_reference_is_phongfits_equation():
@@ -29,10 +30,12 @@ def test_exponent_of_a_power_law():
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "bench.json"
-    assert _cli.main(["bench", "--quick", "--json", str(out)]) == 0
+    assert main(["bench", "--quick", "--json", str(out)]) == 0
     return out
 
 
+@pytest.mark.mesa  # the quick bench compares with Mesa's GL where it is installed
+@pytest.mark.slow
 def test_quick_bench_writes_its_json(quick, capsys):
     results = json.loads(quick.read_text())
     assert {r["V"] for r in results["forward"]} == {1000, 10000}
@@ -49,6 +52,8 @@ def test_quick_bench_writes_its_json(quick, capsys):
     assert results["fit"].startswith("skipped")
 
 
+@pytest.mark.mesa  # the quick bench compares with Mesa's GL where it is installed
+@pytest.mark.slow
 def test_bench_refuses_to_replace_json(quick, capsys):
-    assert _cli.main(["bench", "--quick", "--json", str(quick)]) == 2
+    assert main(["bench", "--quick", "--json", str(quick)]) == 2
     assert "exists" in capsys.readouterr().err

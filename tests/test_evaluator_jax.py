@@ -14,6 +14,7 @@ import pytest
 from conftest import one_vertex_scene
 
 import phongfit
+from phongfit import internals
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +62,8 @@ X64_SCRIPT = textwrap.dedent(
     """
     import jax, jax.numpy as jnp, numpy as np, equinox as eqx
     import phongfit
-    scene = phongfit.load_scene({**__import__("tomllib").loads(open(phongfit.__file__.replace("__init__.py", "scenes/shaded_cylinder.toml")).read()),
+    path = phongfit.__file__.replace("__init__.py", "scenes/shaded_cylinder.toml")
+    scene = phongfit.load_scene({**__import__("tomllib").loads(open(path).read()),
                                 "camera": {"eye": [0.0, 0.0, 10.0], "width": 32, "height": 32}})
     renderer = phongfit.prepare(scene)
     lighting = phongfit.to_jax(scene.lighting)
@@ -107,7 +109,9 @@ def test_float64_under_x64_and_gradients_match_central_differences(tmp_path):
 @pytest.mark.parametrize(
     "case",
     [
-        dict(vertex=(0.0, 0.0, 8.0), lights=[{"position": [0.0, 0.0, 8.0, 1.0], "frame": "world"}]),  # light on the vertex
+        dict(
+            vertex=(0.0, 0.0, 8.0), lights=[{"position": [0.0, 0.0, 8.0, 1.0], "frame": "world"}]
+        ),  # light on the vertex
         dict(normal=(0.0, 0.0, 0.0), lights=[{}], normalize=True),  # zero normal, GL_NORMALIZE on
         dict(lights=[{"position": [0.0, 0.0, -1.0, 0.0]}], light_model={"specular": "phong"}),  # L = −v: h = 0
         dict(lights=[{"position": [1.0, 0.0, 0.0, 0.0]}]),  # n·L = 0, n·h > 0
@@ -119,12 +123,12 @@ def test_float64_under_x64_and_gradients_match_central_differences(tmp_path):
 def test_degenerate_points_give_finite_values_and_gradients(case):
     material = {"specular": [1.0, 1.0, 1.0, 1.0], "shininess": 0.0}
     scene = phongfit.load_scene(one_vertex_scene(material=material, **case))
-    points = phongfit.to_jax(phongfit._image.vertex_points(scene))
+    points = phongfit.to_jax(internals.vertex_points(scene))
     lighting = phongfit.to_jax(scene.lighting)
     view = jnp.asarray(scene.camera.view_matrix(), jnp.float32)
 
     def total(lighting):
-        shaded = phongfit._lighting.shade_objects(lighting, view, ((0,),) if scene.lights else ((),), points)
+        shaded = internals.shade_objects(lighting, view, ((0,),) if scene.lights else ((),), points)
         return sum(jnp.sum(front) + jnp.sum(back) for front, back in shaded)
 
     value, grads = jax.value_and_grad(total)(lighting)
@@ -143,30 +147,45 @@ def test_with_lighting_puts_new_values_back_into_the_scene(cylinder):
 
 def test_specular_lobes_loop_for_many_points_equals_the_per_light_evaluation(monkeypatch):
     # above LOOP_MIN_POINTS the lobes are computed in a lax.map over the lights: same values and JVPs
-    from phongfit import _lighting
 
-    scene = phongfit.load_scene({
-        "camera": {"width": 8, "height": 8},
-        "light_model": {"local_viewer": True, "ambient": [0.1, 0.1, 0.1, 1.0]},
-        "lights": [
-            {"index": 0, "position": [1.0, 2.0, 3.0, 0.0]},
-            {"index": 1, "position": [-2.0, 1.0, 4.0, 1.0], "specular": [0.5, 0.7, 0.9, 1.0], "linear_attenuation": 0.2},
-            {"index": 2, "position": [0.0, 0.0, 5.0, 1.0], "spot_direction": [0.1, 0.0, -1.0], "spot_cutoff": 20.0,
-             "spot_exponent": 4.0},
-        ],
-        "objects": [{"mesh": {"primitive": "sphere", "subdivisions": 5},
-                     "material": {"specular": [1.0, 1.0, 1.0, 1.0], "shininess": 20.0}}],
-    })
+    scene = phongfit.load_scene(
+        {
+            "camera": {"width": 8, "height": 8},
+            "light_model": {"local_viewer": True, "ambient": [0.1, 0.1, 0.1, 1.0]},
+            "lights": [
+                {"index": 0, "position": [1.0, 2.0, 3.0, 0.0]},
+                {
+                    "index": 1,
+                    "position": [-2.0, 1.0, 4.0, 1.0],
+                    "specular": [0.5, 0.7, 0.9, 1.0],
+                    "linear_attenuation": 0.2,
+                },
+                {
+                    "index": 2,
+                    "position": [0.0, 0.0, 5.0, 1.0],
+                    "spot_direction": [0.1, 0.0, -1.0],
+                    "spot_cutoff": 20.0,
+                    "spot_exponent": 4.0,
+                },
+            ],
+            "objects": [
+                {
+                    "mesh": {"primitive": "sphere", "subdivisions": 5},
+                    "material": {"specular": [1.0, 1.0, 1.0, 1.0], "shininess": 20.0},
+                }
+            ],
+        }
+    )
     renderer, lighting = phongfit.prepare(scene), phongfit.to_jax(scene.lighting)
-    assert max(len(p.position) for p in renderer.points) >= _lighting.LOOP_MIN_POINTS
+    assert max(len(p.position) for p in renderer.points) >= internals.LOOP_MIN_POINTS
     tangent = jax.tree_util.tree_map(jnp.ones_like, lighting)
 
     def shaded():
-        f = jax.jit(lambda lit: _lighting.shade_objects(lit, renderer.view, renderer.light_slots, renderer.points))
+        f = jax.jit(lambda lit: internals.shade_objects(lit, renderer.view, renderer.light_slots, renderer.points))
         return jax.jvp(f, (lighting,), (tangent,))
 
     looped = shaded()
-    monkeypatch.setattr(_lighting, "LOOP_MIN_POINTS", 10**9)
+    monkeypatch.setattr(internals.lighting, "LOOP_MIN_POINTS", 10**9)
     per_light = shaded()
     for a, b in zip(jax.tree_util.tree_leaves(looped), jax.tree_util.tree_leaves(per_light)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)

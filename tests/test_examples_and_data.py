@@ -1,5 +1,5 @@
 """The example reproduces the lecture's program; the synthetic targets are what their script
-makes, bit for bit."""
+makes (bit for bit on one machine; to float32 rounding, or one 8-bit step, on another)."""
 
 import json
 import pathlib
@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 import phongfit
 
@@ -15,16 +16,25 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 def test_shaded_cylinder_example_renders_the_built_in_scene(tmp_path):
     out = tmp_path / "cyl.png"
-    result = subprocess.run([sys.executable, str(ROOT / "examples" / "shaded_cylinder.py"), str(out)],
-                            capture_output=True, text=True, timeout=300)
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "shaded_cylinder.py"), str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert result.returncode == 0, result.stderr
     expected = np.round(255 * phongfit.render(phongfit.default_scene()))
     assert np.array_equal(np.round(255 * phongfit.read_image(out)), expected)
 
 
+@pytest.mark.slow
 def test_synthetic_targets_are_reproduced_by_their_script(tmp_path):
-    result = subprocess.run([sys.executable, str(ROOT / "data_synthetic" / "make_targets.py"), str(tmp_path)],
-                            capture_output=True, text=True, timeout=600)
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "data_synthetic" / "make_targets.py"), str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert result.returncode == 0, result.stderr
     shipped = ROOT / "data_synthetic"
     manifest = json.loads((shipped / "shaded_cylinder" / "manifest.json").read_text())
@@ -33,16 +43,25 @@ def test_synthetic_targets_are_reproduced_by_their_script(tmp_path):
     assert made == sorted(p.relative_to(shipped) for p in shipped.rglob("*") if p.suffix in (".exr", ".png"))
     views = sum(len(phongfit.load_problem(p).views) for p in (ROOT / "fitting").glob("*.toml"))
     assert len(made) == 2 * len(manifest["targets"]) + 3 * views
+    # The shipped files were made on another machine: a float32 render there and here may round
+    # differently (summation order, FMA), and a PNG's 8-bit value may then flip by one step. This
+    # machine's float32 renders of these targets are within 1.6e-6 of float64 ones; 1e-5 leaves
+    # room for two such renders and is still far below what a changed target moves (over 1e-3).
     for name in made:
         ours, theirs = phongfit.read_image(tmp_path / name), phongfit.read_image(shipped / name)
-        assert np.abs(ours - theirs).max() <= (1 / 255 if name.suffix == ".png" else 1e-6), name
+        assert np.abs(ours - theirs).max() <= (1 / 255 if name.suffix == ".png" else 1e-5), name
     base, moved = (phongfit.read_image(shipped / "shaded_cylinder" / f"{n}.exr") for n in ("base", "light_moved"))
     assert np.abs(base - moved).max() > 0.1
 
 
+@pytest.mark.slow
 def test_explain_and_sensitivity_example_runs_on_a_small_image(tmp_path):
-    result = subprocess.run([sys.executable, str(ROOT / "examples" / "explain_and_sensitivity.py"), "--size", "24",
-                             "-o", str(tmp_path)], capture_output=True, text=True, timeout=600)
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "explain_and_sensitivity.py"), "--size", "24", "-o", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert result.returncode == 0, result.stderr
     assert "GL_SHININESS" in result.stdout.split("runners-up")[0]
     assert {p.name for p in tmp_path.iterdir()} == {"target.png", "sensitivity.png", "sensitivity.json"}

@@ -8,7 +8,7 @@ import pytest
 from conftest import COUNTED
 
 import phongfit
-from phongfit import _explain
+from phongfit import internals
 
 SEEDS = range(20)
 
@@ -20,25 +20,52 @@ def two_object_scene(rng: np.random.Generator) -> phongfit.Scene:
     jitter = lambda v: (np.asarray(v) * rng.uniform(0.93, 1.07, 3)).tolist()
     colour = lambda low, high: [*rng.uniform(low, high, 3), 1.0]
     translate = lambda x: [[1, 0, 0, x], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]
-    material = lambda: {"ambient": colour(0.2, 0.5), "diffuse": colour(0.3, 0.8), "specular": colour(0.3, 0.7),
-                        "shininess": float(rng.uniform(10, 40))}
-    return phongfit.load_scene({
-        "camera": {"eye": [0.0, 0.0, 8.0], "fovy": 40.0, "width": 48, "height": 48},
-        "light_model": {"ambient": colour(0.1, 0.25)},
-        "lights": [
-            {"index": 0, "frame": "world", "position": [*jitter([3.0, 4.0, 5.0]), 1.0], "diffuse": colour(0.6, 1.0),
-             "specular": colour(0.5, 1.0), "linear_attenuation": 0.05},
-            {"index": 1, "frame": "eye", "position": [*jitter([-2.0, 3.0, 0.0]), 1.0], "diffuse": colour(0.4, 0.8),
-             "specular": colour(0.4, 0.8), "spot_direction": [2.0, -3.0, -8.0], "spot_cutoff": 35.0,
-             "spot_exponent": float(rng.uniform(5, 12))},
-        ],
-        "objects": [
-            {"name": "sphere", "mesh": {"primitive": "sphere", "subdivisions": 2}, "model_matrix": translate(-1.3),
-             "material": material()},
-            {"name": "cylinder", "mesh": {"primitive": "cylinder", "strips": 24}, "model_matrix": translate(1.3),
-             "material": material()},
-        ],
-    })
+    material = lambda: {
+        "ambient": colour(0.2, 0.5),
+        "diffuse": colour(0.3, 0.8),
+        "specular": colour(0.3, 0.7),
+        "shininess": float(rng.uniform(10, 40)),
+    }
+    return phongfit.load_scene(
+        {
+            "camera": {"eye": [0.0, 0.0, 8.0], "fovy": 40.0, "width": 48, "height": 48},
+            "light_model": {"ambient": colour(0.1, 0.25)},
+            "lights": [
+                {
+                    "index": 0,
+                    "frame": "world",
+                    "position": [*jitter([3.0, 4.0, 5.0]), 1.0],
+                    "diffuse": colour(0.6, 1.0),
+                    "specular": colour(0.5, 1.0),
+                    "linear_attenuation": 0.05,
+                },
+                {
+                    "index": 1,
+                    "frame": "eye",
+                    "position": [*jitter([-2.0, 3.0, 0.0]), 1.0],
+                    "diffuse": colour(0.4, 0.8),
+                    "specular": colour(0.4, 0.8),
+                    "spot_direction": [2.0, -3.0, -8.0],
+                    "spot_cutoff": 35.0,
+                    "spot_exponent": float(rng.uniform(5, 12)),
+                },
+            ],
+            "objects": [
+                {
+                    "name": "sphere",
+                    "mesh": {"primitive": "sphere", "subdivisions": 2},
+                    "model_matrix": translate(-1.3),
+                    "material": material(),
+                },
+                {
+                    "name": "cylinder",
+                    "mesh": {"primitive": "cylinder", "strips": 24},
+                    "model_matrix": translate(1.3),
+                    "material": material(),
+                },
+            ],
+        }
+    )
 
 
 def _factor(rng, shape=()):
@@ -48,11 +75,17 @@ def _factor(rng, shape=()):
 
 def hidden_change(scene: phongfit.Scene, group, rng) -> phongfit.Scene:
     """The scene with one value of `group` changed by a visible amount."""
-    if group.frame:
-        frame = next(light.frame for light in scene.lights if light.index == int(group.frame.split(".")[1]))
-        return dataclasses.replace(scene, lights=tuple(
-            dataclasses.replace(light, frame="eye" if frame == "world" else "world")
-            if f"lights.{light.index}.frame" == group.frame else light for light in scene.lights))
+    if group.frame is not None:
+        frame = scene.light(group.frame).frame
+        return dataclasses.replace(
+            scene,
+            lights=tuple(
+                dataclasses.replace(light, frame="eye" if frame == "world" else "world")
+                if light.index == group.frame
+                else light
+                for light in scene.lights
+            ),
+        )
     if group.name.endswith("colours"):
         path = group.paths[rng.integers(1, 3)]  # a light's or a material's diffuse or specular
     elif group.name.endswith("attenuation"):
@@ -83,27 +116,30 @@ def _eight_bit(image):
 @pytest.fixture(scope="module")
 def hidden():
     """For each seed: the changed group's name and explain's answer."""
-    _explain._COMPILED.clear()
+    internals.PROGRAMS.clear()
     out = []
     for seed in SEEDS:
         rng = np.random.default_rng(seed)
         scene = two_object_scene(rng)
-        groups = _explain.candidate_groups(scene)
+        groups = internals.candidate_groups(scene)
         group = groups[seed % len(groups)]
         target = _eight_bit(phongfit.render(hidden_change(scene, group, rng)))
         out.append((group.name, phongfit.explain(scene, target)))
     return out
 
 
+@pytest.mark.slow
 def test_hidden_changes_are_named_first_with_one_compiled_program(hidden):
     named = [changed == explanations[0].group and explanations[0].good for changed, explanations in hidden]
     for (changed, explanations), ok in zip(hidden, named):
         best = explanations[0]
-        print(f"{'ok ' if ok else 'MISS'} changed {changed:<28} named {best.group:<28} good={best.good} "
-              f"removed {100 * best.cost_reduction:.1f}%")
+        print(
+            f"{'ok ' if ok else 'MISS'} changed {changed:<28} named {best.group:<28} good={best.good} "
+            f"removed {100 * best.cost_reduction:.1f}%"
+        )
     print(f"{COUNTED}explain on 20 hidden changes: named first in {sum(named)} of {len(named)}")
     assert sum(named) >= 18
-    assert len(_explain._COMPILED) == 1  # 20 scenes, one structure, one program
+    assert len(internals.PROGRAMS) == 1  # 20 scenes, one structure, one program
 
 
 def test_pure_noise_has_no_good_explanation():
@@ -113,7 +149,7 @@ def test_pure_noise_has_no_good_explanation():
     explanations = phongfit.explain(scene, _eight_bit(image + rng.normal(0.0, 0.01, image.shape)))
     assert not explanations[0].good
     assert explanations[0].cost_reduction < 0.05
-    assert "no single group explains the difference" in _explain.format_explanations(explanations)
+    assert "no single group explains the difference" in phongfit.format_explanations(explanations)
 
 
 def test_two_groups_changed_together_are_not_called_one_groups_doing():
@@ -124,12 +160,12 @@ def test_two_groups_changed_together_are_not_called_one_groups_doing():
     explanations = phongfit.explain(scene, _eight_bit(render_fn(changed)))
     best = explanations[0]
     assert best.group in ("objects.cylinder shininess", "objects.cylinder colours")
-    assert 0.5 < best.cost_reduction < _explain.GOOD_REDUCTION and not best.good
-    assert "no single group explains the difference" in _explain.format_explanations(explanations)
+    assert 0.5 < best.cost_reduction < internals.GOOD_REDUCTION and not best.good
+    assert "no single group explains the difference" in phongfit.format_explanations(explanations)
 
 
 def test_cli_explain_names_the_change_as_gl_calls(tmp_path, capsys):
-    from phongfit._cli import main
+    from phongfit.internals import main
 
     scene = two_object_scene(np.random.default_rng(0))
     path = "objects.cylinder.material.shininess"
@@ -147,7 +183,7 @@ def test_cli_explain_names_the_change_as_gl_calls(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def highlight_answers():
-    from phongfit import _quiz
+    from phongfit.tools import quiz as _quiz
 
     return {a.question.split("(")[1].split(")")[0]: a for a in _quiz.question_highlight()}
 
@@ -174,8 +210,9 @@ def test_quiz_vanished_highlight_is_a_zero_specular_colour(highlight_answers):
     assert any("GL_SPECULAR, {0, 0, 0, 1}" in line for line in a.answer)
 
 
+@pytest.mark.slow
 def test_quiz_light_is_in_the_eye_frame():
-    from phongfit import _quiz
+    from phongfit.tools import quiz as _quiz
 
     a = _quiz.question_frame()
     assert a.ok and a.numbers["frame"] == "eye" and a.numbers["ratio"] > 100
@@ -183,7 +220,7 @@ def test_quiz_light_is_in_the_eye_frame():
 
 
 def test_quiz_normals_need_the_inverse_transpose_for_non_uniform_scale_and_shear():
-    from phongfit import _quiz
+    from phongfit.tools import quiz as _quiz
 
     a = _quiz.question_normals()
     errors = a.numbers["errors"]

@@ -17,28 +17,57 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from conftest import COUNTED
-from hypothesis import given, settings
-from hypothesis import strategies as st
+from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 
 import phongfit
 
 # (kind, local viewer, specular): each kind with each viewer and each specular model, and every
 # pairing of viewer and specular model at least once (one compile each)
-STRUCTURES = [("directional", False, "blinn"), ("directional", True, "phong"), ("point", False, "phong"),
-              ("point", True, "blinn"), ("spot", False, "blinn"), ("spot", True, "phong"), ("directional spot", True, "blinn")]
+STRUCTURES = [
+    ("directional", False, "blinn"),
+    ("directional", True, "phong"),
+    ("point", False, "phong"),
+    ("point", True, "blinn"),
+    ("spot", False, "blinn"),
+    ("spot", True, "phong"),
+    ("directional spot", True, "blinn"),
+]
 BATCH, EXAMPLES = 64, 7
-DEGENERACIES = ["none", "zero_normal", "light_on_vertex", "n_dot_h_zero_shininess_0", "n_dot_L_zero",
-                "spot_at_vertex", "spot_cone_edge", "vertex_at_viewer", "light_along_view_axis"]
+DEGENERACIES = [
+    "none",
+    "zero_normal",
+    "light_on_vertex",
+    "n_dot_h_zero_shininess_0",
+    "n_dot_L_zero",
+    "spot_at_vertex",
+    "spot_cone_edge",
+    "vertex_at_viewer",
+    "light_along_view_axis",
+]
 
 # one row per case: where each input lives, and its range
 FIELDS = {
-    "vertex": (3, -3.0, 3.0), "normal": (3, -1.0, 1.0), "position": (3, -5.0, 5.0), "spot_direction": (3, -1.0, 1.0),
-    "spot_cutoff": (1, 0.0, 90.0), "spot_exponent": (1, 0.0, 128.0), "attenuation": (3, 0.0, 2.0),
-    "light_ambient": (3, 0.0, 1.5), "light_diffuse": (3, 0.0, 1.5), "light_specular": (3, 0.0, 1.5),
-    "ambient": (3, 0.0, 1.0), "diffuse": (3, 0.0, 1.0), "specular": (3, 0.0, 1.0), "emission": (3, 0.0, 1.0),
-    "shininess": (1, 0.0, 128.0), "back_ambient": (3, 0.0, 1.0), "back_diffuse": (3, 0.0, 1.0),
-    "back_specular": (3, 0.0, 1.0), "back_emission": (3, 0.0, 1.0), "back_shininess": (1, 0.0, 128.0),
+    "vertex": (3, -3.0, 3.0),
+    "normal": (3, -1.0, 1.0),
+    "position": (3, -5.0, 5.0),
+    "spot_direction": (3, -1.0, 1.0),
+    "spot_cutoff": (1, 0.0, 90.0),
+    "spot_exponent": (1, 0.0, 128.0),
+    "attenuation": (3, 0.0, 2.0),
+    "light_ambient": (3, 0.0, 1.5),
+    "light_diffuse": (3, 0.0, 1.5),
+    "light_specular": (3, 0.0, 1.5),
+    "ambient": (3, 0.0, 1.0),
+    "diffuse": (3, 0.0, 1.0),
+    "specular": (3, 0.0, 1.0),
+    "emission": (3, 0.0, 1.0),
+    "shininess": (1, 0.0, 128.0),
+    "back_ambient": (3, 0.0, 1.0),
+    "back_diffuse": (3, 0.0, 1.0),
+    "back_specular": (3, 0.0, 1.0),
+    "back_emission": (3, 0.0, 1.0),
+    "back_shininess": (1, 0.0, 128.0),
     "model_ambient": (3, 0.0, 1.0),
 }
 OFFSETS = dict(zip(FIELDS, np.cumsum([0] + [n for n, _, _ in FIELDS.values()])))
@@ -117,15 +146,28 @@ def _modules(row, kind, local_viewer, specular):
     k0, k1, k2 = get("attenuation")
     light = phongfit.Light(
         position=jnp.concatenate([get("position"), 0 * one if directional else one]),
-        ambient=jnp.concatenate([get("light_ambient"), one]), diffuse=jnp.concatenate([get("light_diffuse"), one]),
-        specular=jnp.concatenate([get("light_specular"), one]), spot_direction=get("spot_direction"),
-        spot_cutoff=get("spot_cutoff") if spot else jnp.asarray(180.0, row.dtype), spot_exponent=get("spot_exponent"),
-        constant_attenuation=k0, linear_attenuation=k1, quadratic_attenuation=k2, model_matrix=jnp.eye(4, dtype=row.dtype),
-        index=0, frame="eye", enabled=True, directional=directional, spot=spot)
+        ambient=jnp.concatenate([get("light_ambient"), one]),
+        diffuse=jnp.concatenate([get("light_diffuse"), one]),
+        specular=jnp.concatenate([get("light_specular"), one]),
+        spot_direction=get("spot_direction"),
+        spot_cutoff=get("spot_cutoff") if spot else jnp.asarray(180.0, row.dtype),
+        spot_exponent=get("spot_exponent"),
+        constant_attenuation=k0,
+        linear_attenuation=k1,
+        quadratic_attenuation=k2,
+        model_matrix=jnp.eye(4, dtype=row.dtype),
+        index=0,
+        frame="eye",
+        enabled=True,
+        directional=directional,
+        spot=spot,
+    )
 
     def material(prefix):
-        return phongfit.Material(*(jnp.concatenate([get(prefix + key), one]) for key in ("ambient", "diffuse", "specular", "emission")),
-                                 get(prefix + "shininess"))
+        return phongfit.Material(
+            *(jnp.concatenate([get(prefix + key), one]) for key in ("ambient", "diffuse", "specular", "emission")),
+            get(prefix + "shininess"),
+        )
 
     model = phongfit.LightModel(jnp.concatenate([get("model_ambient"), one]), local_viewer, True, specular)
     return model, light, material(""), material("back_")
@@ -189,9 +231,11 @@ def reference(rows, kind, local_viewer, specular, delta=1e-4):
         lit = [np.where(unsure_lit, 0.0, nl > 0), np.where(unsure_lit, 1.0, nl > 0)]
         base = get(prefix + "emission") + get(prefix + "ambient") * get("model_ambient")
         for bound in (0, 1):
-            terms = (get(prefix + "ambient") * get("light_ambient")
-                     + np.maximum(nl, 0.0)[:, None] * get(prefix + "diffuse") * get("light_diffuse")
-                     + (lit[bound] * lobes[bound])[:, None] * get(prefix + "specular") * get("light_specular"))
+            terms = (
+                get(prefix + "ambient") * get("light_ambient")
+                + np.maximum(nl, 0.0)[:, None] * get(prefix + "diffuse") * get("light_diffuse")
+                + (lit[bound] * lobes[bound])[:, None] * get(prefix + "specular") * get("light_specular")
+            )
             rgb = np.clip(base + factor[bound][:, None] * terms, 0.0, 1.0)
             out[bound].append(np.concatenate([rgb, np.ones((len(rows), 1))], axis=1))
     return np.concatenate(out[0], axis=1), np.concatenate(out[1], axis=1)
@@ -205,18 +249,25 @@ def summary():
     """The running tally after each test: the last one printed is the file's count."""
     yield
     if TALLY["cases"]:
-        print(f"{COUNTED}finite values and gradients: {TALLY['cases']} cases ({TALLY['degenerate']} on a degenerate point), "
-              f"{TALLY['finite']} with finite values and gradients, {TALLY['gl_value']} equal to GL's")
+        print(
+            f"{COUNTED}finite values and gradients: {TALLY['cases']} cases "
+            f"({TALLY['degenerate']} on a degenerate point), "
+            f"{TALLY['finite']} with finite values and gradients, {TALLY['gl_value']} equal to GL's"
+        )
 
 
 unit_numbers = st.floats(-1.2, 1.2, allow_nan=False)
 
 
-@pytest.mark.parametrize("structure", STRUCTURES, ids=lambda s: f"{s[0].replace(' ', '_')}-{'local' if s[1] else 'infinite'}-{s[2]}")
+@pytest.mark.parametrize(
+    "structure", STRUCTURES, ids=lambda s: f"{s[0].replace(' ', '_')}-{'local' if s[1] else 'infinite'}-{s[2]}"
+)
 @settings(max_examples=EXAMPLES, deadline=None, derandomize=True)
-@given(seed=st.integers(0, 2**32 - 1),
-       special=arrays(np.float64, (BATCH, WIDTH), elements=unit_numbers, fill=st.just(np.nan)),
-       codes=arrays(np.int64, BATCH, elements=st.integers(0, 2 * len(DEGENERACIES) - 1)))
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    special=arrays(np.float64, (BATCH, WIDTH), elements=unit_numbers, fill=st.just(np.nan)),
+    codes=arrays(np.int64, BATCH, elements=st.integers(0, 2 * len(DEGENERACIES) - 1)),
+)
 def test_values_and_gradients_are_finite_and_gl(structure, seed, special, codes):
     """Inputs uniform at random from `seed`, but where hypothesis chose a value (its bounds,
     which clip to the ends of each range: shininess 0 and 128, cutoff 0 and 90, ...)."""
@@ -235,6 +286,8 @@ def test_values_and_gradients_are_finite_and_gl(structure, seed, special, codes)
     tolerance = 1e-4
     ok = np.all((values >= low - tolerance) & (values <= high + tolerance), axis=1)
     bad = np.flatnonzero(~ok)
-    assert ok.all(), (f"{[DEGENERACIES[c] for c in codes[bad]]}: phongfit {values[bad]}, GL in [{low[bad]}, {high[bad]}]; "
-                      f"inputs {rows[bad].tolist()}")
+    assert ok.all(), (
+        f"{[DEGENERACIES[c] for c in codes[bad]]}: phongfit {values[bad]}, GL in [{low[bad]}, {high[bad]}]; "
+        f"inputs {rows[bad].tolist()}"
+    )
     TALLY["gl_value"] += BATCH

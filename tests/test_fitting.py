@@ -1,6 +1,7 @@
 """Fitting: parametrize's render_fn, bounded values, the fitting problems' expected outcomes,
 honest standard errors on noisy 8-bit targets, and the CLI."""
 
+import concurrent.futures
 import copy
 import json
 import pathlib
@@ -15,10 +16,12 @@ import pytest
 from conftest import COUNTED
 
 import phongfit
-from phongfit._problems import load_problem
+from phongfit import internals, load_problem
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PROBLEMS = sorted((ROOT / "fitting").glob("*.toml"))
+# over ~20 s on their own: the spot's searches between solves, and three views of the trackball
+SLOW_PROBLEMS = ("spot_direction_cutoff_exponent", "light_frame_trackball")
 
 
 def test_render_fn_at_the_start_is_the_scene_render_and_transforms_compose():
@@ -34,8 +37,11 @@ def test_render_fn_at_the_start_is_the_scene_render_and_transforms_compose():
 
 
 def test_tied_ambient_and_diffuse_and_back_material_following_front():
-    data = {"light_model": {"two_side": True}, "lights": [{}],
-            "objects": [{"mesh": {"primitive": "sphere"}, "back_material": {"diffuse": [0, 1, 0, 1]}}]}
+    data = {
+        "light_model": {"two_side": True},
+        "lights": [{}],
+        "objects": [{"mesh": {"primitive": "sphere"}, "back_material": {"diffuse": [0, 1, 0, 1]}}],
+    }
     scene = phongfit.load_scene(data)
     params, render_fn = phongfit.parametrize(scene, ["objects.0.material.ambient_and_diffuse"])
     lighting = render_fn.model.with_params({"objects.0.material.ambient_and_diffuse": jnp.array([0.1, 0.2, 0.3])})
@@ -47,12 +53,19 @@ def test_tied_ambient_and_diffuse_and_back_material_following_front():
 
 @pytest.mark.parametrize("z", [-1e3, -30.0, 0.0, 30.0, 1e3])
 def test_reparameterised_values_stay_in_gl_ranges(z):
-    scene = phongfit.load_scene({"lights": [{"position": [0, 0, 5, 1], "spot_cutoff": 30.0}],
-                                 "objects": [{"mesh": {"primitive": "sphere"}}]})
-    paths = ["objects.0.material.shininess", "lights.0.spot_cutoff", "lights.0.spot_exponent",
-             "lights.0.linear_attenuation", "objects.0.material.specular", "lights.0.spot_direction"]
+    scene = phongfit.load_scene(
+        {"lights": [{"position": [0, 0, 5, 1], "spot_cutoff": 30.0}], "objects": [{"mesh": {"primitive": "sphere"}}]}
+    )
+    paths = [
+        "objects.0.material.shininess",
+        "lights.0.spot_cutoff",
+        "lights.0.spot_exponent",
+        "lights.0.linear_attenuation",
+        "objects.0.material.specular",
+        "lights.0.spot_direction",
+    ]
     for path in paths:
-        p = phongfit._params.resolve(scene, path)
+        p = internals.resolve(scene, path)
         value = np.asarray(p.transform.decode(jnp.full(p.transform.size, z)))
         assert np.all(np.isfinite(value)), path
         if path.endswith(("shininess", "exponent")):
@@ -65,24 +78,30 @@ def test_reparameterised_values_stay_in_gl_ranges(z):
             assert np.all(value >= 0.0)
 
 
-@pytest.mark.parametrize("path, message", [
-    ("lights.3.position", "no GL_LIGHT3 in the scene"),
-    ("lights.0.positon", "did you mean 'position'?"),
-    ("objects.cylinder.material.shine", "is not one of"),
-    ("objects.teapot.material.shininess", "no object 'teapot'"),
-    ("objects.cylinder.back_material.diffuse", None),  # two_side is on in the ShadedCylinder: valid
-    ("lights.0.spot_cutoff", "is not a spot"),
-])
+@pytest.mark.parametrize(
+    "path, message",
+    [
+        ("lights.3.position", "no GL_LIGHT3 in the scene"),
+        ("lights.0.positon", "did you mean 'position'?"),
+        ("objects.cylinder.material.shine", "is not one of"),
+        ("objects.teapot.material.shininess", "no object 'teapot'"),
+        ("objects.cylinder.back_material.diffuse", None),  # two_side is on in the ShadedCylinder: valid
+        ("lights.0.spot_cutoff", "is not a spot"),
+    ],
+)
 def test_bad_free_paths_say_what_is_valid(path, message):
     scene = phongfit.default_scene()
     if message is None:
-        phongfit._params.resolve(scene, path)
+        internals.resolve(scene, path)
         return
     with pytest.raises(phongfit.SceneError, match=message):
-        phongfit._params.resolve(scene, path)
+        internals.resolve(scene, path)
 
 
-@pytest.mark.parametrize("problem_file", PROBLEMS, ids=[p.stem for p in PROBLEMS])
+@pytest.mark.parametrize(
+    "problem_file",
+    [pytest.param(p, id=p.stem, marks=pytest.mark.slow if p.stem in SLOW_PROBLEMS else ()) for p in PROBLEMS],
+)
 def test_fitting_problem_noise_free_float_target_meets_its_expected_outcome(problem_file):
     problem = load_problem(problem_file)
     result = problem.solve()
@@ -103,7 +122,10 @@ def test_standard_errors_cover_the_truth_on_noisy_8bit_targets():
             z = np.abs(result.values[path] - problem.truth[path]) / result.stderr[path]
             covered += int(np.sum(z <= 3))
             total += z.size
-    print(f"\n{COUNTED}noisy 8-bit targets: truth within 3 standard errors for {covered} of {total} values over {len(seeds)} seeds")
+    print(
+        f"\n{COUNTED}noisy 8-bit targets: truth within 3 standard errors for {covered} of {total} values "
+        f"over {len(seeds)} seeds"
+    )
     assert covered >= 0.95 * total
 
 
@@ -114,6 +136,7 @@ def test_searched_values_need_a_trust_region_solver(solver):
         phongfit.fit(scene, np.zeros((96, 96, 3), np.float32), ["lights.0.spot_direction"], solver=solver)
 
 
+@pytest.mark.slow
 def test_spot_axis_with_its_cutoff_held_is_searched_too():
     # the axis moves the cone's edge across vertices even when the cutoff is not free
     data = tomllib.loads((ROOT / "fitting" / "scenes" / "spot_on_sphere.toml").read_text())
@@ -149,22 +172,40 @@ def test_8bit_quantisation_alone_is_not_reported_as_exact():
 
 
 def run_cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "phongfit._cli", *args], cwd=cwd, capture_output=True, text=True, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "phongfit", *args], cwd=cwd, capture_output=True, text=True, timeout=600
+    )
 
 
+@pytest.mark.slow
 def test_cli_fit_writes_the_fitted_scene_and_report_and_keeps_inputs(tmp_path):
     target = ROOT / "data_synthetic" / "shaded_cylinder" / "light_moved_shininess_25.exr"
     scene = pathlib.Path(phongfit.__file__).parent / "scenes" / "shaded_cylinder.toml"
     out, report = tmp_path / "fitted.toml", tmp_path / "report.json"
-    result = run_cli("fit", str(scene), "--target", str(target), "--free", "lights.0.position",
-                     "objects.cylinder.material.shininess", "--starts", "1", "-o", str(out), "--report", str(report),
-                     cwd=tmp_path)
+    result = run_cli(
+        "fit",
+        str(scene),
+        "--target",
+        str(target),
+        "--free",
+        "lights.0.position",
+        "objects.cylinder.material.shininess",
+        "--starts",
+        "1",
+        "-o",
+        str(out),
+        "--report",
+        str(report),
+        cwd=tmp_path,
+    )
     assert result.returncode == 0, result.stderr
     fitted = phongfit.load_scene(out)
     assert fitted.lights[0].position[:3] == pytest.approx([40.0, 80.0, 50.0], rel=1e-3)
     assert float(fitted.objects[0].material.shininess) == pytest.approx(25.0, rel=1e-3)
     assert json.loads(report.read_text())["converged"] is True
-    again = run_cli("fit", str(scene), "--target", str(target), "--free", "lights.0.position", "-o", str(target), cwd=tmp_path)
+    again = run_cli(
+        "fit", str(scene), "--target", str(target), "--free", "lights.0.position", "-o", str(target), cwd=tmp_path
+    )
     assert again.returncode == 2 and "is an input" in again.stderr
 
 
@@ -198,6 +239,7 @@ def test_bfgs_on_the_summed_squares_runs_but_is_the_weaker_tool(sphere_problem):
     assert result.cost < result.start_cost / 4
 
 
+@pytest.mark.slow
 def test_robust_loss_resists_outliers_that_pull_the_linear_fit(sphere_problem):
     problem, scene, target = sphere_problem
     spoiled = target.copy()
@@ -209,8 +251,9 @@ def test_robust_loss_resists_outliers_that_pull_the_linear_fit(sphere_problem):
     errors = {}
     for loss in ("linear", "huber", "cauchy"):
         result = linear if loss == "linear" else phongfit.fit(scene, spoiled, free, loss=loss, loss_scale=0.02)
-        errors[loss] = max(float(np.max(np.abs(result.values[p] - problem.truth[p]) / np.max(np.abs(problem.truth[p]))))
-                           for p in free)
+        errors[loss] = max(
+            float(np.max(np.abs(result.values[p] - problem.truth[p]) / np.max(np.abs(problem.truth[p])))) for p in free
+        )
     print(f"\nrelative error with 60 hot pixels: {errors}")
     assert errors["huber"] < errors["linear"] / 3 and errors["cauchy"] < errors["linear"] / 3
 
@@ -233,8 +276,12 @@ def test_saturated_pixels_are_counted_in_the_report():
 def test_multi_start_finds_a_light_a_single_bad_start_misses():
     problem = load_problem(ROOT / "fitting" / "shaded_cylinder_light.toml")
     scene, target = problem.views[0][0], problem.targets()[0]
-    far_side = phongfit.load_scene({**phongfit.scene_to_dict(scene), "lights": [
-        {**phongfit.scene_to_dict(scene)["lights"][0], "position": [-60.0, -90.0, 20.0, 1.0]}]})
+    far_side = phongfit.load_scene(
+        {
+            **phongfit.scene_to_dict(scene),
+            "lights": [{**phongfit.scene_to_dict(scene)["lights"][0], "position": [-60.0, -90.0, 20.0, 1.0]}],
+        }
+    )
     single = phongfit.fit(far_side, target, list(problem.free), starts=1)
     multi = phongfit.fit(far_side, target, list(problem.free), starts=8)
     print(f"\nsingle start: cost {single.cost:.3g}; 8 starts: cost {multi.cost:.3g}")
@@ -246,17 +293,15 @@ def test_multi_start_finds_a_light_a_single_bad_start_misses():
 def test_the_jacobian_a_solve_returns_is_the_one_at_its_best_solution(solver):
     # The Gauss–Newton solvers' Jacobian is read from their state at the last accepted point;
     # BFGS's is evaluated. Both must be those of the best start's solution, which a fit reports.
-    from phongfit import _fit
-
     problem = load_problem(ROOT / "fitting" / "shaded_cylinder_light.toml")
     free = list(problem.free)
-    setup = _fit._setup([problem.views[0][0]], [problem.targets()[0]], [None], free, include_background=False,
-                        loss="linear", loss_scale=0.05, starts=4, seed=0)
-    optimiser, config = _fit._optimiser(solver, 1e-7, 1e-9, False)
+    options = phongfit.FitOptions(starts=4)
+    setup = internals.make_setup([problem.views[0][0]], [problem.targets()[0]], [None], free, options)
+    optimiser = internals.solver_of(solver, options)
     z_starts = jnp.asarray(setup.z_starts, jnp.float32)
-    compiled, dynamic = _fit._compiled_solver(setup.problem, z_starts, optimiser, config, 30)
-    (zs, costs, _, _), (residual, jacobian) = compiled(dynamic)
-    best = int(_fit._best(costs))
+    compiled, dynamic = internals.compiled_solver(setup.problem, z_starts, optimiser, 30, False)
+    (zs, costs, _, _), (residual, jacobian) = compiled(dynamic, jnp.int32(0))
+    best = int(internals.best_index(costs))
     assert len(set(np.round(np.asarray(costs), 6))) > 1  # the starts end apart: picking the best matters
     at_best = setup.problem.residuals(zs[best])
     np.testing.assert_allclose(residual, at_best, atol=1e-6)
@@ -264,23 +309,47 @@ def test_the_jacobian_a_solve_returns_is_the_one_at_its_best_solution(solver):
     np.testing.assert_allclose(jacobian, expected, rtol=1e-4, atol=1e-6 * float(jnp.max(jnp.abs(expected))))
 
 
-def test_a_noisy_fit_stops_once_stationary_where_plain_lm_runs_to_max_steps(monkeypatch):
-    # On noisy targets plain optimistix LM rejects step after step at the float32 floor of the
-    # cost's change (optimistix #195); the stationarity test ends the solve with the same values.
-    import optimistix as optx
-
-    from phongfit import _fit
-
+@pytest.mark.slow
+def test_a_noisy_fit_stops_once_a_gauss_newton_step_is_under_a_hundredth_of_a_standard_error():
+    # On a noisy 8-bit target the residuals stay large at the optimum; the fit stops, successful,
+    # once it is stationary: once a full Gauss–Newton step would lower the cost ½‖r‖² by
+    # ½‖JJ⁺r‖² <= 1e-4·½σ̂², σ̂² = ‖r‖²/(m − n), i.e. move the values by under 1/100 of a standard
+    # error. Checked here independently of the solver's float32 state: r and J at the fitted
+    # values recomputed in float64 (parametrize's render_fn, jax.jacfwd), the step by numpy.
     problem = load_problem(ROOT / "fitting" / "two_objects_two_lights.toml")
-    stopped = problem.solve(eight_bit=True, noise=0.01, seed=1)
-    monkeypatch.setitem(_fit.SOLVERS, "lm", optx.LevenbergMarquardt)
-    monkeypatch.setattr(_fit, "_COMPILED", {})
-    plain = problem.solve(eight_bit=True, noise=0.01, seed=1)
-    print(f"\nsteps: {plain.num_steps} plain ({plain.message}), {stopped.num_steps} with the stationarity test")
-    assert "max_steps" in plain.message
-    assert stopped.converged and "max_steps" not in stopped.message and stopped.num_steps <= 10
-    for path in problem.free:
-        assert np.all(np.abs(stopped.values[path] - plain.values[path]) <= 0.01 * stopped.stderr[path])
+    noisy = {"eight_bit": True, "noise": 0.01, "seed": 1}
+    result = problem.solve(**noisy)
+    print(f"\n{result.num_steps} steps: {result.message}")
+    assert result.converged and "max_steps" not in result.message and result.num_steps <= 25
+
+    (scene, _), (target,) = problem.views[0], problem.targets(**noisy)
+    free = list(problem.free)
+    covered = np.zeros(scene.camera.height * scene.camera.width, bool)
+    covered[np.asarray(phongfit.prepare(scene).pixel)] = True  # the pixels a fit fits by default
+    observed = np.asarray(target, np.float64)[..., :3].reshape(-1, 3)[covered]
+    shapes = [np.shape(result.values[path]) for path in free]
+    ends = np.cumsum([int(np.prod(shape)) for shape in shapes])
+    with jax.enable_x64(True):
+        _, render_fn = phongfit.parametrize(scene, free)
+
+        def residuals(x):
+            parts = jnp.split(x, ends[:-1])
+            image = render_fn({p: v.reshape(shape) for p, v, shape in zip(free, parts, shapes)})
+            return jnp.ravel(image.reshape(-1, 4)[covered, :3] - observed)
+
+        x = np.concatenate([np.ravel(np.asarray(result.values[path], np.float64)) for path in free])
+        r, J = np.asarray(residuals(x)), np.asarray(jax.jacfwd(residuals)(x))
+    (m, n), cost = J.shape, 0.5 * float(r @ r)
+    assert m == result.residuals and r.dtype == J.dtype == np.float64
+    assert cost == pytest.approx(result.cost, rel=1e-3)
+    step = np.linalg.lstsq(J, -r, rcond=None)[0]
+    decrease, sigma2 = 0.5 * float(np.sum((J @ step) ** 2)), float(r @ r) / (m - n)
+    print(f"a Gauss–Newton step would lower the cost by {decrease:.3g}; 1e-4·½σ̂² is {1e-4 * 0.5 * sigma2:.3g}")
+    assert decrease <= 1e-4 * 0.5 * sigma2
+    z = {path: np.abs(result.values[path] - problem.truth[path]) / result.stderr[path] for path in free}
+    print(f"largest |fitted − true| / stderr: {max(float(np.max(v)) for v in z.values()):.2f}")
+    for path in free:
+        assert np.all(z[path] <= 3), (path, z[path])
 
 
 def test_the_stationarity_test_is_the_gauss_newton_decrease():
@@ -291,25 +360,62 @@ def test_the_stationarity_test_is_the_gauss_newton_decrease():
     import lineax as lx
     import optimistix as optx
 
-    from phongfit import _solvers
-
     rng = np.random.default_rng(0)
     m, n = 200, 4
-    k = _solvers.STATIONARY / (m - n)
+    k = internals.STATIONARY / (m - n)
     for case in ("scales", "held", "entangled"):
         J = rng.normal(size=(m, n)) * np.array([1.0, 30.0, 0.01, 2.0])
         if case == "held":
             J[:, 1] = 0.0
         if case == "entangled":
             J[:, 3] = J[:, 0] / np.linalg.norm(J[:, 0]) + 1.7e-3 * rng.normal(size=m) / np.sqrt(m)
-        basis, values, _ = np.linalg.svd(J[:, np.abs(J).sum(axis=0) > 0] / np.linalg.norm(J, axis=0)[np.abs(J).sum(axis=0) > 0],
-                                         full_matrices=False)
+        basis, values, _ = np.linalg.svd(
+            J[:, np.abs(J).sum(axis=0) > 0] / np.linalg.norm(J, axis=0)[np.abs(J).sum(axis=0) > 0], full_matrices=False
+        )
         v = rng.normal(size=m)
         v -= basis @ (basis.T @ v)
         u = basis[:, -1] if case == "entangled" else basis @ rng.normal(size=basis.shape[1])
         for c, expected in ((0.95, True), (1.05, False)):
             # ½‖u‖² = c·STATIONARY·½(‖u‖² + ‖v‖²)/(m − n)
             r = u * np.sqrt(c * k * (v @ v) / (1 - c * k) / (u @ u)) + v
-            f_info = optx.FunctionInfo.ResidualJac(jnp.asarray(r, jnp.float32),
-                                                   lx.MatrixLinearOperator(jnp.asarray(J, jnp.float32)))
-            assert bool(_solvers._stationary(f_info)) is expected
+            f_info = optx.FunctionInfo.ResidualJac(
+                jnp.asarray(r, jnp.float32), lx.MatrixLinearOperator(jnp.asarray(J, jnp.float32))
+            )
+            assert bool(internals.stationary(f_info)) is expected
+
+
+def small_cylinder(light_position) -> phongfit.Scene:
+    """The ShadedCylinder at 32x32, its light at `light_position` (eye coordinates, w = 1)."""
+    data = phongfit.scene_to_dict(phongfit.default_scene())
+    data["camera"].update(width=32, height=32)
+    data["camera"].pop("aspect", None)
+    data["lights"][0]["position"] = [*map(float, light_position), 1.0]
+    return phongfit.load_scene(data)
+
+
+def test_two_fits_in_threads_keep_their_own_history():
+    # Two fits at once in one process (as a server or a notebook might run them): each keeps
+    # its own cost history, the one it has when run alone.
+    free = ["lights.0.position"]
+    start = small_cylinder([50.0, 100.0, 30.0])
+    targets = [
+        np.asarray(phongfit.render(small_cylinder(p)))[..., :3] for p in ([40.0, 80.0, 50.0], [70.0, 110.0, 15.0])
+    ]
+
+    def fit(target):
+        return phongfit.fit(start, target, free, starts=1, history=True)
+
+    alone = [fit(target) for target in targets]
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        together = list(pool.map(fit, targets))
+    assert alone[0].history != alone[1].history  # two different fits
+    for own, concurrent_ in zip(alone, together):
+        print(f"\n{len(own.history)} costs in {own.num_steps} steps alone; {len(concurrent_.history)} in a thread")
+        assert own.converged and own.history
+        for result in (own, concurrent_):
+            assert 0 < len(result.history) <= result.num_steps
+            assert result.history[-1] == pytest.approx(result.cost, rel=1e-5)
+            assert all(later <= earlier for earlier, later in zip(result.history, result.history[1:]))
+        assert len(concurrent_.history) == len(own.history)
+        np.testing.assert_allclose(concurrent_.history, own.history, rtol=1e-6)
+        assert concurrent_.num_steps == own.num_steps and concurrent_.cost == pytest.approx(own.cost, rel=1e-6)

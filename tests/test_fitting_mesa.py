@@ -52,9 +52,9 @@ import gl_reference as gl  # noqa: E402
 from conftest import COUNTED
 
 import phongfit  # noqa: E402
-from phongfit._problems import load_problem  # noqa: E402
+from phongfit import load_problem  # noqa: E402
 
-pytestmark = pytest.mark.skipif(not gl.AVAILABLE, reason=gl.REASON or "OSMesa unavailable")
+pytestmark = [pytest.mark.mesa, pytest.mark.skipif(not gl.AVAILABLE, reason=gl.REASON or "OSMesa unavailable")]
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -66,6 +66,7 @@ PROBLEMS = {
     "near_light_attenuation": (40, 40, 0.05),
 }
 NOISE = (0.005, 0.01)  # σ of the Gaussian noise on even / odd seeds
+SLOW_8BIT = ("two_objects_two_lights", "shaded_cylinder_light")  # their 40 noise-free seeds: over ~20 s
 COVERAGE = 0.95  # fraction of values whose truth must lie within 3 standard errors
 Z_COVER, Z_MAX = 3.0, 5.0
 TRUTH_SPREAD = 0.1
@@ -138,21 +139,26 @@ def _setup(name: str) -> dict:
     try:
         mesa_float = _gl_render_float(true_scene)[..., :3]
         own = int((np.round(255.0 * mesa_float).astype(int) != mesa8).any(axis=-1).sum())
-        float_text = (f"Mesa's float render vs phongfit's: max {np.abs(mesa_float - ours)[ids >= 0].max():.1e}; "
-                      f"Mesa's 8-bit vs its float rounded: {own} pixels differ")
+        float_text = (
+            f"Mesa's float render vs phongfit's: max {np.abs(mesa_float - ours)[ids >= 0].max():.1e}; "
+            f"Mesa's 8-bit vs its float rounded: {own} pixels differ"
+        )
     except RuntimeError as error:
         float_text = f"no float render ({error})"
-    print(f"\n[{name}] {scene.camera.width}x{scene.camera.height}: {int(mask.sum())} inner pixels fitted "
-          f"({int(edge.sum())} edge pixels left out). At the file's truth, Mesa's 8-bit render vs phongfit's "
-          f"rounded: {int((steps[mask] > 0).sum())} inner and {int((steps[edge] > 0).sum())} edge pixels differ "
-          f"(max {int(steps[ids >= 0].max(initial=0))} steps); {float_text}")
+    print(
+        f"\n[{name}] {scene.camera.width}x{scene.camera.height}: {int(mask.sum())} inner pixels fitted "
+        f"({int(edge.sum())} edge pixels left out). At the file's truth, Mesa's 8-bit render vs phongfit's "
+        f"rounded: {int((steps[mask] > 0).sum())} inner and {int((steps[edge] > 0).sum())} edge pixels differ "
+        f"(max {int(steps[ids >= 0].max(initial=0))} steps); {float_text}"
+    )
     _SETUPS[name] = setup
     return setup
 
 
 def _true_scene(setup: dict, truth: dict):
     return setup["scene"].with_lighting(
-        setup["model"].with_params({k: jnp.asarray(v, jnp.float32) for k, v in truth.items()}))
+        setup["model"].with_params({k: jnp.asarray(v, jnp.float32) for k, v in truth.items()})
+    )
 
 
 def _lattice_sphere(centre: np.ndarray, radius: float, spread: float, subdivision: int = 16) -> np.ndarray:
@@ -175,8 +181,9 @@ def _lattice_sphere(centre: np.ndarray, radius: float, spread: float, subdivisio
     return points
 
 
-def _perturbed(setup: dict, centre: dict, rng: np.random.Generator, spread: float, position_spread: float,
-               lattice: bool) -> dict[str, np.ndarray]:
+def _perturbed(
+    setup: dict, centre: dict, rng: np.random.Generator, spread: float, position_spread: float, lattice: bool
+) -> dict[str, np.ndarray]:
     """Every free value moved randomly around `centre`, within GL's ranges; light positions on
     the lattice sphere (starts) or by up to ±position_spread per coordinate (truths)."""
     problem, scene = setup["problem"], setup["scene"]
@@ -226,7 +233,8 @@ def _mesa_target(setup: dict, truth: dict, noise: float | None, rng: np.random.G
 
 def _fit(setup: dict, start: dict, target: np.ndarray):
     start_scene = setup["scene"].with_lighting(
-        setup["model"].with_params({k: jnp.asarray(v, jnp.float32) for k, v in start.items()}))
+        setup["model"].with_params({k: jnp.asarray(v, jnp.float32) for k, v in start.items()})
+    )
     return phongfit.fit(start_scene, target, list(setup["problem"].free), starts=1, mask=setup["mask"])
 
 
@@ -238,8 +246,10 @@ def _skip_unless_gl_can_draw(setup_name: str) -> None:
     problem = load_problem(os.path.join(ROOT, "fitting", f"{setup_name}.toml"))
     pixel_lit = [o.name for s, _ in problem.views for o in s.objects if o.lighting == "pixel"]
     if pixel_lit:
-        pytest.skip(f"{setup_name}: {', '.join(pixel_lit)} lit per pixel (lighting = \"pixel\"), which GL's "
-                    "fixed-function pipeline cannot do, so Mesa cannot render its target")
+        pytest.skip(
+            f'{setup_name}: {", ".join(pixel_lit)} lit per pixel (lighting = "pixel"), which GL\'s '
+            "fixed-function pipeline cannot do, so Mesa cannot render its target"
+        )
 
 
 def _check_fit(setup: dict, result, truth: dict, rel_tol: float, label: str) -> tuple[list, list[str]]:
@@ -259,9 +269,11 @@ def _check_fit(setup: dict, result, truth: dict, rel_tol: float, label: str) -> 
         if not np.all(np.isfinite(stderr) & (stderr > 0)):
             failures.append(f"{label}: {path} stderr {stderr}")
         if np.any(z > Z_MAX) or np.any(relative > rel_tol):
-            failures.append(f"{label}: {path} fitted {np.round(value, 5)} vs true {np.round(true, 5)} (z "
-                            f"{np.round(z, 2)}, relative error {np.round(relative, 4)}; limits z <= {Z_MAX:g}, "
-                            f"relative <= {rel_tol:g})")
+            failures.append(
+                f"{label}: {path} fitted {np.round(value, 5)} vs true {np.round(true, 5)} (z "
+                f"{np.round(z, 2)}, relative error {np.round(relative, 4)}; limits z <= {Z_MAX:g}, "
+                f"relative <= {rel_tol:g})"
+            )
     return records, failures
 
 
@@ -272,9 +284,11 @@ def _summary(records: list) -> tuple[int, int, str]:
     seeds_out = len({r[0] for r in records if r[3] > Z_COVER})
     worst = sorted(records, key=lambda r: -r[3])[:4]
     worst_text = ", ".join(f"{r[3]:.2f} (seed {r[0]}, {r[1].split('.', 1)[1]}[{r[2]}])" for r in worst)
-    line = (f"truth within {Z_COVER:g} standard errors: {covered} of {total} values ({100 * covered / total:.1f}%; "
-            f"seeds with a value outside: {seeds_out}); rms z {float(np.sqrt(np.mean(z**2))):.2f}; worst z "
-            f"{worst_text}; largest relative error {max(r[4] for r in records):.2e}")
+    line = (
+        f"truth within {Z_COVER:g} standard errors: {covered} of {total} values ({100 * covered / total:.1f}%; "
+        f"seeds with a value outside: {seeds_out}); rms z {float(np.sqrt(np.mean(z**2))):.2f}; worst z "
+        f"{worst_text}; largest relative error {max(r[4] for r in records):.2e}"
+    )
     return covered, total, line
 
 
@@ -296,8 +310,10 @@ def _run_seeds(name: str, seeds: range, noise) -> tuple[list, list[str], str]:
         failures += wrong
         converged += int(result.converged)
         steps.append(result.num_steps)
-    solver = (f"solver reports convergence on {converged} of {len(seeds)} (steps {min(steps)}-{max(steps)}); "
-              f"{time.perf_counter() - t0:.1f} s")
+    solver = (
+        f"solver reports convergence on {converged} of {len(seeds)} (steps {min(steps)}-{max(steps)}); "
+        f"{time.perf_counter() - t0:.1f} s"
+    )
     return records, failures, solver
 
 
@@ -309,7 +325,7 @@ def _assert_coverage(name: str, seeds: int, noise, label: str) -> None:
     assert covered >= COVERAGE * total, line
 
 
-@pytest.mark.parametrize("name", list(PROBLEMS))
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow if n in SLOW_8BIT else ()) for n in PROBLEMS])
 def test_standard_errors_cover_the_truth_on_mesa_8bit_targets(name):
     """Mesa's own 8-bit render of each seed's true scene, no noise: the rounding is the only
     error, and the quantisation model (errors correlated within regions of equal value) the only

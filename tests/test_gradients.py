@@ -20,8 +20,7 @@ import pytest
 from conftest import COUNTED, one_vertex_scene
 
 import phongfit
-from phongfit import _cli
-from phongfit._gradcheck import DEFAULT_STEP, finite_difference_steps
+from phongfit.internals import DEFAULT_STEP, finite_difference_steps, main
 
 SIZE = 24
 
@@ -39,9 +38,17 @@ class Config(NamedTuple):
     tied: bool
 
     def __str__(self):
-        return "-".join([self.kind, "local" if self.local_viewer else "infinite", self.specular,
-                         "two_side" if self.two_side else "one_side", "normalize" if self.normalize else "unnormalized",
-                         self.shading] + ["ambient_and_diffuse"] * self.tied)
+        return "-".join(
+            [
+                self.kind,
+                "local" if self.local_viewer else "infinite",
+                self.specular,
+                "two_side" if self.two_side else "one_side",
+                "normalize" if self.normalize else "unnormalized",
+                self.shading,
+            ]
+            + ["ambient_and_diffuse"] * self.tied
+        )
 
 
 # each choice of each factor at least twice; each light kind with both viewers and both specular
@@ -57,10 +64,22 @@ CONFIGS = [
 
 LIGHTS = {
     "directional": {"position": [0.4, 0.5, 1.1, 0.0]},
-    "point": {"frame": "world", "position": [2.0, 2.5, 6.0, 1.0],
-              "constant_attenuation": 0.8, "linear_attenuation": 0.05, "quadratic_attenuation": 0.01},
-    "spot": {"position": [-1.0, 1.5, -3.0, 1.0], "spot_direction": [1.1, -1.45, -7.0], "spot_cutoff": 35.0,
-             "spot_exponent": 4.0, "constant_attenuation": 1.0, "linear_attenuation": 0.02, "quadratic_attenuation": 0.004},
+    "point": {
+        "frame": "world",
+        "position": [2.0, 2.5, 6.0, 1.0],
+        "constant_attenuation": 0.8,
+        "linear_attenuation": 0.05,
+        "quadratic_attenuation": 0.01,
+    },
+    "spot": {
+        "position": [-1.0, 1.5, -3.0, 1.0],
+        "spot_direction": [1.1, -1.45, -7.0],
+        "spot_cutoff": 35.0,
+        "spot_exponent": 4.0,
+        "constant_attenuation": 1.0,
+        "linear_attenuation": 0.02,
+        "quadratic_attenuation": 0.004,
+    },
 }
 
 
@@ -71,9 +90,13 @@ def _patch(centre, *, facing_camera: bool, n: int = 4, half: float = 0.9, bump: 
     u = np.linspace(-half, half, n)
     x, y = (a.ravel() for a in np.meshgrid(u, u))
     z = bump * np.sin(2 * x) * np.cos(2 * y)
-    normal = np.stack([-2 * bump * np.cos(2 * x) * np.cos(2 * y), 2 * bump * np.sin(2 * x) * np.sin(2 * y), np.ones_like(x)], 1)
+    normal = np.stack(
+        [-2 * bump * np.cos(2 * x) * np.cos(2 * y), 2 * bump * np.sin(2 * x) * np.sin(2 * y), np.ones_like(x)], 1
+    )
     normal *= np.linspace(0.8, 0.95, n * n)[:, None] / np.linalg.norm(normal, axis=1, keepdims=True)
-    cells = [(i * n + j, i * n + j + 1, (i + 1) * n + j + 1, (i + 1) * n + j) for i in range(n - 1) for j in range(n - 1)]
+    cells = [
+        (i * n + j, i * n + j + 1, (i + 1) * n + j + 1, (i + 1) * n + j) for i in range(n - 1) for j in range(n - 1)
+    ]
     faces = [f for a, b, c, d in cells for f in ((a, b, c), (a, c, d))]
     if not facing_camera:
         normal, faces = -normal, [f[::-1] for f in faces]
@@ -92,7 +115,7 @@ def _mesh() -> dict:
 
 
 def _material(back: bool, tied: bool) -> dict:
-    tint = np.array([1.0, 0.85, 0.7])[::-1 if back else 1]
+    tint = np.array([1.0, 0.85, 0.7])[:: -1 if back else 1]
     material = {
         "ambient": [*(0.3 * tint), 1.0],
         "diffuse": [*(0.55 * tint), 0.8],
@@ -108,18 +131,37 @@ def _material(back: bool, tied: bool) -> dict:
 
 def gradient_scene(config: Config) -> dict:
     """One light of `config.kind` on one object of two patches, as `config` says."""
-    light = {"index": 0, "ambient": [0.05, 0.04, 0.03, 1.0], "diffuse": [0.6, 0.5, 0.7, 1.0],
-             "specular": [0.5, 0.6, 0.55, 1.0], **LIGHTS[config.kind]}
-    obj = {"name": "patches", "mesh": _mesh(), "material": _material(False, config.tied),
-           "shade_model": "flat" if config.shading == "flat" else "smooth",
-           "lighting": "pixel" if config.shading == "pixel" else "vertex", "normalize": config.normalize}
+    light = {
+        "index": 0,
+        "ambient": [0.05, 0.04, 0.03, 1.0],
+        "diffuse": [0.6, 0.5, 0.7, 1.0],
+        "specular": [0.5, 0.6, 0.55, 1.0],
+        **LIGHTS[config.kind],
+    }
+    obj = {
+        "name": "patches",
+        "mesh": _mesh(),
+        "material": _material(False, config.tied),
+        "shade_model": "flat" if config.shading == "flat" else "smooth",
+        "lighting": "pixel" if config.shading == "pixel" else "vertex",
+        "normalize": config.normalize,
+    }
     if config.two_side:
         obj["back_material"] = _material(True, config.tied)
     return {
-        "camera": {"eye": [0.0, 0.0, 10.0], "center": [0.0, 0.0, 0.0], "width": SIZE, "height": SIZE,
-                   "clear_color": [0.1, 0.2, 0.3, 1.0]},
-        "light_model": {"ambient": [0.1, 0.12, 0.08, 1.0], "local_viewer": config.local_viewer,
-                        "two_side": config.two_side, "specular": config.specular},
+        "camera": {
+            "eye": [0.0, 0.0, 10.0],
+            "center": [0.0, 0.0, 0.0],
+            "width": SIZE,
+            "height": SIZE,
+            "clear_color": [0.1, 0.2, 0.3, 1.0],
+        },
+        "light_model": {
+            "ambient": [0.1, 0.12, 0.08, 1.0],
+            "local_viewer": config.local_viewer,
+            "two_side": config.two_side,
+            "specular": config.specular,
+        },
         "lights": [light],
         "objects": [obj],
     }
@@ -174,8 +216,8 @@ def margins(scene, render_fn, image) -> dict[str, float]:
 
 @functools.cache
 def jacobians(config):
-    """(analytic, numeric, column ranges per path, steps, margins, render_fn, params) for one scene with every path free:
-    the Jacobian of the image by forward mode, and by central differences with the checker's
+    """(analytic, numeric, column ranges per path, steps, margins, render_fn, params) for one scene
+    with every path free: the Jacobian of the image by forward mode, and by central differences with the checker's
     steps, from one compiled program: JVPs along e_i at x0, at x0 + h_i e_i and at x0 − h_i e_i,
     whose primal outputs are the differences' images."""
     scene = phongfit.load_scene(gradient_scene(config))
@@ -196,7 +238,7 @@ def jacobians(config):
         primal, tangent = jax.jit(jax.vmap(lambda x, t: jax.jvp(image, (x,), (t,))))(points, np.tile(eye, (3, 1)))
         n = len(x0)
         analytic = np.asarray(tangent[:n]).T
-        numeric = (np.asarray(primal[n:2 * n]) - np.asarray(primal[2 * n:])).T / (2 * steps)
+        numeric = (np.asarray(primal[n : 2 * n]) - np.asarray(primal[2 * n :])).T / (2 * steps)
         kinks = margins(scene, render_fn, np.asarray(primal[0]))
     ends = np.cumsum([0] + sizes)
     return analytic, numeric, {p: (a, b) for p, a, b in zip(free, ends[:-1], ends[1:])}, steps, kinks, render_fn, params
@@ -210,8 +252,10 @@ def summary():
     """The running tally after each test: the last one printed is the file's count."""
     yield
     if TALLY["paths"]:
-        print(f"{COUNTED}gradient checks: {TALLY['paths']} paths in {len(CONFIGS)} scenes, "
-              f"{TALLY['components']} components tried, {TALLY['passed']} within 1e-6")
+        print(
+            f"{COUNTED}gradient checks: {TALLY['paths']} paths in {len(CONFIGS)} scenes, "
+            f"{TALLY['components']} components tried, {TALLY['passed']} within 1e-6"
+        )
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=str)
@@ -267,7 +311,8 @@ def test_check_gradients_passes_a_smooth_scene_and_flags_a_kink():
     scene = phongfit.load_scene(gradient_scene(CONFIGS[3]))
     checks = phongfit.check_gradients(scene, ["lights.0.position", "objects.patches.back_material.shininess"])
     assert [(c.path, c.component) for c in checks] == [("lights.0.position", k) for k in range(3)] + [
-        ("objects.patches.back_material.shininess", 0)]
+        ("objects.patches.back_material.shininess", 0)
+    ]
     assert not any(c.flagged for c in checks), checks
     assert all(c.relative_error < 1e-6 and abs(c.analytic) > 1e-5 for c in checks)
     # a vertex on the cone's edge: its image jumps as the cutoff moves by a step
@@ -279,8 +324,11 @@ def test_check_gradients_passes_a_smooth_scene_and_flags_a_kink():
 def kink_scene() -> dict:
     """One vertex straight ahead of a spot at the eye, on its 40° cone's edge."""
     angle = np.radians(40.0)
-    light = {"position": [0.0, 0.0, 0.0, 1.0], "spot_direction": [float(np.sin(angle)), 0.0, float(-np.cos(angle))],
-             "spot_cutoff": 40.0}
+    light = {
+        "position": [0.0, 0.0, 0.0, 1.0],
+        "spot_direction": [float(np.sin(angle)), 0.0, float(-np.cos(angle))],
+        "spot_cutoff": 40.0,
+    }
     return one_vertex_scene(lights=[light])
 
 
@@ -288,18 +336,18 @@ def test_cli_check_grads_exit_codes(tmp_path, capsys):
     smooth = tmp_path / "smooth.json"
     smooth.write_text(json.dumps(gradient_scene(CONFIGS[3])))
     free = ["lights.0.position", "objects.patches.back_material.shininess"]  # as above: compiled once
-    assert _cli.main(["check-grads", str(smooth), "--free", *free]) == 0
+    assert main(["check-grads", str(smooth), "--free", *free]) == 0
     out = capsys.readouterr().out
     assert "0 of 4 components over the tolerance 1e-06" in out
     assert out.count("lights.0.position") == 4 and "over tolerance" not in out.replace("over the tolerance", "")
 
     edge = tmp_path / "edge.json"
     edge.write_text(json.dumps(kink_scene()))
-    assert _cli.main(["check-grads", str(edge), "--free", "lights.0.spot_cutoff"]) == 1
+    assert main(["check-grads", str(edge), "--free", "lights.0.spot_cutoff"]) == 1
     out = capsys.readouterr().out
     assert "<-- over tolerance" in out and "1 of 1 components" in out
 
-    assert _cli.main(["check-grads", str(smooth), "--free", "lights.7.position"]) == 2
+    assert main(["check-grads", str(smooth), "--free", "lights.7.position"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "GL_LIGHT7" in err and "Traceback" not in err
-    assert _cli.main(["check-grads", str(smooth), "--free", "lights.0.diffuse", "--step", "0"]) == 2
+    assert main(["check-grads", str(smooth), "--free", "lights.0.diffuse", "--step", "0"]) == 2

@@ -15,11 +15,10 @@ import jax
 import numpy as np
 import pytest
 from conftest import COUNTED
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
+from hypothesis import HealthCheck, given, settings, strategies as st
 
 import phongfit
-from phongfit import _cli
+from phongfit import internals
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 DEFAULT = pathlib.Path(phongfit.__file__).parent / "scenes" / "shaded_cylinder.toml"
@@ -29,16 +28,49 @@ PROBLEMS = sorted((ROOT / "fitting").glob("*.toml"))
 
 def fuzz(examples: int):
     """Hypothesis, the same cases on every run and no time limit per case."""
-    return settings(derandomize=True, deadline=None, database=None, max_examples=examples,
-                    suppress_health_check=list(HealthCheck))
+    return settings(
+        derandomize=True, deadline=None, database=None, max_examples=examples, suppress_health_check=list(HealthCheck)
+    )
 
 
 # values that are wrong somewhere: every JSON type, NaN and the infinities, numbers too large or
 # too small for float32, integers past int64, and nesting
-JUNK = ["x", True, None, [], {}, [1, "a", None], {"a": {"b": [1]}}, math.nan, -math.inf, -1e300, 1e-300, 1e19,
-        -1, 0, 2**63, 10**400, [[0.0] * 4] * 4]
-TOML_JUNK = ['"x"', "true", "nan", "-inf", "1e300", "1e-300", "[]", "{}", "[[1, 2]]", '{ a = { b = [1] } }',
-             "9223372036854775807", "-1", "0", "[nan, 1, 1, 1]", "1979-05-27T07:32:00Z"]
+JUNK = [
+    "x",
+    True,
+    None,
+    [],
+    {},
+    [1, "a", None],
+    {"a": {"b": [1]}},
+    math.nan,
+    -math.inf,
+    -1e300,
+    1e-300,
+    1e19,
+    -1,
+    0,
+    2**63,
+    10**400,
+    [[0.0] * 4] * 4,
+]
+TOML_JUNK = [
+    '"x"',
+    "true",
+    "nan",
+    "-inf",
+    "1e300",
+    "1e-300",
+    "[]",
+    "{}",
+    "[[1, 2]]",
+    "{ a = { b = [1] } }",
+    "9223372036854775807",
+    "-1",
+    "0",
+    "[nan, 1, 1, 1]",
+    "1979-05-27T07:32:00Z",
+]
 COARSE = {"subdivisions": 1, "major_sections": 8, "minor_sections": 4}
 
 
@@ -179,14 +211,17 @@ def test_wrong_literal_on_every_toml_line(tmp_path):
             key = line.split(" = ")[0]
             for literal in [*TOML_JUNK, None]:
                 text = [f"{key} = {literal}" if literal else line + f"\n{key}_x = 1"]
-                file.write_text("\n".join(lines[:k] + text + lines[k + 1:]) + "\n")
+                file.write_text("\n".join(lines[:k] + text + lines[k + 1 :]) + "\n")
                 number = literal is not None and literal[-1].isdigit() and "T" not in literal
                 outcome(tally, str(file), lambda: phongfit.load_scene(file), shade=number)
     tally.report(len(seen) * (len(TOML_JUNK) + 1))
 
 
-@pytest.mark.parametrize("scene, suffix", [(DEFAULT, ".toml"), (DEFAULT, ".json"), (SCENES[1], ".toml")],
-                         ids=["shaded_cylinder.toml", "shaded_cylinder.json", SCENES[1].name])
+@pytest.mark.parametrize(
+    "scene, suffix",
+    [(DEFAULT, ".toml"), (DEFAULT, ".json"), (SCENES[1], ".toml")],
+    ids=["shaded_cylinder.toml", "shaded_cylinder.json", SCENES[1].name],
+)
 def test_truncated_files(scene, suffix, tmp_path):
     """The file cut at every 4th character: a parse error naming the file, or (cut at a line
     end) the scene the remaining lines describe."""
@@ -205,18 +240,30 @@ def test_deeply_nested_and_binary_files(suffix, tmp_path, capsys):
     """Arrays nested 100000 deep (past Python's recursion limit), a key given twice, a top level
     that is no table, binary junk, and a file that is not UTF-8: a clean error from load_scene,
     and from the CLI (render, and fit, which first asks whether a .toml is a fitting problem)."""
-    json_cases = {"deep": '{"camera": {"eye": ' + "[" * 100_000 + "]" * 100_000 + "}}", "top_level": "[1, 2]",
-                  "twice": '{"camera": {"width": 8, "width": 9}}'}
-    toml_cases = {"deep": "[camera]\neye = " + "[" * 100_000 + "]" * 100_000 + "\n", "twice": "[camera]\nwidth = 8\nwidth = 9\n"}
-    cases = {**(json_cases if suffix == ".json" else toml_cases),
-             "binary": bytes(range(256)) * 16, "latin1": "[camera]\n# caf\xe9\n".encode("latin-1")}
+    json_cases = {
+        "deep": '{"camera": {"eye": ' + "[" * 100_000 + "]" * 100_000 + "}}",
+        "top_level": "[1, 2]",
+        "twice": '{"camera": {"width": 8, "width": 9}}',
+    }
+    toml_cases = {
+        "deep": "[camera]\neye = " + "[" * 100_000 + "]" * 100_000 + "\n",
+        "twice": "[camera]\nwidth = 8\nwidth = 9\n",
+    }
+    cases = {
+        **(json_cases if suffix == ".json" else toml_cases),
+        "binary": bytes(range(256)) * 16,
+        "latin1": "[camera]\n# caf\xe9\n".encode("latin-1"),
+    }
     for name, content in cases.items():
         path = tmp_path / f"{name}{suffix}"
         path.write_bytes(content.encode() if isinstance(content, str) else content)
         with pytest.raises(phongfit.SceneError) as caught:
             phongfit.load_scene(path)
         check_error(caught.value, str(path))
-        for command in (("render", path, "-o", tmp_path / "x.png"), ("fit", path, "--target", path, "--free", SHININESS)):
+        for command in (
+            ("render", path, "-o", tmp_path / "x.png"),
+            ("fit", path, "--target", path, "--free", SHININESS),
+        ):
             assert refused(capsys, *command).endswith(str(caught.value))
 
 
@@ -282,8 +329,10 @@ MESHES = [
 def test_broken_inline_meshes(mesh):
     """Empty meshes, faces out of range or of the wrong length, degenerate triangles, zero
     normals, primitives too large to build: a clean error, or a scene that renders."""
-    data = {"camera": {"width": 8, "height": 8, "eye": [0.3, 0.3, 5.0], "center": [0.3, 0.3, 0.0]},
-            "objects": [{"mesh": mesh, "normalize": True}]}
+    data = {
+        "camera": {"width": 8, "height": 8, "eye": [0.3, 0.3, 5.0], "center": [0.3, 0.3, 0.0]},
+        "objects": [{"mesh": mesh, "normalize": True}],
+    }
     try:
         scene = phongfit.load_scene(data)
     except phongfit.SceneError as error:
@@ -296,11 +345,19 @@ def test_broken_inline_meshes(mesh):
 
 
 @fuzz(60)
-@given(vertices=st.integers(0, 5), faces=st.lists(st.lists(st.integers(-2, 6), min_size=2, max_size=4), max_size=4),
-       data=st.data())
+@given(
+    vertices=st.integers(0, 5),
+    faces=st.lists(st.lists(st.integers(-2, 6), min_size=2, max_size=4), max_size=4),
+    data=st.data(),
+)
 def random_mesh_case(vertices, faces, data):
-    coordinates = data.draw(st.lists(st.lists(st.sampled_from([0.0, 1.0, -1.0, 0.5]), min_size=3, max_size=3),
-                                     min_size=vertices, max_size=vertices))
+    coordinates = data.draw(
+        st.lists(
+            st.lists(st.sampled_from([0.0, 1.0, -1.0, 0.5]), min_size=3, max_size=3),
+            min_size=vertices,
+            max_size=vertices,
+        )
+    )
     mesh = {"vertices": coordinates, "faces": faces}
     try:
         scene = phongfit.load_scene({"objects": [{"mesh": mesh}]})
@@ -328,7 +385,7 @@ MESH_FILES = {
     "empty.ply": b"",
     "junk.ply": bytes(range(256)) * 4,
     "header.ply": b"ply\nformat binary_little_endian 1.0\nelement vertex 1000000000000\nproperty float x\n"
-                  b"property float y\nproperty float z\nend_header\n\x00\x00",
+    b"property float y\nproperty float z\nend_header\n\x00\x00",
     "text.obj": b"v 1 2\nf 1 2 3 4 5\nf x y z\n",
     "faces_out_of_range.obj": b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 9\n",
     "points.off": b"OFF\n3 0 0\n0 0 0\n1 0 0\n0 1 0\n",
@@ -361,7 +418,7 @@ def test_mesh_files_that_do_not_parse(name, tmp_path):
 
 def cli(capsys, *args) -> tuple[int, str, str]:
     """`phongfit ARGS` in this process: (exit status, stdout, stderr)."""
-    status = _cli.main([str(a) for a in args])
+    status = internals.main([str(a) for a in args])
     captured = capsys.readouterr()
     return status, captured.out, captured.err
 
@@ -403,14 +460,25 @@ def write_raw(path: pathlib.Path, pixels: np.ndarray, pixel_type=None) -> pathli
 
 def bad_images(folder: pathlib.Path, good: pathlib.Path) -> dict[str, pathlib.Path]:
     image = phongfit.read_image(good)
-    made = {name: write_raw(folder / name, pixels) for name, pixels in {
-        "small.exr": image[:12], "one_channel.exr": image[..., :1], "two_channels.tif": image[..., :2],
-        "nan.exr": np.where(np.arange(24)[:, None, None] == 3, np.nan, image)}.items()}
+    made = {
+        name: write_raw(folder / name, pixels)
+        for name, pixels in {
+            "small.exr": image[:12],
+            "one_channel.exr": image[..., :1],
+            "two_channels.tif": image[..., :2],
+            "nan.exr": np.where(np.arange(24)[:, None, None] == 3, np.nan, image),
+        }.items()
+    }
     png = phongfit.write_image(folder / "good.png", image)
     raw = png.read_bytes()
-    for name, content in {"truncated.png": raw[: len(raw) // 2], "header_only.png": raw[:40], "empty.png": b"",
-                          "junk.png": bytes(range(256)) * 8, "junk.exr": b"v/1\x01" + b"\x00" * 100,
-                          "text.tif": b"II*\x00hello"}.items():
+    for name, content in {
+        "truncated.png": raw[: len(raw) // 2],
+        "header_only.png": raw[:40],
+        "empty.png": b"",
+        "junk.png": bytes(range(256)) * 8,
+        "junk.exr": b"v/1\x01" + b"\x00" * 100,
+        "text.tif": b"II*\x00hello",
+    }.items():
         made[name] = folder / name
         made[name].write_bytes(content)
     made["missing.png"] = folder / "missing.png"
@@ -445,7 +513,7 @@ def test_target_arrays_of_integers_are_read_as_image_files_are(small_fit, tmp_pa
     assert as_array.values[SHININESS] == pytest.approx(as_file.values[SHININESS], rel=1e-6)
     assert as_array.values[SHININESS] == pytest.approx(25.0, rel=1e-2)
     for wrong in (pixels.astype(np.int32), pixels > 0):
-        with pytest.raises(phongfit.SceneError, match=f"target array: .*uint8 or uint16; got ndarray of {wrong.dtype}"):
+        with pytest.raises(phongfit.SceneError, match=f"target: .*uint8 or uint16; got ndarray of {wrong.dtype}"):
             phongfit.fit(scene, wrong, [SHININESS])
 
 
@@ -456,12 +524,15 @@ def test_size_caps_name_the_key_and_the_variable(monkeypatch, tmp_path):
     """Cameras, inline meshes, primitives, mesh files and target images over the caps are refused
     before anything is allocated, naming the key, the cap and the variable that raises it; the
     default caps let a 1024² image and a million-vertex mesh through."""
-    big = phongfit.load_scene({"camera": {"width": 1024, "height": 1024},
-                               "objects": [{"mesh": {"primitive": "cylinder", "strips": 500_000}}]})
+    big = phongfit.load_scene(
+        {"camera": {"width": 1024, "height": 1024}, "objects": [{"mesh": {"primitive": "cylinder", "strips": 500_000}}]}
+    )
     assert len(big.objects[0].mesh.vertices) == 1_000_000
     cases = {
         "camera.width": {"camera": {"width": 65536, "height": 65536}},
-        "objects[0].mesh": {"objects": [{"mesh": {"primitive": "torus", "major_sections": 10**5, "minor_sections": 10**5}}]},
+        "objects[0].mesh": {
+            "objects": [{"mesh": {"primitive": "torus", "major_sections": 10**5, "minor_sections": 10**5}}]
+        },
     }
     for key, data in cases.items():
         with pytest.raises(phongfit.SceneError, match="over the limit of") as caught:
@@ -471,10 +542,22 @@ def test_size_caps_name_the_key_and_the_variable(monkeypatch, tmp_path):
     monkeypatch.setenv("PHONGFIT_MAX_VERTICES", "3")
     monkeypatch.setenv("PHONGFIT_MAX_FACES", "1")
     lowered = {
-        "camera.width": ({"camera": {"width": 8, "height": 8}}, "64 pixels, over the limit of 63 (set PHONGFIT_MAX_PIXELS"),
-        "objects[0].mesh.vertices": ({"objects": [{"mesh": {"vertices": [[0, 0, 0]] * 4, "faces": []}}]}, "4 rows, over the limit of 3"),
-        "objects[0].mesh.faces": ({"objects": [{"mesh": {"vertices": TRIANGLE, "faces": [[0, 1, 2]] * 2}}]}, "2 rows, over the limit of 1"),
-        "objects[0].mesh": ({"objects": [{"mesh": {"primitive": "box"}}]}, "8 vertices, over the limit of 3 (set PHONGFIT_MAX_VERTICES"),
+        "camera.width": (
+            {"camera": {"width": 8, "height": 8}},
+            "64 pixels, over the limit of 63 (set PHONGFIT_MAX_PIXELS",
+        ),
+        "objects[0].mesh.vertices": (
+            {"objects": [{"mesh": {"vertices": [[0, 0, 0]] * 4, "faces": []}}]},
+            "4 rows, over the limit of 3",
+        ),
+        "objects[0].mesh.faces": (
+            {"objects": [{"mesh": {"vertices": TRIANGLE, "faces": [[0, 1, 2]] * 2}}]},
+            "2 rows, over the limit of 1",
+        ),
+        "objects[0].mesh": (
+            {"objects": [{"mesh": {"primitive": "box"}}]},
+            "8 vertices, over the limit of 3 (set PHONGFIT_MAX_VERTICES",
+        ),
     }
     for key, (data, message) in lowered.items():
         with pytest.raises(phongfit.SceneError) as caught:
@@ -487,10 +570,14 @@ def test_size_caps_name_the_key_and_the_variable(monkeypatch, tmp_path):
 
     trimesh.creation.box().export(tmp_path / "box.ply")
     (tmp_path / "s.toml").write_text('[camera]\nwidth = 4\nheight = 4\n[[objects]]\nmesh = "box.ply"\n')
-    with pytest.raises(phongfit.SceneError, match=r"mesh file '.*box\.ply': the mesh has 8 vertices, over the limit of 3"):
+    with pytest.raises(
+        phongfit.SceneError, match=r"mesh file '.*box\.ply': the mesh has 8 vertices, over the limit of 3"
+    ):
         phongfit.load_scene(tmp_path / "s.toml")
     monkeypatch.setenv("PHONGFIT_MAX_PIXELS", "lots")
-    with pytest.raises(phongfit.SceneError, match="PHONGFIT_MAX_PIXELS: must be a whole number of at least 1; got 'lots'"):
+    with pytest.raises(
+        phongfit.SceneError, match="PHONGFIT_MAX_PIXELS: must be a whole number of at least 1; got 'lots'"
+    ):
         phongfit.load_scene({})
 
 
@@ -507,9 +594,11 @@ def test_a_scene_file_is_data(monkeypatch, tmp_path):
     trimesh.creation.icosphere(1).export(tmp_path / "scenes" / "meshes" / "ball.ply")
     trimesh.creation.box().export(tmp_path / "ball.ply")  # what a cwd-relative reading would find
     scene = tmp_path / "scenes" / "s.toml"
-    scene.write_text('[camera]\nwidth = 4\nheight = 4\n[[objects]]\nname = "__import__(\'os\')"\nmesh = "meshes/ball.ply"\n')
+    scene.write_text(
+        '[camera]\nwidth = 4\nheight = 4\n[[objects]]\nname = "__import__(\'os\')"\nmesh = "meshes/ball.ply"\n'
+    )
     bad = tmp_path / "scenes" / "bad.toml"
-    bad.write_text('[[objects]]\nmesh = { primitive = "__import__(\'os\').system(\'touch pwned\')" }\n')
+    bad.write_text("[[objects]]\nmesh = { primitive = \"__import__('os').system('touch pwned')\" }\n")
     (tmp_path / "scenes" / "meshes" / "ball.npy").write_bytes(pickle.dumps([1, 2, 3]))
     pickled = tmp_path / "scenes" / "pickled.toml"
     pickled.write_text('[[objects]]\nmesh = "meshes/ball.npy"\n')
@@ -539,7 +628,9 @@ TIMINGS = ("compile_time", "run_time")
 def unconverged(small_fit):
     """A fit stopped by its step limit (2 steps), as the CLI runs it with --plot."""
     scene, target = small_fit
-    return phongfit.fit(phongfit.load_scene(scene), target, [SHININESS], "gauss-newton", starts=1, max_steps=2, history=True)
+    return phongfit.fit(
+        phongfit.load_scene(scene), target, [SHININESS], "gauss-newton", starts=1, max_steps=2, history=True
+    )
 
 
 def folder_state(folder: pathlib.Path) -> dict[str, bytes]:
@@ -552,14 +643,20 @@ def test_existing_outputs_and_inputs_are_never_replaced(small_fit, tmp_path, cap
     scene, target = small_fit
     old = tmp_path / "old.png"
     old.write_bytes(b"old")
-    for args in (("render", scene, "-o", old), ("fit", scene, "--target", target, *FIT_ARGS, "-o", old),
-                 ("fit", scene, "--target", target, *FIT_ARGS, "--report", old),
-                 ("fit", scene, "--target", target, *FIT_ARGS, "--plot", old)):
+    for args in (
+        ("render", scene, "-o", old),
+        ("fit", scene, "--target", target, *FIT_ARGS, "-o", old),
+        ("fit", scene, "--target", target, *FIT_ARGS, "--report", old),
+        ("fit", scene, "--target", target, *FIT_ARGS, "--plot", old),
+    ):
         assert "exists; pass --force" in refused(capsys, *args)
         assert old.read_bytes() == b"old"
     before = folder_state(scene.parent)
-    for args in (("render", scene, "-o", scene, "--force"), ("fit", scene, "--target", target, *FIT_ARGS, "-o", scene, "--force"),
-                 ("fit", scene, "--target", target, *FIT_ARGS, "--report", target, "--force")):
+    for args in (
+        ("render", scene, "-o", scene, "--force"),
+        ("fit", scene, "--target", target, *FIT_ARGS, "-o", scene, "--force"),
+        ("fit", scene, "--target", target, *FIT_ARGS, "--report", target, "--force"),
+    ):
         assert "input" in refused(capsys, *args)
     assert folder_state(scene.parent) == before
     (tmp_path / "scenes").mkdir()
@@ -569,8 +666,12 @@ def test_existing_outputs_and_inputs_are_never_replaced(small_fit, tmp_path, cap
     problem.write_text((ROOT / "fitting" / problem.name).read_text())
     before = view.read_bytes()
     assert "is an input" in refused(capsys, "fit", problem, "-o", view, "--force")  # a problem's view
-    assert "name the same file" in refused(capsys, "fit", problem, "-o", tmp_path / "a.json", "--report", tmp_path / "a.json")
-    assert "name the same file" in refused(capsys, "sensitivity", scene, "-o", tmp_path / "a.json", "--json", tmp_path / "a.json")
+    assert "name the same file" in refused(
+        capsys, "fit", problem, "-o", tmp_path / "a.json", "--report", tmp_path / "a.json"
+    )
+    assert "name the same file" in refused(
+        capsys, "sensitivity", scene, "-o", tmp_path / "a.json", "--json", tmp_path / "a.json"
+    )
     assert "is an input" in refused(capsys, "sensitivity", scene, "-o", tmp_path / "b.png", "--json", scene, "--force")
     assert view.read_bytes() == before and not (tmp_path / "a.json").exists()
 
@@ -595,8 +696,13 @@ def failing_midway(monkeypatch, writer: str, error: type[BaseException] = OSErro
         monkeypatch.setattr(pathlib.Path, "write_text", lambda self, *a, **k: partial(self, original, *a, **k))
     elif writer == "plot":
         original = matplotlib.figure.Figure.savefig
-        monkeypatch.setattr(matplotlib.figure.Figure, "savefig", lambda self, path, *a, **k: partial(path, lambda p, *a, **k: original(self, p, *a, **k), *a, **k))
+        monkeypatch.setattr(
+            matplotlib.figure.Figure,
+            "savefig",
+            lambda self, path, *a, **k: partial(path, lambda p, *a, **k: original(self, p, *a, **k), *a, **k),
+        )
     else:
+
         def write_image(self, pixels):
             raise error("the disk filled up")
 
@@ -605,11 +711,10 @@ def failing_midway(monkeypatch, writer: str, error: type[BaseException] = OSErro
 
 @pytest.mark.parametrize("writer", ["png", "exr", "fitted.toml", "fitted.json", "report.json", "plot.png"])
 def test_a_writer_failing_midway_leaves_the_old_file(writer, unconverged, small_fit, tmp_path, monkeypatch):
-    """Every writer (write_image, save_scene, atomic_write_text, plot_fit) writes to a temporary
+    """Every writer (write_image, save_scene, atomic_write_text, FitResult.plot) writes to a temporary
     file beside its output and renames it into place: failing mid-way, it leaves the old file
     as it was and no temporary file."""
-    from phongfit._fit import plot_fit
-    from phongfit._io import atomic_write_text
+    from phongfit.internals import atomic_write_text
 
     name = writer if "." in writer else f"image.{writer}"
     path = tmp_path / name
@@ -620,7 +725,7 @@ def test_a_writer_failing_midway_leaves_the_old_file(writer, unconverged, small_
         "fitted.toml": lambda: phongfit.save_scene(unconverged.scene, path, force=True),
         "fitted.json": lambda: phongfit.save_scene(unconverged.scene, path, force=True),
         "report.json": lambda: atomic_write_text(path, "{}", force=True),
-        "plot.png": lambda: plot_fit(unconverged, small_fit[1], path, force=True),
+        "plot.png": lambda: unconverged.plot(path, small_fit[1], force=True),
     }[writer]
     failing_midway(monkeypatch, {"png": "image", "exr": "image", "plot.png": "plot"}.get(writer, "text"))
     with pytest.raises(OSError, match="the disk filled up"):
@@ -635,25 +740,23 @@ def test_ctrl_c_writes_nothing_partial_and_says_so(unconverged, small_fit, tmp_p
     """KeyboardInterrupt during the solve, or while the first output is being written: exit 130,
     no output and no temporary file, "nothing was written"; during the last output: the outputs
     already renamed into place are whole, and the message names them."""
-    import phongfit._fit
-
     scene, target = small_fit
     outputs = ("-o", tmp_path / "fitted.toml", "--report", tmp_path / "report.json", "--write-unconverged")
 
     def interrupted(*args, **kw):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(phongfit._fit, "fit", interrupted)
+    monkeypatch.setattr(phongfit, "fit", interrupted)
     status, _, err = cli(capsys, "fit", scene, "--target", target, *FIT_ARGS, *outputs)
     assert (status, err) == (130, "phongfit fit: interrupted; nothing was written\n")
     assert folder_state(tmp_path) == {}
-    monkeypatch.setattr(phongfit._fit, "fit", lambda *args, **kw: unconverged)
+    monkeypatch.setattr(phongfit, "fit", lambda *args, **kw: unconverged)
     failing_midway(monkeypatch, "text", KeyboardInterrupt)
     status, _, err = cli(capsys, "fit", scene, "--target", target, *FIT_ARGS, *outputs)
     assert (status, err) == (130, "phongfit fit: interrupted; nothing was written\n")
     assert folder_state(tmp_path) == {}
     monkeypatch.undo()
-    monkeypatch.setattr(phongfit._fit, "fit", lambda *args, **kw: unconverged)
+    monkeypatch.setattr(phongfit, "fit", lambda *args, **kw: unconverged)
     failing_midway(monkeypatch, "text", KeyboardInterrupt, after=1)
     status, _, err = cli(capsys, "fit", scene, "--target", target, *FIT_ARGS, *outputs)
     assert (status, err) == (130, f"phongfit fit: interrupted; wrote only {tmp_path / 'fitted.toml'}, each whole\n")
@@ -670,7 +773,9 @@ def test_an_unconverged_fit_says_why_and_writes_only_when_asked(unconverged, sma
     scene, target = small_fit
     outputs = ("-o", tmp_path / "fitted.toml", "--report", tmp_path / "report.json", "--plot", tmp_path / "plot.png")
     status, _, err = cli(capsys, "fit", scene, "--target", target, *FIT_ARGS, *outputs)
-    assert status == 1 and f"not converged ({unconverged.message}): wrote nothing" in err and "--write-unconverged" in err
+    assert (
+        status == 1 and f"not converged ({unconverged.message}): wrote nothing" in err and "--write-unconverged" in err
+    )
     assert folder_state(tmp_path) == {}
     status, _, err = cli(capsys, "fit", scene, "--target", target, *FIT_ARGS, *outputs, "--write-unconverged")
     assert status == 1 and sorted(folder_state(tmp_path)) == ["fitted.toml", "plot.png", "report.json"]
@@ -690,15 +795,30 @@ def test_the_same_inputs_give_bit_identical_outputs(small_fit, unconverged, tmp_
         folder.mkdir()
         for suffix in (".png", ".exr", ".tif"):
             assert cli(capsys, "render", DEFAULT, "-o", folder / f"image{suffix}")[0] == 0
-        status, _, _ = cli(capsys, "fit", scene, "--target", target, *FIT_ARGS, "-o", folder / "fitted.toml",
-                           "--report", folder / "report.json", "--plot", folder / "plot.png", "--write-unconverged")
+        status, _, _ = cli(
+            capsys,
+            "fit",
+            scene,
+            "--target",
+            target,
+            *FIT_ARGS,
+            "-o",
+            folder / "fitted.toml",
+            "--report",
+            folder / "report.json",
+            "--plot",
+            folder / "plot.png",
+            "--write-unconverged",
+        )
         assert status == 1
         report = json.loads((folder / "report.json").read_text())
         assert all(report.pop(k) >= 0 for k in TIMINGS)
         (folder / "report.json").write_text(json.dumps(report))
         runs.append(folder_state(folder))
     assert runs[0] == runs[1] and len(runs[0]) == 6
-    assert json.loads(runs[0]["report.json"])["values"][SHININESS] == pytest.approx(float(unconverged.values[SHININESS]))
+    assert json.loads(runs[0]["report.json"])["values"][SHININESS] == pytest.approx(
+        float(unconverged.values[SHININESS])
+    )
 
 
 def test_wrong_value_at_every_key_of_the_fitting_problems(tmp_path):
@@ -733,6 +853,7 @@ def test_wrong_value_at_every_key_of_the_fitting_problems(tmp_path):
 
 def to_toml(data) -> str:
     """JUNK as TOML where TOML can hold it (no null, no integer past int64)."""
+
     def value(v):
         if v is None or (isinstance(v, int) and not isinstance(v, bool) and abs(v) >= 2**63):
             return '"unrepresentable"'
@@ -799,21 +920,24 @@ def test_a_16_bit_png_target_is_not_taken_as_8_bit(tmp_path):
     """Only values on the 1/255 grid are modelled as 8-bit rounding: a 16-bit PNG's are not."""
     import OpenImageIO as oiio
 
-    from phongfit._fit import _load_target
-
     scene = phongfit.load_scene({"camera": {"width": 4, "height": 4}})
     for pixel_type, eight_bit in ((oiio.UINT16, False), (oiio.UINT8, True)):
         path = write_raw(tmp_path / f"{pixel_type}.png", np.full((4, 4, 3), 0.3), pixel_type)
-        assert _load_target(path, scene)[1] is eight_bit
-    with pytest.raises(phongfit.SceneError, match="target array: must be an image file or an"):
-        _load_target([["a"]], scene)
+        assert internals.load_target(path, scene)[1] is eight_bit
+    with pytest.raises(phongfit.SceneError, match="target: must be an image file or an"):
+        internals.load_target([["a"]], scene)
 
 
-@pytest.mark.parametrize("option, value", [("--starts", "0"), ("--starts", "-2"), ("--max-steps", "0"), ("--max-steps", "1.5")])
+@pytest.mark.parametrize(
+    "option, value", [("--starts", "0"), ("--starts", "-2"), ("--max-steps", "0"), ("--max-steps", "1.5")]
+)
 def test_cli_counts_are_at_least_one(option, value, capsys):
     """A step limit or start count under 1 is refused by the parser (exit 2, usage and one line)."""
     with pytest.raises(SystemExit) as caught:
-        _cli.main(["fit", "scene.toml", "--free", SHININESS, option, value])
+        internals.main(["fit", "scene.toml", "--free", SHININESS, option, value])
     err = capsys.readouterr().err
     assert caught.value.code == 2 and "Traceback" not in err
-    assert err.strip().splitlines()[-1] == f"phongfit fit: error: argument {option}: must be a whole number >= 1; got '{value}'"
+    assert (
+        err.strip().splitlines()[-1]
+        == f"phongfit fit: error: argument {option}: must be a whole number >= 1; got '{value}'"
+    )

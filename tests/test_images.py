@@ -20,11 +20,18 @@ def plane_scene(*, width=16, height=16, normals=None, lights=(), material=None, 
         "faces": [[0, 1, 3], [1, 2, 3]],
     }
     return {
-        "camera": {"eye": [0.0, 0.0, 10.0], "fovy": 2 * np.degrees(np.arctan(0.2)), "width": width, "height": height,
-                   "clear_color": [0.1, 0.2, 0.3, 0.0]},
+        "camera": {
+            "eye": [0.0, 0.0, 10.0],
+            "fovy": 2 * np.degrees(np.arctan(0.2)),
+            "width": width,
+            "height": height,
+            "clear_color": [0.1, 0.2, 0.3, 0.0],
+        },
         "light_model": {"ambient": BLACK, "two_side": two_side},
         "lights": list(lights),
-        "objects": [{"name": "plane", "mesh": mesh, "material": material or {"emission": [0.5, 0.25, 1.0, 1.0]}, **obj}],
+        "objects": [
+            {"name": "plane", "mesh": mesh, "material": material or {"emission": [0.5, 0.25, 1.0, 1.0]}, **obj}
+        ],
     }
 
 
@@ -50,8 +57,13 @@ def test_gouraud_interpolates_vertex_colours_and_flat_takes_the_last_vertex():
     # A directional light along +x lights vertices whose normals lean to +x; the rightmost
     # vertices get n·L > 0.
     normals = [[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
-    kw = dict(normals=normals, lights=[{"index": 0, "position": [1.0, 0.0, 0.0, 0.0]}],
-              material={"ambient": BLACK, "diffuse": [1.0, 1.0, 1.0, 1.0]}, width=64, height=64)
+    kw = dict(
+        normals=normals,
+        lights=[{"index": 0, "position": [1.0, 0.0, 0.0, 0.0]}],
+        material={"ambient": BLACK, "diffuse": [1.0, 1.0, 1.0, 1.0]},
+        width=64,
+        height=64,
+    )
     smooth = phongfit.render(plane_scene(**kw))
     row = smooth[32, 16:48, 0]
     # Along the middle row the colour rises linearly from 0 at x = −1 to 1 at x = 1.
@@ -77,8 +89,12 @@ def test_back_faces_take_the_back_colour_only_under_two_side():
 
 def test_nearest_object_wins_and_far_plane_clips():
     scene = plane_scene()
-    near_one = dict(scene["objects"][0], name="near", material={"emission": [0.0, 1.0, 0.0, 1.0]},
-                    model_matrix=[[0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1, 1.0], [0, 0, 0, 1]])
+    near_one = dict(
+        scene["objects"][0],
+        name="near",
+        material={"emission": [0.0, 1.0, 0.0, 1.0]},
+        model_matrix=[[0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1, 1.0], [0, 0, 0, 1]],
+    )
     scene["objects"].append(near_one)
     image = phongfit.render(scene)
     assert image[8, 8, :3].tolist() == [0.0, 1.0, 0.0]
@@ -92,8 +108,12 @@ def test_nearest_object_wins_and_far_plane_clips():
 def test_pixel_lighting_evaluates_the_equation_at_each_pixel():
     # A close point light over the plane's centre: per vertex, all four corners are equally
     # (dimly) lit and Gouraud spreads that; per pixel, the centre is much brighter.
-    kw = dict(lights=[{"index": 0, "position": [0.0, 0.0, -9.5, 1.0]}],
-              material={"ambient": BLACK, "diffuse": [1.0, 1.0, 1.0, 1.0]}, width=32, height=32)
+    kw = dict(
+        lights=[{"index": 0, "position": [0.0, 0.0, -9.5, 1.0]}],
+        material={"ambient": BLACK, "diffuse": [1.0, 1.0, 1.0, 1.0]},
+        width=32,
+        height=32,
+    )
     vertex = phongfit.render(plane_scene(**kw))
     pixel = phongfit.render(plane_scene(**kw, lighting="pixel"))
     corner_n_dot_l = 0.5 / np.sqrt(0.25 + 2.0)
@@ -127,7 +147,8 @@ def test_prepare_tells_apart_geometries_given_as_large_jax_arrays():
     mesh = scene.objects[0].mesh
     vertices = jnp.asarray(mesh.vertices)
     as_jax = lambda v: dataclasses.replace(
-        scene, objects=[dataclasses.replace(scene.objects[0], mesh=dataclasses.replace(mesh, vertices=v))])
+        scene, objects=[dataclasses.replace(scene.objects[0], mesh=dataclasses.replace(mesh, vertices=v))]
+    )
     one, other = as_jax(vertices), as_jax(vertices.at[5:-5].multiply(1.3))
     assert vertices.size > 1000
     assert phongfit.prepare(one) is not phongfit.prepare(other)

@@ -44,7 +44,12 @@ def test_directional_diffuse_and_blinn_specular_at_45_degrees(approx):
     # L at 45° from n; the half vector sits at 22.5°.
     scene = one_vertex_scene(
         lights=[light(position=[1.0, 0.0, 1.0, 0.0])],
-        material={"ambient": BLACK, "diffuse": [0.5, 0.5, 0.5, 1.0], "specular": [0.0, 1.0, 0.0, 1.0], "shininess": 10.0},
+        material={
+            "ambient": BLACK,
+            "diffuse": [0.5, 0.5, 0.5, 1.0],
+            "specular": [0.0, 1.0, 0.0, 1.0],
+            "shininess": 10.0,
+        },
     )
     d = 0.5 * math.cos(math.pi / 4)
     s = math.cos(math.pi / 8) ** 10
@@ -66,8 +71,15 @@ def test_point_light_attenuation_and_homogeneous_position(approx):
     # (0, 0, −10): put the vertex 2 below it.
     scene = one_vertex_scene(
         vertex=(0.0, 0.0, 8.0),  # eye (0, 0, −2)
-        lights=[light(position=[0.0, 0.0, 0.0, 2.0], ambient=[0.3, 0.3, 0.3, 1.0],
-                      constant_attenuation=1.0, linear_attenuation=0.5, quadratic_attenuation=0.25)],
+        lights=[
+            light(
+                position=[0.0, 0.0, 0.0, 2.0],
+                ambient=[0.3, 0.3, 0.3, 1.0],
+                constant_attenuation=1.0,
+                linear_attenuation=0.5,
+                quadratic_attenuation=0.25,
+            )
+        ],
         material={"ambient": WHITE, "diffuse": [0.6, 0.6, 0.6, 1.0]},
     )
     att = 1.0 / (1.0 + 0.5 * 2.0 + 0.25 * 4.0)
@@ -90,8 +102,15 @@ def test_spot_cutoff_and_exponent(x, expected, approx):
     scene = one_vertex_scene(
         vertex=(x, 0.0, 8.0),  # the light sits 2 above the plane z_eye = −2
         normal=(0.0, 0.0, 1.0),
-        lights=[light(position=[0.0, 0.0, 0.0, 1.0], spot_direction=[0.0, 0.0, -3.0],
-                      spot_cutoff=30.0, spot_exponent=2.0, ambient=[0.5, 0.5, 0.5, 1.0])],
+        lights=[
+            light(
+                position=[0.0, 0.0, 0.0, 1.0],
+                spot_direction=[0.0, 0.0, -3.0],
+                spot_cutoff=30.0,
+                spot_exponent=2.0,
+                ambient=[0.5, 0.5, 0.5, 1.0],
+            )
+        ],
         material={"ambient": WHITE, "diffuse": BLACK},
         light_model={"ambient": [0.1, 0.1, 0.1, 1.0]},
     )
@@ -104,7 +123,9 @@ def test_directional_light_is_spotlit_with_l_along_its_direction(approx):
     # s = (−L)·ŝ with L = P^ = z and ŝ at 20° from −z: inside a 30° cone, spot = cos(20°)^4.
     spot_direction = [math.sin(math.radians(20)), 0.0, -math.cos(math.radians(20))]
     scene = one_vertex_scene(
-        lights=[light(position=[0.0, 0.0, 5.0, 0.0], spot_direction=spot_direction, spot_cutoff=30.0, spot_exponent=4.0)],
+        lights=[
+            light(position=[0.0, 0.0, 5.0, 0.0], spot_direction=spot_direction, spot_cutoff=30.0, spot_exponent=4.0)
+        ],
         material={"ambient": BLACK},
     )
     assert lit(scene)[0] == pytest.approx(0.8 * math.cos(math.radians(20)) ** 4, abs=2e-6)
@@ -142,7 +163,9 @@ def test_unnormalised_normal_scales_diffuse_unless_gl_normalize(normalize, expec
 @pytest.mark.parametrize("normalize, expected", [(False, 0.5 * 0.8), (True, 0.8), ("rescale", 0.8)])
 def test_scaled_model_matrix_shrinks_normals_rescale_repairs_uniform_scale(normalize, expected):
     scene = one_vertex_scene(
-        lights=[light()], material={"ambient": BLACK}, normalize=normalize,
+        lights=[light()],
+        material={"ambient": BLACK},
+        normalize=normalize,
         model_matrix=[[2, 0, 0, 0], [0, 2, 0, 0], [0, 0, 2, 0], [0, 0, 0, 1]],
     )
     assert lit(scene)[0] == pytest.approx(expected, abs=2e-6)
@@ -152,7 +175,10 @@ def test_non_uniform_scale_transforms_normals_by_inverse_transpose():
     # A normal (1, 0, 1)/√2 under scale x by 2: M^-T n ∝ (½, 0, 1), normalised by GL_NORMALIZE.
     n = np.array([0.5, 0.0, 1.0]) / math.hypot(0.5, 1.0)
     scene = one_vertex_scene(
-        normal=(1.0, 0.0, 1.0), lights=[light()], material={"ambient": BLACK}, normalize=True,
+        normal=(1.0, 0.0, 1.0),
+        lights=[light()],
+        material={"ambient": BLACK},
+        normalize=True,
         model_matrix=[[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
     )
     assert lit(scene)[0] == pytest.approx(0.8 * n[2], abs=2e-6)
@@ -173,7 +199,9 @@ def test_two_sided_lighting_with_a_back_material(approx):
 
 def test_back_material_keeps_front_values_it_does_not_override():
     scene = phongfit.load_scene(
-        one_vertex_scene(material={"shininess": 42.0, "specular": [0.5, 0.5, 0.5, 1.0]}, back_material={"shininess": 3.0})
+        one_vertex_scene(
+            material={"shininess": 42.0, "specular": [0.5, 0.5, 0.5, 1.0]}, back_material={"shininess": 3.0}
+        )
     )
     back = scene.objects[0].back_material
     assert float(back.shininess) == 3.0
@@ -181,7 +209,9 @@ def test_back_material_keeps_front_values_it_does_not_override():
 
 
 def test_per_object_light_sets():
-    base = one_vertex_scene(lights=[light(index=0), light(index=1, diffuse=[1.0, 0.0, 0.0, 1.0])], material={"ambient": BLACK})
+    base = one_vertex_scene(
+        lights=[light(index=0), light(index=1, diffuse=[1.0, 0.0, 0.0, 1.0])], material={"ambient": BLACK}
+    )
     second = dict(base["objects"][0], name="red_only", lights=[1])
     base["objects"] = [dict(base["objects"][0], name="white_only", lights=[0]), second]
     (white, _), (red, _) = phongfit.shade_vertices(phongfit.load_scene(base))
@@ -213,8 +243,14 @@ def test_light_model_matrix_carries_the_light():
     # A point light at its object's origin, the object 2 units in front of the vertex.
     carried = one_vertex_scene(
         vertex=(0.0, 0.0, 8.0),
-        lights=[light(position=[0.0, 0.0, 0.0, 1.0], quadratic_attenuation=1.0, constant_attenuation=0.0,
-                      model_matrix=[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])],
+        lights=[
+            light(
+                position=[0.0, 0.0, 0.0, 1.0],
+                quadratic_attenuation=1.0,
+                constant_attenuation=0.0,
+                model_matrix=[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
+            )
+        ],
         material={"ambient": BLACK},
     )
     assert lit(carried)[0] == pytest.approx(0.8 / 4.0, abs=2e-6)
@@ -223,6 +259,11 @@ def test_light_model_matrix_carries_the_light():
 
 
 def test_colours_clamp_per_vertex_not_on_input(approx):
-    scene = phongfit.load_scene(one_vertex_scene(lights=[light()], material={"diffuse": [3.0, 0.5, 1.0, 1.0], "emission": [0.0, 0.0, -2.0, 1.0], "ambient": BLACK}))
+    scene = phongfit.load_scene(
+        one_vertex_scene(
+            lights=[light()],
+            material={"diffuse": [3.0, 0.5, 1.0, 1.0], "emission": [0.0, 0.0, -2.0, 1.0], "ambient": BLACK},
+        )
+    )
     assert scene.objects[0].material.diffuse[0] == 3.0
     assert lit(scene) == approx([1.0, 0.5, 0.0, 1.0])

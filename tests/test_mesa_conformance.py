@@ -20,9 +20,9 @@ import gl_reference as gl  # noqa: E402
 import scene_gen  # noqa: E402
 
 import phongfit  # noqa: E402
-from phongfit._image import vertex_points  # noqa: E402
-from phongfit._visibility import trace  # noqa: E402
+from phongfit.internals import trace, vertex_points  # noqa: E402
 
+# every test but the coverage one (which only reads the generated scenes) is marked mesa too
 pytestmark = pytest.mark.skipif(not gl.AVAILABLE, reason=gl.REASON or "OSMesa unavailable")
 
 VERTEX_TOLERANCE = 1e-3
@@ -44,7 +44,7 @@ def _compare_vertices(scene, label: str, *, mesa_quirks: bool = True) -> dict:
     ours = phongfit.shade_vertices(scene)
     mesa = gl.gl_shade_vertices(scene)
     stats = {"vertices": 0, "compared": 0, "max": 0.0, "worst": None, "skipped": {}, "mesa": mesa}
-    for k, (obj, (front, back), (our_front, our_back)) in enumerate(zip(scene.objects, mesa, ours)):
+    for obj, (front, back), (our_front, our_back) in zip(scene.objects, mesa, ours):
         ok_front, ok_back, why = scene_gen.comparable_vertices(scene, obj, mesa_quirks=mesa_quirks)
         for name, count in why.items():
             stats["skipped"][name] = stats["skipped"].get(name, 0) + count
@@ -61,7 +61,10 @@ def _compare_vertices(scene, label: str, *, mesa_quirks: bool = True) -> dict:
 
 
 def _same_material(a, b) -> bool:
-    return all(np.array_equal(getattr(a, n), getattr(b, n)) for n in ("ambient", "diffuse", "specular", "emission", "shininess"))
+    return all(
+        np.array_equal(getattr(a, n), getattr(b, n))
+        for n in ("ambient", "diffuse", "specular", "emission", "shininess")
+    )
 
 
 def _merge(total: dict, stats: dict) -> None:
@@ -73,6 +76,7 @@ def _merge(total: dict, stats: dict) -> None:
         total["max"], total["worst"] = stats["max"], stats["worst"]
 
 
+@pytest.mark.mesa
 def test_harness_back_colours_are_the_back_side_lit_with_the_back_material():
     """The feedback harness's own facing logic, independent of phongfit: the back colour of a
     vertex equals the front colour of the same vertex with −n and the back material as front."""
@@ -80,37 +84,59 @@ def test_harness_back_colours_are_the_back_side_lit_with_the_back_material():
     mesh = scene_gen._inline_mesh(rng, 60)
     light = {"index": 0, "position": [2.0, 3.0, 4.0, 1.0], "ambient": [0.1, 0.1, 0.1, 1.0]}
     front = {"ambient_and_diffuse": [0.8, 0.2, 0.1, 1.0], "specular": [0.5, 0.5, 0.5, 1.0], "shininess": 20.0}
-    back = {"ambient_and_diffuse": [0.1, 0.3, 0.9, 0.5], "specular": [0.9, 0.9, 0.2, 1.0], "shininess": 5.0,
-            "emission": [0.05, 0.0, 0.1, 1.0]}
+    back = {
+        "ambient_and_diffuse": [0.1, 0.3, 0.9, 0.5],
+        "specular": [0.9, 0.9, 0.2, 1.0],
+        "shininess": 5.0,
+        "emission": [0.05, 0.0, 0.1, 1.0],
+    }
     base = {"camera": {"eye": [1.0, 2.0, 9.0]}, "lights": [light]}
-    two_sided = phongfit.load_scene({**base, "light_model": {"two_side": True},
-                                     "objects": [{"mesh": mesh, "material": front, "back_material": back}]})
+    two_sided = phongfit.load_scene(
+        {
+            **base,
+            "light_model": {"two_side": True},
+            "objects": [{"mesh": mesh, "material": front, "back_material": back}],
+        }
+    )
     flipped_mesh = dict(mesh, normals=(-np.asarray(mesh["normals"])).tolist())
-    flipped = phongfit.load_scene({**base, "light_model": {"two_side": False},
-                                   "objects": [{"mesh": flipped_mesh, "material": back}]})
-    one_sided = phongfit.load_scene({**base, "light_model": {"two_side": False},
-                                     "objects": [{"mesh": mesh, "material": front, "back_material": back}]})
-    (mesa_front, mesa_back), = gl.gl_shade_vertices(two_sided)
-    (flipped_front, _), = gl.gl_shade_vertices(flipped)
-    (one_front, one_back), = gl.gl_shade_vertices(one_sided)
+    flipped = phongfit.load_scene(
+        {**base, "light_model": {"two_side": False}, "objects": [{"mesh": flipped_mesh, "material": back}]}
+    )
+    one_sided = phongfit.load_scene(
+        {
+            **base,
+            "light_model": {"two_side": False},
+            "objects": [{"mesh": mesh, "material": front, "back_material": back}],
+        }
+    )
+    ((mesa_front, mesa_back),) = gl.gl_shade_vertices(two_sided)
+    ((flipped_front, _),) = gl.gl_shade_vertices(flipped)
+    ((one_front, one_back),) = gl.gl_shade_vertices(one_sided)
     differ = np.abs(mesa_front - mesa_back).max(axis=1)
-    print(f"\n[harness] {len(differ)} vertices: front/back differ by up to {differ.max():.3f} "
-          f"(min {differ.min():.3f}); back vs flipped front max {np.abs(mesa_back - flipped_front).max():.2e}")
+    print(
+        f"\n[harness] {len(differ)} vertices: front/back differ by up to {differ.max():.3f} "
+        f"(min {differ.min():.3f}); back vs flipped front max {np.abs(mesa_back - flipped_front).max():.2e}"
+    )
     assert np.all(differ > 0.01), "two-sided back colours must differ from front colours here"
     assert np.abs(mesa_back - flipped_front).max() < 1e-6
     assert np.abs(mesa_front - one_front).max() < 1e-6
     assert np.array_equal(one_front, one_back), "without TWO_SIDE the harness reports back = front"
 
 
+@pytest.mark.mesa
 def test_feedback_shaded_cylinder_vertex_colours_match_mesa():
     scene = phongfit.default_scene()
     stats = _compare_vertices(scene, "ShadedCylinder")
-    print(f"\n[ShadedCylinder vertices] compared {stats['compared']}/{stats['vertices']} "
-          f"(front+back), max |diff| {stats['max']:.2e}, skipped {stats['skipped']}")
+    print(
+        f"\n[ShadedCylinder vertices] compared {stats['compared']}/{stats['vertices']} "
+        f"(front+back), max |diff| {stats['max']:.2e}, skipped {stats['skipped']}"
+    )
     assert stats["compared"] == stats["vertices"]
     assert stats["max"] <= VERTEX_TOLERANCE, stats["worst"]
 
 
+@pytest.mark.mesa
+@pytest.mark.slow
 def test_feedback_generated_scenes_vertex_colours_match_mesa():
     """30 seeded scenes, 1–8 lights of every kind, every scene key (see the coverage test)."""
     total = {"vertices": 0, "compared": 0, "max": 0.0, "worst": None, "skipped": {}}
@@ -127,9 +153,11 @@ def test_feedback_generated_scenes_vertex_colours_match_mesa():
                 if not _same_material(obj.material, obj.back_material) and np.abs(front - back).max() > 0.01:
                     back_differs += 1
     fraction = total["compared"] / total["vertices"]
-    print(f"\n[generated vertices] {len(VERTEX_SEEDS)} scenes: compared {total['compared']}/{total['vertices']} "
-          f"front+back colours ({100 * fraction:.1f}%), max |diff| {total['max']:.2e} at {total['worst']}; "
-          f"skipped {total['skipped']}; objects whose Mesa back colours differ from front: {back_differs}")
+    print(
+        f"\n[generated vertices] {len(VERTEX_SEEDS)} scenes: compared {total['compared']}/{total['vertices']} "
+        f"front+back colours ({100 * fraction:.1f}%), max |diff| {total['max']:.2e} at {total['worst']}; "
+        f"skipped {total['skipped']}; objects whose Mesa back colours differ from front: {back_differs}"
+    )
     assert not failures, "phongfit differs from Mesa:\n" + "\n".join(map(str, failures))
     assert fraction > 0.6, "too many vertices left out of the comparison"
     assert back_differs >= 5
@@ -159,7 +187,9 @@ def test_generated_scenes_cover_every_scene_key():
             if light.directional and light.linear_attenuation > 0:
                 seen.add("directional with attenuation")
             if light.spot and not light.directional:
-                seen.add(f"spot_exponent={light.spot_exponent:g}" if light.spot_exponent in (0, 128) else "spot_exponent")
+                seen.add(
+                    f"spot_exponent={light.spot_exponent:g}" if light.spot_exponent in (0, 128) else "spot_exponent"
+                )
                 if light.spot_cutoff == 90:
                     seen.add("spot_cutoff=90")
             if np.any(light.ambient[:3] < 0):
@@ -193,45 +223,99 @@ def test_generated_scenes_cover_every_scene_key():
             if "ambient_and_diffuse" in raw["material"]:
                 seen.add("ambient_and_diffuse")
     wanted = {
-        "directional", "point", "spot", "frame=eye", "frame=world", *(f"GL_LIGHT{i}" for i in range(8)),
-        "8 lights", "1 lights", "disabled light", "light model_matrix", "positional w != 1", "attenuation",
-        "directional with attenuation", "spot_exponent=0", "spot_exponent=128", "spot_exponent", "spot_cutoff=90",
-        "light colour > 1", "negative light ambient", "light ambient", "light diffuse", "light specular",
-        "local_viewer=True", "local_viewer=False", "two_side=True", "two_side=False", "light_model ambient > 1",
-        "normalize=True", "normalize=False", "normalize=rescale", "non-uniform scale", "unnormalised normals",
-        "inline mesh", *(f"primitive {p}" for p in ("sphere", "torus", "box", "cylinder", "plane")),
-        "object lights subset", "shininess=0", "shininess=128", "shininess", "emission", "material colour > 1",
-        "diffuse alpha < 1", "back_material", "ambient_and_diffuse",
+        "directional",
+        "point",
+        "spot",
+        "frame=eye",
+        "frame=world",
+        *(f"GL_LIGHT{i}" for i in range(8)),
+        "8 lights",
+        "1 lights",
+        "disabled light",
+        "light model_matrix",
+        "positional w != 1",
+        "attenuation",
+        "directional with attenuation",
+        "spot_exponent=0",
+        "spot_exponent=128",
+        "spot_exponent",
+        "spot_cutoff=90",
+        "light colour > 1",
+        "negative light ambient",
+        "light ambient",
+        "light diffuse",
+        "light specular",
+        "local_viewer=True",
+        "local_viewer=False",
+        "two_side=True",
+        "two_side=False",
+        "light_model ambient > 1",
+        "normalize=True",
+        "normalize=False",
+        "normalize=rescale",
+        "non-uniform scale",
+        "unnormalised normals",
+        "inline mesh",
+        *(f"primitive {p}" for p in ("sphere", "torus", "box", "cylinder", "plane")),
+        "object lights subset",
+        "shininess=0",
+        "shininess=128",
+        "shininess",
+        "emission",
+        "material colour > 1",
+        "diffuse alpha < 1",
+        "back_material",
+        "ambient_and_diffuse",
     }
     missing = wanted - seen
     print(f"\n[coverage] {len(seen)} features seen in {len(VERTEX_SEEDS)} scenes")
     assert not missing, f"generated scenes never exercise: {sorted(missing)}"
 
 
+@pytest.mark.mesa
 def test_camera_matrices_match_glu_lookat_and_perspective():
     """The harness loads phongfit's view and projection matrices; check them against GLU's own."""
     cameras = [phongfit.default_scene().camera, phongfit.load_scene(scene_gen.two_sided_scene()).camera]
     cameras += [phongfit.load_scene(_vertex_scene(seed)).camera for seed in VERTEX_SEEDS[:6]]
-    cameras += [phongfit.load_scene({"camera": {"eye": [1.0, -2.0, 3.0], "center": [0.5, 0.5, 0.5], "up": [0.3, 0.0, 1.0],
-                                                "fovy": 75.0, "aspect": 2.5, "near": 0.1, "far": 500.0}}).camera]
+    cameras += [
+        phongfit.load_scene(
+            {
+                "camera": {
+                    "eye": [1.0, -2.0, 3.0],
+                    "center": [0.5, 0.5, 0.5],
+                    "up": [0.3, 0.0, 1.0],
+                    "fovy": 75.0,
+                    "aspect": 2.5,
+                    "near": 0.1,
+                    "far": 500.0,
+                }
+            }
+        ).camera
+    ]
     try:
         pairs = [(c, gl.glu_camera_matrices(c)) for c in cameras]
     except RuntimeError as error:
         pytest.skip(str(error))
     view_err = max(np.abs(c.view_matrix() - v).max() / max(1.0, np.abs(v).max()) for c, (v, _) in pairs)
     proj_err = max(np.abs(c.projection_matrix() - p).max() / max(1.0, np.abs(p).max()) for c, (_, p) in pairs)
-    print(f"\n[camera] {len(pairs)} cameras: view vs gluLookAt {view_err:.1e}, projection vs gluPerspective {proj_err:.1e} (relative)")
+    print(
+        f"\n[camera] {len(pairs)} cameras: view vs gluLookAt {view_err:.1e}, "
+        f"projection vs gluPerspective {proj_err:.1e} (relative)"
+    )
     assert view_err < 1e-5 and proj_err < 1e-5
 
 
+@pytest.mark.mesa
 def test_gl_reference_refuses_the_phong_specular_model():
-    scene = phongfit.load_scene({"light_model": {"specular": "phong"}, "lights": [{}],
-                                 "objects": [{"mesh": {"primitive": "plane"}}]})
+    scene = phongfit.load_scene(
+        {"light_model": {"specular": "phong"}, "lights": [{}], "objects": [{"mesh": {"primitive": "plane"}}]}
+    )
     with pytest.raises(ValueError, match="blinn"):
         gl.gl_shade_vertices(scene)
 
 
 # -- known differences, each pinned by a minimal scene ----------------------------------------------
+
 
 def _single_light_scene(light: dict, material: dict, back_material: dict | None = None, two_side=False, n=300):
     rng = np.random.default_rng(3)
@@ -240,24 +324,41 @@ def _single_light_scene(light: dict, material: dict, back_material: dict | None 
     obj = {"mesh": mesh, "material": material}
     if back_material is not None:
         obj["back_material"] = back_material
-    return phongfit.load_scene({"camera": {"eye": [0.0, 0.0, 10.0]},
-                                "light_model": {"ambient": [0.0, 0.0, 0.0, 1.0], "two_side": two_side},
-                                "lights": [light], "objects": [obj]})
+    return phongfit.load_scene(
+        {
+            "camera": {"eye": [0.0, 0.0, 10.0]},
+            "light_model": {"ambient": [0.0, 0.0, 0.0, 1.0], "two_side": two_side},
+            "lights": [light],
+            "objects": [obj],
+        }
+    )
 
 
 _AMBIENT_ONLY = {"ambient": [0.5, 0.5, 0.5, 1.0], "diffuse": [0.0, 0.0, 0.0, 1.0]}
-_SPECULAR_ONLY = {"ambient": [0.0, 0.0, 0.0, 1.0], "diffuse": [0.0, 0.0, 0.0, 1.0],
-                  "specular": [0.5, 0.5, 0.5, 1.0], "shininess": 0.0}
+_SPECULAR_ONLY = {
+    "ambient": [0.0, 0.0, 0.0, 1.0],
+    "diffuse": [0.0, 0.0, 0.0, 1.0],
+    "specular": [0.5, 0.5, 0.5, 1.0],
+    "shininess": 0.0,
+}
 
 
+@pytest.mark.mesa
 def test_directional_light_with_spot_cutoff_matches_mesa():
     # GL 2.1's spot_i has no condition on w: s = (-P^)·ŝ = 0.992 > cos(40°) gives 0.5·s^3
-    light = {"index": 0, "position": [0.3, 0.4, 1.0, 0.0], "spot_direction": [-0.2, -0.5, -1.0],
-             "spot_cutoff": 40.0, "spot_exponent": 3.0, "ambient": [1.0, 1.0, 1.0, 1.0],
-             "diffuse": [0.0, 0.0, 0.0, 1.0], "specular": [0.0, 0.0, 0.0, 1.0]}
+    light = {
+        "index": 0,
+        "position": [0.3, 0.4, 1.0, 0.0],
+        "spot_direction": [-0.2, -0.5, -1.0],
+        "spot_cutoff": 40.0,
+        "spot_exponent": 3.0,
+        "ambient": [1.0, 1.0, 1.0, 1.0],
+        "diffuse": [0.0, 0.0, 0.0, 1.0],
+        "specular": [0.0, 0.0, 0.0, 1.0],
+    }
     scene = _single_light_scene(light, _AMBIENT_ONLY)
-    (mesa, _), = gl.gl_shade_vertices(scene)
-    (ours, _), = phongfit.shade_vertices(scene)
+    ((mesa, _),) = gl.gl_shade_vertices(scene)
+    ((ours, _),) = phongfit.shade_vertices(scene)
     p = np.array([0.3, 0.4, 1.0]) / np.linalg.norm([0.3, 0.4, 1.0])
     s = -p @ (np.array([-0.2, -0.5, -1.0]) / np.linalg.norm([-0.2, -0.5, -1.0]))
     print(f"\n[directional spot] Mesa {mesa[0, 0]:.6f} (0.5·s^3 = {0.5 * s**3:.6f}), phongfit {ours[0, 0]:.6f}")
@@ -269,7 +370,11 @@ def _nl_nh(scene):
     obj = scene.objects[0]
     eye, n = scene_gen.lit_normals(scene, obj)
     light = scene.lights[0]
-    to = light.position[:3] / light.position[3] - eye if light.position[3] else np.broadcast_to(light.position[:3], eye.shape)
+    to = (
+        light.position[:3] / light.position[3] - eye
+        if light.position[3]
+        else np.broadcast_to(light.position[:3], eye.shape)
+    )
     L = to / np.linalg.norm(to, axis=1, keepdims=True)
     h = L + [0.0, 0.0, 1.0]
     h /= np.linalg.norm(h, axis=1, keepdims=True)
@@ -277,6 +382,7 @@ def _nl_nh(scene):
     return np.einsum("ij,ij->i", n, L), np.einsum("ij,ij->i", n, h), dist
 
 
+@pytest.mark.mesa
 def test_known_mesa_quirk_zero_shininess_beside_a_nonzero_back_shininess():
     """Mesa 22.3 departs from GL's (n ⊙ h)^0 = 1 (n·L > 0) when TWO_SIDE is on and only the
     other side has a non-zero shininess: its program then uses LIT, and pow(max(n·h, 0), 0) is 0
@@ -284,37 +390,49 @@ def test_known_mesa_quirk_zero_shininess_beside_a_nonzero_back_shininess():
     ("mesa_zero_shininess"); this pins both behaviours so that the exclusion stays honest."""
     light = {"index": 0, "position": [0.63, -1.2, 0.41, 0.0], "specular": [1.0, 1.0, 1.0, 1.0]}
     scene = _single_light_scene(light, _SPECULAR_ONLY, dict(_SPECULAR_ONLY, shininess=10.0), two_side=True)
-    (mesa, _), = gl.gl_shade_vertices(scene)
-    (ours, _), = phongfit.shade_vertices(scene)
+    ((mesa, _),) = gl.gl_shade_vertices(scene)
+    ((ours, _),) = phongfit.shade_vertices(scene)
     nl, nh, _ = _nl_nh(scene)
     quirk = (nl > 1e-4) & (nh < -1e-4)
     lit = (nl > 1e-4) & (nh > 1e-4)
-    print(f"\n[Mesa quirk: shininess 0 via LIT] {quirk.sum()} vertices with n·L > 0 >= n·h: "
-          f"Mesa {np.unique(mesa[quirk, 0].round(4))}, phongfit {np.unique(ours[quirk, 0].round(4))}; "
-          f"elsewhere max |diff| {np.abs(mesa - ours)[~quirk].max():.2e}")
+    print(
+        f"\n[Mesa quirk: shininess 0 via LIT] {quirk.sum()} vertices with n·L > 0 >= n·h: "
+        f"Mesa {np.unique(mesa[quirk, 0].round(4))}, phongfit {np.unique(ours[quirk, 0].round(4))}; "
+        f"elsewhere max |diff| {np.abs(mesa - ours)[~quirk].max():.2e}"
+    )
     assert quirk.sum() > 10 and lit.sum() > 10
     assert np.allclose(mesa[quirk, 0], 0.0) and np.allclose(ours[quirk, 0], 0.5)
     assert np.abs(mesa - ours)[~quirk & (np.abs(nl) > 1e-4) & (np.abs(nh) > 1e-4)].max() <= VERTEX_TOLERANCE
 
 
+@pytest.mark.mesa
 def test_known_mesa_bug_zero_shininess_with_an_attenuated_light():
     """Mesa 22.3 bug: with shininess 0 on every side (its "shininess is zero" program) and a light
     that is attenuated (positional, k != (1, 0, 0)) or a spot, the program runs LIT on
     (n·L, n·L, n·L, n·L), so the specular term is att·(n·L)^(n·L) instead of GL's att. phongfit
     gives GL's value; the generated comparisons leave this out ("mesa_degenerate_lit")."""
-    light = {"index": 0, "position": [1.0, 2.0, 13.0, 1.0], "linear_attenuation": 0.1,
-             "ambient": [0.0, 0.0, 0.0, 1.0], "diffuse": [0.0, 0.0, 0.0, 1.0], "specular": [1.0, 1.0, 1.0, 1.0]}
+    light = {
+        "index": 0,
+        "position": [1.0, 2.0, 13.0, 1.0],
+        "linear_attenuation": 0.1,
+        "ambient": [0.0, 0.0, 0.0, 1.0],
+        "diffuse": [0.0, 0.0, 0.0, 1.0],
+        "specular": [1.0, 1.0, 1.0, 1.0],
+    }
     scene = _single_light_scene(light, _SPECULAR_ONLY)
-    (mesa, _), = gl.gl_shade_vertices(scene)
-    (ours, _), = phongfit.shade_vertices(scene)
+    ((mesa, _),) = gl.gl_shade_vertices(scene)
+    ((ours, _),) = phongfit.shade_vertices(scene)
     nl, _, dist = _nl_nh(scene)
     att = 1.0 / (1.0 + 0.1 * dist)
     lit = nl > 1e-4
     mesa_formula = np.where(lit, 0.5 * att * np.maximum(nl, 1e-30) ** nl, 0.0)
     gl_formula = np.where(lit, 0.5 * att, 0.0)
-    print(f"\n[Mesa bug: shininess 0, attenuated light] {lit.sum()} lit vertices: Mesa vs 0.5·att·(n·L)^(n·L) "
-          f"{np.abs(mesa[:, 0] - mesa_formula).max():.2e}, phongfit vs 0.5·att {np.abs(ours[:, 0] - gl_formula).max():.2e}, "
-          f"Mesa vs phongfit up to {np.abs(mesa - ours).max():.3f}")
+    print(
+        f"\n[Mesa bug: shininess 0, attenuated light] {lit.sum()} lit vertices: Mesa vs 0.5·att·(n·L)^(n·L) "
+        f"{np.abs(mesa[:, 0] - mesa_formula).max():.2e}, "
+        f"phongfit vs 0.5·att {np.abs(ours[:, 0] - gl_formula).max():.2e}, "
+        f"Mesa vs phongfit up to {np.abs(mesa - ours).max():.3f}"
+    )
     assert lit.sum() > 10
     assert np.abs(mesa[:, 0] - mesa_formula).max() < 1e-4
     assert np.abs(ours[:, 0] - gl_formula).max() < 1e-5
@@ -361,21 +479,29 @@ def _compare_image(scene, label: str, *, min_pixels: int = 500, min_back: int = 
     covered = (mesa_obj >= 0) | (our_obj >= 0)
     coverage_differs = int((mesa_obj != our_obj).sum())
     stats = {
-        "compared": int(compared.sum()), "back_facing": int((compared & back).sum()),
-        "max_steps": int(steps[compared].max(initial=0)), "over_one": int((steps[compared] > 1).sum()),
-        "face_differs": int((inner & ~same_face).sum()), "left_out": int((same_face & ~usable).sum()),
-        "background": int(background.sum()), "background_max": int(steps[background].max(initial=0)),
-        "coverage_differs": coverage_differs, "covered": int(covered.sum()),
+        "compared": int(compared.sum()),
+        "back_facing": int((compared & back).sum()),
+        "max_steps": int(steps[compared].max(initial=0)),
+        "over_one": int((steps[compared] > 1).sum()),
+        "face_differs": int((inner & ~same_face).sum()),
+        "left_out": int((same_face & ~usable).sum()),
+        "background": int(background.sum()),
+        "background_max": int(steps[background].max(initial=0)),
+        "coverage_differs": coverage_differs,
+        "covered": int(covered.sum()),
     }
-    print(f"\n[image {label}] {scene.camera.width}x{scene.camera.height}: compared {stats['compared']} inner pixels "
-          f"({stats['back_facing']} back-facing), max {stats['max_steps']} steps, {stats['over_one']} over 1; "
-          f"background {stats['background']} px max {stats['background_max']}; other triangle in Mesa "
-          f"{stats['face_differs']}; left out (kinks) {stats['left_out']}; object coverage differs on "
-          f"{coverage_differs}/{stats['covered']} covered px")
+    print(
+        f"\n[image {label}] {scene.camera.width}x{scene.camera.height}: compared {stats['compared']} inner pixels "
+        f"({stats['back_facing']} back-facing), max {stats['max_steps']} steps, {stats['over_one']} over 1; "
+        f"background {stats['background']} px max {stats['background_max']}; other triangle in Mesa "
+        f"{stats['face_differs']}; left out (kinks) {stats['left_out']}; object coverage differs on "
+        f"{coverage_differs}/{stats['covered']} covered px"
+    )
     if stats["over_one"]:
         bad = np.argwhere(compared & (steps > 1))[0]
-        print(f"  first pixel over 1 step: {tuple(bad)} ours {np.round(255 * ours[tuple(bad)])}, "
-              f"Mesa {mesa[tuple(bad)]}")
+        print(
+            f"  first pixel over 1 step: {tuple(bad)} ours {np.round(255 * ours[tuple(bad)])}, Mesa {mesa[tuple(bad)]}"
+        )
     assert stats["compared"] >= min_pixels
     assert stats["back_facing"] >= min_back
     assert stats["max_steps"] <= 1, stats
@@ -385,22 +511,26 @@ def _compare_image(scene, label: str, *, min_pixels: int = 500, min_back: int = 
     return stats
 
 
+@pytest.mark.mesa
 def test_image_shaded_cylinder_smooth_matches_mesa():
     _compare_image(phongfit.default_scene(), "ShadedCylinder smooth", min_pixels=5000)
 
 
+@pytest.mark.mesa
 def test_image_shaded_cylinder_flat_matches_mesa():
     scene = phongfit.default_scene()
     scene = dataclasses.replace(scene, objects=tuple(dataclasses.replace(o, shade_model="flat") for o in scene.objects))
     _compare_image(scene, "ShadedCylinder flat", min_pixels=5000)
 
 
+@pytest.mark.mesa
 def test_image_two_sided_back_faces_match_mesa():
     """The open cylinder from above (its inside shows) and a plane turned away from the camera."""
     scene = phongfit.load_scene(scene_gen.two_sided_scene())
     _compare_image(scene, "two-sided: open cylinder + plane from behind", min_pixels=2000, min_back=1000)
 
 
+@pytest.mark.mesa
 @pytest.mark.parametrize("seed", IMAGE_SEEDS)
 def test_image_generated_spheres_tori_boxes_match_mesa(seed):
     scene = phongfit.load_scene(scene_gen.image_scene(seed))

@@ -32,7 +32,11 @@ def test_gl_defaults_fill_every_key_left_out():
     assert light1.specular.tolist() == [0.0, 0.0, 0.0, 1.0] and light0.ambient.tolist() == [0.0, 0.0, 0.0, 1.0]
     assert (float(light0.spot_cutoff), float(light0.spot_exponent)) == (180.0, 0.0)
     assert light0.spot_direction.tolist() == [0.0, 0.0, -1.0]
-    assert [float(light0.constant_attenuation), float(light0.linear_attenuation), float(light0.quadratic_attenuation)] == [1.0, 0.0, 0.0]
+    assert [
+        float(light0.constant_attenuation),
+        float(light0.linear_attenuation),
+        float(light0.quadratic_attenuation),
+    ] == [1.0, 0.0, 0.0]
     m = scene.objects[0].material
     assert m.ambient.tolist() == [0.2, 0.2, 0.2, 1.0] and m.diffuse.tolist() == [0.8, 0.8, 0.8, 1.0]
     assert m.specular.tolist() == [0.0, 0.0, 0.0, 1.0] and m.emission.tolist() == [0.0, 0.0, 0.0, 1.0]
@@ -70,13 +74,20 @@ def test_mesh_file_relative_to_the_scene_file(tmp_path):
 
 
 def test_inline_normals_are_kept_unnormalised():
-    mesh = {"vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]], "normals": [[0, 0, 3], [0, 0, 1], [0, 0, 1]], "faces": [[0, 1, 2]]}
+    mesh = {
+        "vertices": [[0, 0, 0], [1, 0, 0], [0, 1, 0]],
+        "normals": [[0, 0, 3], [0, 0, 1], [0, 0, 1]],
+        "faces": [[0, 1, 2]],
+    }
     scene = phongfit.load_scene({"objects": [{"mesh": mesh}]})
     assert scene.objects[0].mesh.normals[0].tolist() == [0.0, 0.0, 3.0]
 
 
 BAD = [
-    ({"objects": [{"mesh": {"primitive": "sphere"}, "material": {"shininess": 129}}]}, "objects[0].material.shininess: must be in [0, 128]; got 129"),
+    (
+        {"objects": [{"mesh": {"primitive": "sphere"}, "material": {"shininess": 129}}]},
+        "objects[0].material.shininess: must be in [0, 128]; got 129",
+    ),
     ({"lights": [{"spot_exponent": -1}]}, "lights[0].spot_exponent: must be in [0, 128]; got -1"),
     ({"lights": [{"spot_cutoff": 95}]}, "lights[0].spot_cutoff: must be in [0, 90] or exactly 180; got 95"),
     ({"lights": [{"linear_attenuation": -0.1}]}, "lights[0].linear_attenuation: must be in [0, inf]; got -0.1"),
@@ -87,20 +98,50 @@ BAD = [
     ({"lights": [{"diffuse": [1, 1, float("nan"), 1]}]}, "lights[0].diffuse[2]: must be finite; got nan"),
     ({"lights": [{"ambient": [1, 1, True]}]}, "lights[0].ambient[2]: must be a number; got a boolean"),
     ({"light_model": {"two_sided": True}}, "light_model.two_sided: unknown key; did you mean 'two_side'?"),
-    ({"light_model": {"specular": "blin"}}, "light_model.specular: must be one of 'blinn', 'phong'; got 'blin' (did you mean 'blinn'?)"),
+    (
+        {"light_model": {"specular": "blin"}},
+        "light_model.specular: must be one of 'blinn', 'phong'; got 'blin' (did you mean 'blinn'?)",
+    ),
     ({"camera": {"near": 5, "far": 2}}, "camera.far: must be greater than camera.near (5); got 2"),
     ({"camera": {"eye": [0, 0, 0], "center": [0, 0, 0]}}, "camera.center: equals camera.eye"),
     ({"objects": [{}]}, "objects[0].mesh: is required"),
     ({"objects": [{"mesh": "nowhere.ply"}]}, "objects[0].mesh: mesh file"),
     ({"objects": [{"mesh": {"primitive": "teapot"}}]}, "objects[0].mesh.primitive: must be one of"),
-    ({"objects": [{"mesh": {"primitive": "cylinder", "strip": 4}}]}, "objects[0].mesh.strip: unknown key; did you mean 'strips'?"),
-    ({"objects": [{"mesh": {"vertices": [[0, 0, 0]], "faces": [[0, 1, 2]]}}]}, "objects[0].mesh: a face indexes vertex 2; valid are 0-0"),
-    ({"objects": [{"mesh": {"primitive": "box"}, "lights": [3]}]}, "objects[0].lights[0]: GL_LIGHT3 is not in [[lights]]"),
-    ({"objects": [{"mesh": {"primitive": "box"}, "normalize": "yes"}]}, 'objects[0].normalize: must be true, false or "rescale"'),
-    ({"objects": [{"mesh": {"primitive": "box"}, "material": {"ambient_and_diffuse": [1, 0, 0, 1], "diffuse": [1, 1, 1, 1]}}]},
-     "objects[0].material.diffuse: given together with ambient_and_diffuse"),
-    ({"objects": [{"mesh": {"primitive": "box"}, "model_matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]]}]},
-     "objects[0].model_matrix: its upper 3x3 is singular"),
+    (
+        {"objects": [{"mesh": {"primitive": "cylinder", "strip": 4}}]},
+        "objects[0].mesh.strip: unknown key; did you mean 'strips'?",
+    ),
+    (
+        {"objects": [{"mesh": {"vertices": [[0, 0, 0]], "faces": [[0, 1, 2]]}}]},
+        "objects[0].mesh: a face indexes vertex 2; valid are 0-0",
+    ),
+    (
+        {"objects": [{"mesh": {"primitive": "box"}, "lights": [3]}]},
+        "objects[0].lights[0]: GL_LIGHT3 is not in [[lights]]",
+    ),
+    (
+        {"objects": [{"mesh": {"primitive": "box"}, "normalize": "yes"}]},
+        'objects[0].normalize: must be true, false or "rescale"',
+    ),
+    (
+        {
+            "objects": [
+                {
+                    "mesh": {"primitive": "box"},
+                    "material": {"ambient_and_diffuse": [1, 0, 0, 1], "diffuse": [1, 1, 1, 1]},
+                }
+            ]
+        },
+        "objects[0].material.diffuse: given together with ambient_and_diffuse",
+    ),
+    (
+        {
+            "objects": [
+                {"mesh": {"primitive": "box"}, "model_matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 0, 0], [0, 0, 0, 1]]}
+            ]
+        },
+        "objects[0].model_matrix: its upper 3x3 is singular",
+    ),
     ({"object": []}, "object: unknown key; did you mean 'objects'?"),
 ]
 
@@ -124,7 +165,9 @@ def test_unparseable_files_are_named(tmp_path):
 
 
 def run_cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "phongfit._cli", *args], cwd=cwd, capture_output=True, text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "phongfit", *args], cwd=cwd, capture_output=True, text=True, timeout=300
+    )
 
 
 def test_cli_render_writes_the_image_and_refuses_to_overwrite(tmp_path):

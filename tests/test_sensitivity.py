@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 import phongfit
-from phongfit._cli import main
-from phongfit._scene import with_camera
+from phongfit.internals import default_free, main, with_camera
 
 SHININESS, DIFFUSE = "objects.cylinder.material.shininess", "objects.cylinder.material.diffuse"
 
@@ -48,15 +47,22 @@ BALL = {
     "camera": {"eye": [0.0, 0.0, 10.0], "center": [0.0, 0.0, 0.0], "fovy": 15.0, "width": 40, "height": 40},
     "light_model": {"ambient": [0.1, 0.1, 0.1, 1.0]},
     "lights": [{"position": [3.0, 3.0, 10.0, 1.0]}],
-    "objects": [{"name": "ball", "mesh": {"primitive": "sphere", "subdivisions": 3}, "lighting": "pixel",
-                 "material": {"diffuse": [0.5, 0.4, 0.3, 1.0], "specular": [0.4, 0.4, 0.4, 1.0], "shininess": 40.0}}],
+    "objects": [
+        {
+            "name": "ball",
+            "mesh": {"primitive": "sphere", "subdivisions": 3},
+            "lighting": "pixel",
+            "material": {"diffuse": [0.5, 0.4, 0.3, 1.0], "specular": [0.4, 0.4, 0.4, 1.0], "shininess": 40.0},
+        }
+    ],
 }
 
 
 def test_shininess_changes_the_highlight_and_the_diffuse_colour_the_rest():
     # a shiny, unsaturated, pixel-lit ball: a small highlight disc on a broadly lit sphere
-    ball = phongfit.sensitivity(phongfit.load_scene(BALL), ["objects.ball.material.shininess",
-                                                           "objects.ball.material.diffuse"])
+    ball = phongfit.sensitivity(
+        phongfit.load_scene(BALL), ["objects.ball.material.shininess", "objects.ball.material.diffuse"]
+    )
     effects = ball.effects
     assert 0 < ball.highlight.sum() < ball.elsewhere.sum() / 10
     shininess = effects["objects.ball.material.shininess"]
@@ -73,10 +79,10 @@ def test_shininess_changes_the_highlight_and_the_diffuse_colour_the_rest():
 
 
 def test_default_values_follow_the_scene():
-    free = phongfit._sensitivity.default_free(phongfit.default_scene())
+    free = default_free(phongfit.default_scene())
     assert "lights.0.quadratic_attenuation" in free and SHININESS in free and "light_model.ambient" in free
     directional = small_cylinder(position=[0.0, 0.0, 1.0, 0.0])
-    assert not any("attenuation" in path for path in phongfit._sensitivity.default_free(directional))
+    assert not any("attenuation" in path for path in default_free(directional))
 
 
 def test_command_writes_the_grid_and_json_and_keeps_existing_files(tmp_path, capsys):

@@ -5,7 +5,10 @@ import pathlib
 import sys
 import time
 
-from ._errors import SceneError
+from ._errors import ArgumentError, SceneError
+
+# Python arguments whose flag is not --argument-name
+FLAGS = {"groups": "--group", "scenes": "--scene", "targets": "--target"}
 
 
 def _check_outputs(outputs, inputs, force: bool) -> None:
@@ -30,8 +33,11 @@ def _render_to(scene, source: str, output: pathlib.Path, force: bool) -> None:
 
     _check_outputs([output], [source], force)
     camera = scene.camera
-    print(f"rendering {source or 'the built-in ShadedCylinder'}: {camera.width}x{camera.height}, "
-          f"{len(scene.objects)} object(s), {len(scene.lights)} light(s)", flush=True)
+    print(
+        f"rendering {source or 'the built-in ShadedCylinder'}: {camera.width}x{camera.height}, "
+        f"{len(scene.objects)} object(s), {len(scene.lights)} light(s)",
+        flush=True,
+    )
     start = time.perf_counter()
     image = render(scene)
     written = write_image(output, image, force=force)
@@ -50,14 +56,17 @@ DEMO_TRUTH = {"lights.0.position": [40.0, 80.0, 50.0], "objects.cylinder.materia
 def _command_demo(args) -> None:
     import numpy as np
 
-    from ._fit import fit
+    from . import fit
     from ._params import parametrize
     from ._scene import default_scene
 
     scene = default_scene()
     _render_to(scene, "", pathlib.Path(args.output), args.force)
-    print("\nfitting the light position and shininess to a render from hidden true values, "
-          "starting from the scene's own values:", flush=True)
+    print(
+        "\nfitting the light position and shininess to a render from hidden true values, "
+        "starting from the scene's own values:",
+        flush=True,
+    )
     _, render_fn = parametrize(scene, list(DEMO_TRUTH))
     target = render_fn({k: np.asarray(v, np.float32) for k, v in DEMO_TRUTH.items()})
     result = fit(scene, np.asarray(target), list(DEMO_TRUTH), starts=1)
@@ -73,16 +82,21 @@ def _command_fit(args) -> int:
 
     from ._io import atomic_write_text
     from ._problems import is_problem_file, load_problem
-    from ._scene import load_scene
-    from ._write import save_scene
+    from ._scene import load_scene, save_scene
 
     problem = load_problem(args.scene) if is_problem_file(args.scene) else None
     inputs = [pathlib.Path(args.scene), *map(pathlib.Path, args.extra_scene), *map(pathlib.Path, args.target)]
     if problem is not None:  # its views' scene files and targets are inputs too
         inputs += [pathlib.Path(p) for scene, target in problem.views for p in (scene.source, target) if p]
     _check_outputs([args.output, args.report, args.plot], inputs, args.force)
-    options = dict(solver=args.solver, starts=args.starts, loss=args.loss, max_steps=args.max_steps,
-                   verbose=sys.stdout.isatty(), history=bool(args.plot))
+    options = dict(
+        solver=args.solver,
+        starts=args.starts,
+        loss=args.loss,
+        max_steps=args.max_steps,
+        verbose=sys.stdout.isatty(),
+        history=bool(args.plot),
+    )
     options = {k: v for k, v in options.items() if v is not None}
     if problem is not None:
         print(f"fitting problem {problem.name}: {problem.description}", flush=True)
@@ -90,14 +104,16 @@ def _command_fit(args) -> int:
         first_target = problem.targets()[0] if args.plot else None
     else:
         if not args.free:
-            raise SceneError("--free", "", "name at least one parameter to fit, e.g. --free lights.0.position")
+            raise ArgumentError("free", "", "name at least one parameter to fit, e.g. --free lights.0.position")
         scenes = [args.scene, *args.extra_scene]
         if len(args.target) != len(scenes):
-            raise SceneError("--target", "", f"{len(args.target)} targets for {len(scenes)} scenes; give one --target per scene")
-        from ._fit import fit
+            raise ArgumentError(
+                "target", "", f"{len(args.target)} targets for {len(scenes)} scenes; give one --target per scene"
+            )
+        import phongfit
 
         print(f"fitting {', '.join(args.free)} to {', '.join(args.target)}", flush=True)
-        result = fit([load_scene(s) for s in scenes], list(args.target), args.free, **options)
+        result = phongfit.fit([load_scene(s) for s in scenes], list(args.target), args.free, **options)
         first_target = args.target[0]
     print(result.report())
     failures = []
@@ -107,27 +123,20 @@ def _command_fit(args) -> int:
     outputs = [o for o in (args.output, args.plot, args.report) if o]
     if not result.converged and not args.write_unconverged:
         if outputs:
-            print(f"not converged ({result.message}): wrote nothing; pass --write-unconverged to write the best "
-                  f"values found to {', '.join(outputs)}", file=sys.stderr)
+            print(
+                f"not converged ({result.message}): wrote nothing; pass --write-unconverged to write the best "
+                f"values found to {', '.join(outputs)}",
+                file=sys.stderr,
+            )
         return 1
     if args.output:
         print(f"wrote {save_scene(result.scene, args.output, force=args.force).resolve()}")
         args.written.append(args.output)
     if args.plot:
-        from ._fit import plot_fit
-
-        print(f"wrote {plot_fit(result, first_target, args.plot, force=args.force).resolve()}")
+        print(f"wrote {result.plot(args.plot, first_target, force=args.force).resolve()}")
         args.written.append(args.plot)
     if args.report:
-        report = {
-            "values": {k: v.tolist() for k, v in result.values.items()},
-            "stderr": {k: v.tolist() for k, v in result.stderr.items()},
-            "start": {k: v.tolist() for k, v in result.start.items()},
-            **{k: getattr(result, k) for k in ("converged", "message", "num_steps", "cost", "start_cost", "residuals",
-                                               "starts", "compile_time", "run_time", "psnr", "ssim", "saturated",
-                                               "entangled", "eight_bit", "history")},
-        }
-        text = json.dumps(report, indent=2, default=lambda x: None if x != x or abs(x) == float("inf") else x) + "\n"
+        text = json.dumps(result.to_dict(), indent=2) + "\n"
         print(f"wrote {atomic_write_text(args.report, text, force=args.force).resolve()}")
         args.written.append(args.report)
     return 1 if not result.converged or failures else 0
@@ -136,8 +145,11 @@ def _command_fit(args) -> int:
 def _command_check_grads(args) -> int:
     from ._gradcheck import check_gradients
 
-    print(f"checking d(projected image)/d(value) for {', '.join(args.free)} in {args.scene}: forward-mode "
-          "autodiff against central differences, float64", flush=True)
+    print(
+        f"checking d(projected image)/d(value) for {', '.join(args.free)} in {args.scene}: forward-mode "
+        "autodiff against central differences, float64",
+        flush=True,
+    )
     checks = check_gradients(args.scene, args.free, step=args.step, tolerance=args.tolerance)
     print(f"\n{'parameter':<44} {'component':>9} {'analytic':>16} {'numeric':>16} {'rel. error':>10}")
     for c in checks:
@@ -154,13 +166,17 @@ def _command_sensitivity(args) -> None:
 
     _check_outputs([args.output, args.json], [args.scene], args.force)
     result = sensitivity(load_scene(args.scene), args.free or None)
-    print(f"d(image)/d(value) for {len(result.labels)} components of {args.scene}, forward mode; effect = "
-          "scale x mean |dR|+|dG|+|dB| per pixel, in the highlight "
-          f"({int(result.highlight.sum())} px) and elsewhere on the objects ({int(result.elsewhere.sum())} px)")
+    print(
+        f"d(image)/d(value) for {len(result.labels)} components of {args.scene}, forward mode; effect = "
+        "scale x mean |dR|+|dG|+|dB| per pixel, in the highlight "
+        f"({int(result.highlight.sum())} px) and elsewhere on the objects ({int(result.elsewhere.sum())} px)"
+    )
     print(f"\n{'value':<44} {'scale':>9} {'highlight':>10} {'elsewhere':>10} {'share in highlight':>19}")
     for label, e in result.effects.items():
-        print(f"{label:<44} {e['scale']:>9.3g} {e['highlight']:>10.4g} {e['elsewhere']:>10.4g} "
-              f"{e['highlight_share']:>19.2f}")
+        print(
+            f"{label:<44} {e['scale']:>9.3g} {e['highlight']:>10.4g} {e['elsewhere']:>10.4g} "
+            f"{e['highlight_share']:>19.2f}"
+        )
     print(f"wrote {result.plot(args.output, force=args.force).resolve()}")
     args.written.append(args.output)
     if args.json:
@@ -169,7 +185,7 @@ def _command_sensitivity(args) -> None:
 
 
 def _command_bench(args) -> None:
-    from ._bench import main as bench
+    from .tools.bench import main as bench
 
     bench(args.quick, args.json, args.force)
 
@@ -177,11 +193,11 @@ def _command_bench(args) -> None:
 def _command_explain(args) -> None:
     import json
 
-    from ._explain import explain, explanations_to_json, format_explanations
+    from ._explain import explain, format_explanations
 
     explanations = explain(args.scene, args.target, groups=args.group or None)
     if args.json:
-        print(json.dumps(explanations_to_json(explanations), indent=2))
+        print(json.dumps([e.to_dict() for e in explanations], indent=2))
     else:
         print(f"what changed between {args.scene} and {args.target}:")
         print(format_explanations(explanations))
@@ -190,10 +206,10 @@ def _command_explain(args) -> None:
 def _command_quiz(args) -> int:
     import json
 
-    from ._quiz import answers_to_json, format_answers, quiz
+    from .tools.quiz import format_answers, quiz
 
     answers = quiz()
-    print(json.dumps(answers_to_json(answers), indent=2) if args.json else format_answers(answers))
+    print(json.dumps([a.to_dict() for a in answers], indent=2) if args.json else format_answers(answers))
     return 0 if all(a.ok for a in answers) else 1
 
 
@@ -203,6 +219,183 @@ def _at_least_one(text: str) -> int:
     return int(text)
 
 
+IMAGES = "OUT ends in .png (8-bit), .exr, .tif or .hdr (float)"
+
+
+def _add_render(commands) -> None:
+    render = commands.add_parser(
+        "render",
+        help="render a scene file to an image",
+        description="Render a scene file (.toml or .json) to an image. " + IMAGES + ".",
+    )
+    render.add_argument("scene", metavar="SCENE", help="scene file, .toml or .json")
+    render.add_argument("-o", "--output", required=True, metavar="OUT", help="image to write")
+    render.add_argument("--force", action="store_true", help="replace OUT if it exists")
+    render.set_defaults(run=_command_render)
+
+
+def _add_demo(commands) -> None:
+    demo = commands.add_parser(
+        "demo",
+        help="render the built-in ShadedCylinder and fit its light",
+        description="Render the lecture's ShadedCylinder to an image and say where, then fit its "
+        "light position and shininess to a render made from hidden true values. " + IMAGES + ".",
+    )
+    demo.add_argument(
+        "-o",
+        "--output",
+        default="shaded_cylinder.png",
+        metavar="OUT",
+        help="image to write (default: shaded_cylinder.png)",
+    )
+    demo.add_argument("--force", action="store_true", help="replace OUT if it exists")
+    demo.set_defaults(run=_command_demo)
+
+
+def _add_fit(commands) -> None:
+    from ._fit import LOSSES, SOLVERS
+
+    fit = commands.add_parser(
+        "fit",
+        help="fit lights and materials to target images",
+        description="Fit the --free values of SCENE to --target (one per scene; more views with --scene and "
+        "--target), or run a fitting problem file (fitting/*.toml) with its synthesised targets.",
+    )
+    fit.add_argument("scene", metavar="SCENE", help="scene file (.toml/.json), or a fitting problem (.toml)")
+    fit.add_argument("--target", action="append", default=[], metavar="IMG", help="target image, one per scene")
+    fit.add_argument(
+        "--scene",
+        dest="extra_scene",
+        action="append",
+        default=[],
+        metavar="SCENE2",
+        help="another view's scene, sharing the free values",
+    )
+    fit.add_argument(
+        "--free",
+        nargs="+",
+        default=[],
+        metavar="PATH",
+        help="values to fit, e.g. lights.0.position objects.0.material.shininess",
+    )
+    fit.add_argument("--solver", choices=list(SOLVERS), help="default: lm (Levenberg-Marquardt)")
+    fit.add_argument(
+        "--starts", type=_at_least_one, help="multi-start count (default: 8 with a light position free, else 1)"
+    )
+    fit.add_argument("--loss", choices=list(LOSSES), help="robust loss for targets with outliers (default: linear)")
+    fit.add_argument("--max-steps", type=_at_least_one, help="solver step limit (default: 100)")
+    fit.add_argument("-o", "--output", metavar="FITTED", help="write the fitted scene (.toml or .json)")
+    fit.add_argument("--report", metavar="REPORT.json", help="write the result as JSON")
+    fit.add_argument("--plot", metavar="FIT.png", help="write target, fit, residual and cost per step")
+    fit.add_argument("--force", action="store_true", help="replace outputs that exist")
+    fit.add_argument(
+        "--write-unconverged",
+        action="store_true",
+        help="write the outputs even when the solver did not converge (exit status 1 all the same)",
+    )
+    fit.set_defaults(run=_command_fit)
+
+
+def _add_explain(commands) -> None:
+    explain = commands.add_parser(
+        "explain",
+        help="say which one group of lighting values turns SCENE's render into TARGET",
+        description="Fit each candidate group of values alone (a light's position, colours, attenuation, spot, frame; "
+        "a material's colours, shininess; the light-model ambient), rank them by BIC, and print the best as GL "
+        "calls with the runners-up, or say that no group explains the difference.",
+    )
+    explain.add_argument("scene", metavar="SCENE", help="scene file, .toml or .json")
+    explain.add_argument("target", metavar="TARGET", help="target image (.png 8-bit, .exr/.tif/.hdr float)")
+    explain.add_argument(
+        "--group",
+        action="append",
+        metavar="NAME",
+        help='restrict to a candidate group, e.g. "lights.0 position" (repeatable)',
+    )
+    explain.add_argument("--json", action="store_true", help="print the explanations as JSON")
+    explain.set_defaults(run=_command_explain)
+
+
+def _add_quiz(commands) -> None:
+    quiz = commands.add_parser(
+        "quiz",
+        help="answer the lecture's quiz on the ShadedCylinder by computation",
+        description="Answer the lecture's questions (what changes the highlight; which frame the light is in; when "
+        "normals need M^-T) by inverse solves and the evaluator; exit 1 if an answer is not the expected one.",
+    )
+    quiz.add_argument("--json", action="store_true", help="print the answers as JSON")
+    quiz.set_defaults(run=_command_quiz)
+
+
+def _add_check_grads(commands) -> None:
+    check = commands.add_parser(
+        "check-grads",
+        help="check the image's derivatives against finite differences",
+        description="For each component of the --free values of SCENE, compare the derivative of a fixed random "
+        "projection of the image by forward-mode autodiff with central finite differences, in float64, as Ceres' "
+        "GradientChecker does. Exit status 1 if any relative error is over --tolerance (a value on a kink of GL's "
+        "equation, where a vertex sits on n.L = 0 or on the spot cone's edge, has no derivative there and is "
+        "flagged too), 2 on bad input.",
+    )
+    check.add_argument("scene", metavar="SCENE", help="scene file, .toml or .json")
+    check.add_argument(
+        "--free",
+        nargs="+",
+        default=[],
+        metavar="PATH",
+        help="values to check, e.g. lights.0.position objects.0.material.shininess",
+    )
+    check.add_argument(
+        "--tolerance", type=float, default=1e-6, metavar="T", help="largest relative error accepted (default: 1e-6)"
+    )
+    check.add_argument(
+        "--step",
+        type=float,
+        metavar="H",
+        help="finite-difference step relative to each value's scale (default: eps^(1/3) = 6.1e-6)",
+    )
+    check.set_defaults(run=_command_check_grads)
+
+
+def _add_sensitivity(commands) -> None:
+    sens = commands.add_parser(
+        "sensitivity",
+        help="show what each lighting value does to the image",
+        description="For each component of the --free values of SCENE (default: every light's position, colours, "
+        "attenuation and spot, every material's colours and shininess, and the light-model ambient), the image "
+        "d(image)/d(value) by forward-mode autodiff, as a labelled grid of R+G+B derivatives times each value's "
+        "typical scale in a diverging colour map (-o, .png), and each value's effect inside the specular highlight "
+        "and elsewhere on the objects (--json).",
+    )
+    sens.add_argument("scene", metavar="SCENE", help="scene file, .toml or .json")
+    sens.add_argument(
+        "--free",
+        nargs="+",
+        default=[],
+        metavar="PATH",
+        help="values to differentiate by (default: all of them), e.g. objects.0.material.shininess",
+    )
+    sens.add_argument("-o", "--output", required=True, metavar="GRID.png", help="the grid of derivative images")
+    sens.add_argument("--json", metavar="EFFECTS.json", help="write each value's effects as JSON")
+    sens.add_argument("--force", action="store_true", help="replace outputs that exist")
+    sens.set_defaults(run=_command_sensitivity)
+
+
+def _add_bench(commands) -> None:
+    bench = commands.add_parser(
+        "bench",
+        help="measure phongfit's speed against NumPy and Mesa's llvmpipe",
+        description="Measure, side by side in one run, forward lighting throughput against a NumPy implementation "
+        "of the same equation and against Mesa's llvmpipe (through OSMesa, when PyOpenGL and libOSMesa are "
+        "present), derivative costs, image formation, compile times, fits against scipy, memory and batched "
+        "fitting, and print the ratios and issue 6's targets. A few minutes; --quick: seconds.",
+    )
+    bench.add_argument("--json", metavar="OUT.json", help="also write the measurements as JSON")
+    bench.add_argument("--quick", action="store_true", help="a small subset, in seconds")
+    bench.add_argument("--force", action="store_true", help="replace OUT.json if it exists")
+    bench.set_defaults(run=_command_bench)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="phongfit",
@@ -210,107 +403,17 @@ def _parser() -> argparse.ArgumentParser:
         "and fit lights and materials to images.",
     )
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    images = "OUT ends in .png (8-bit), .exr, .tif or .hdr (float)"
-
-    render = commands.add_parser("render", help="render a scene file to an image",
-                                 description="Render a scene file (.toml or .json) to an image. " + images + ".")
-    render.add_argument("scene", metavar="SCENE", help="scene file, .toml or .json")
-    render.add_argument("-o", "--output", required=True, metavar="OUT", help="image to write")
-    render.add_argument("--force", action="store_true", help="replace OUT if it exists")
-    render.set_defaults(run=_command_render)
-
-    demo = commands.add_parser("demo", help="render the built-in ShadedCylinder and fit its light",
-                               description="Render the lecture's ShadedCylinder to an image and say where, then fit its "
-                               "light position and shininess to a render made from hidden true values. " + images + ".")
-    demo.add_argument("-o", "--output", default="shaded_cylinder.png", metavar="OUT",
-                      help="image to write (default: shaded_cylinder.png)")
-    demo.add_argument("--force", action="store_true", help="replace OUT if it exists")
-    demo.set_defaults(run=_command_demo)
-
-    from ._fit import LOSSES, SOLVERS
-
-    fit = commands.add_parser(
-        "fit", help="fit lights and materials to target images",
-        description="Fit the --free values of SCENE to --target (one per scene; more views with --scene and "
-        "--target), or run a fitting problem file (fitting/*.toml) with its synthesised targets.")
-    fit.add_argument("scene", metavar="SCENE", help="scene file (.toml/.json), or a fitting problem (.toml)")
-    fit.add_argument("--target", action="append", default=[], metavar="IMG", help="target image, one per scene")
-    fit.add_argument("--scene", dest="extra_scene", action="append", default=[], metavar="SCENE2",
-                     help="another view's scene, sharing the free values")
-    fit.add_argument("--free", nargs="+", default=[], metavar="PATH",
-                     help="values to fit, e.g. lights.0.position objects.0.material.shininess")
-    fit.add_argument("--solver", choices=list(SOLVERS), help="default: lm (Levenberg-Marquardt)")
-    fit.add_argument("--starts", type=_at_least_one, help="multi-start count (default: 8 with a light position free, else 1)")
-    fit.add_argument("--loss", choices=list(LOSSES), help="robust loss for targets with outliers (default: linear)")
-    fit.add_argument("--max-steps", type=_at_least_one, help="solver step limit (default: 100)")
-    fit.add_argument("-o", "--output", metavar="FITTED", help="write the fitted scene (.toml or .json)")
-    fit.add_argument("--report", metavar="REPORT.json", help="write the result as JSON")
-    fit.add_argument("--plot", metavar="FIT.png", help="write target, fit, residual and cost per step")
-    fit.add_argument("--force", action="store_true", help="replace outputs that exist")
-    fit.add_argument("--write-unconverged", action="store_true",
-                     help="write the outputs even when the solver did not converge (exit status 1 all the same)")
-    fit.set_defaults(run=_command_fit)
-
-    explain = commands.add_parser(
-        "explain", help="say which one group of lighting values turns SCENE's render into TARGET",
-        description="Fit each candidate group of values alone (a light's position, colours, attenuation, spot, frame; "
-        "a material's colours, shininess; the light-model ambient), rank them by BIC, and print the best as GL "
-        "calls with the runners-up, or say that no group explains the difference.")
-    explain.add_argument("scene", metavar="SCENE", help="scene file, .toml or .json")
-    explain.add_argument("target", metavar="TARGET", help="target image (.png 8-bit, .exr/.tif/.hdr float)")
-    explain.add_argument("--group", action="append", metavar="NAME",
-                         help='restrict to a candidate group, e.g. "lights.0 position" (repeatable)')
-    explain.add_argument("--json", action="store_true", help="print the explanations as JSON")
-    explain.set_defaults(run=_command_explain)
-
-    quiz = commands.add_parser(
-        "quiz", help="answer the lecture's quiz on the ShadedCylinder by computation",
-        description="Answer the lecture's questions (what changes the highlight; which frame the light is in; when "
-        "normals need M^-T) by inverse solves and the evaluator; exit 1 if an answer is not the expected one.")
-    quiz.add_argument("--json", action="store_true", help="print the answers as JSON")
-    quiz.set_defaults(run=_command_quiz)
-
-    check = commands.add_parser(
-        "check-grads", help="check the image's derivatives against finite differences",
-        description="For each component of the --free values of SCENE, compare the derivative of a fixed random "
-        "projection of the image by forward-mode autodiff with central finite differences, in float64, as Ceres' "
-        "GradientChecker does. Exit status 1 if any relative error is over --tolerance (a value on a kink of GL's "
-        "equation, where a vertex sits on n.L = 0 or on the spot cone's edge, has no derivative there and is "
-        "flagged too), 2 on bad input.")
-    check.add_argument("scene", metavar="SCENE", help="scene file, .toml or .json")
-    check.add_argument("--free", nargs="+", default=[], metavar="PATH",
-                       help="values to check, e.g. lights.0.position objects.0.material.shininess")
-    check.add_argument("--tolerance", type=float, default=1e-6, metavar="T",
-                       help="largest relative error accepted (default: 1e-6)")
-    check.add_argument("--step", type=float, metavar="H",
-                       help="finite-difference step relative to each value's scale (default: eps^(1/3) = 6.1e-6)")
-    check.set_defaults(run=_command_check_grads)
-
-    sens = commands.add_parser(
-        "sensitivity", help="show what each lighting value does to the image",
-        description="For each component of the --free values of SCENE (default: every light's position, colours, "
-        "attenuation and spot, every material's colours and shininess, and the light-model ambient), the image "
-        "d(image)/d(value) by forward-mode autodiff, as a labelled grid of R+G+B derivatives times each value's "
-        "typical scale in a diverging colour map (-o, .png), and each value's effect inside the specular highlight "
-        "and elsewhere on the objects (--json).")
-    sens.add_argument("scene", metavar="SCENE", help="scene file, .toml or .json")
-    sens.add_argument("--free", nargs="+", default=[], metavar="PATH",
-                      help="values to differentiate by (default: all of them), e.g. objects.0.material.shininess")
-    sens.add_argument("-o", "--output", required=True, metavar="GRID.png", help="the grid of derivative images")
-    sens.add_argument("--json", metavar="EFFECTS.json", help="write each value's effects as JSON")
-    sens.add_argument("--force", action="store_true", help="replace outputs that exist")
-    sens.set_defaults(run=_command_sensitivity)
-
-    bench = commands.add_parser(
-        "bench", help="measure phongfit's speed against NumPy and Mesa's llvmpipe",
-        description="Measure, side by side in one run, forward lighting throughput against a NumPy implementation "
-        "of the same equation and against Mesa's llvmpipe (through OSMesa, when PyOpenGL and libOSMesa are "
-        "present), derivative costs, image formation, compile times, fits against scipy, memory and batched "
-        "fitting, and print the ratios and issue 6's targets. A few minutes; --quick: seconds.")
-    bench.add_argument("--json", metavar="OUT.json", help="also write the measurements as JSON")
-    bench.add_argument("--quick", action="store_true", help="a small subset, in seconds")
-    bench.add_argument("--force", action="store_true", help="replace OUT.json if it exists")
-    bench.set_defaults(run=_command_bench)
+    for add in (
+        _add_render,
+        _add_demo,
+        _add_fit,
+        _add_explain,
+        _add_quiz,
+        _add_check_grads,
+        _add_sensitivity,
+        _add_bench,
+    ):
+        add(commands)
     return parser
 
 
@@ -320,7 +423,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         status = args.run(args)
     except (SceneError, FileExistsError, OSError) as error:
-        print(f"phongfit {args.command}: error: {error}", file=sys.stderr)
+        message = error.with_flag(FLAGS) if isinstance(error, ArgumentError) else error
+        print(f"phongfit {args.command}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         done = f"wrote only {', '.join(args.written)}, each whole" if args.written else "nothing was written"

@@ -12,12 +12,14 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from ._errors import SceneError
-from ._fit import FRAMES, QUANTUM, _load_target, with_choices
+from ._errors import ArgumentError
+from ._fit import FRAMES, QUANTUM, load_target
+from ._fit._compile import PROGRAMS, structure
 from ._image import prepare
-from ._lighting import to_jax
-from ._params import ImageModel, Parameter, flatten, resolve
-from ._scene import Scene, load_scene
+from ._params import ImageModel, Parameter, flatten, parse, resolve
+from ._plain import fields
+from ._scene import Scene, _keys as keys, load_scene
+from ._state import to_jax
 from ._transforms import NonNegative, UnitVector
 
 GOOD_REDUCTION = 0.98
@@ -51,12 +53,20 @@ class Explanation:
     converged: bool
     gl: tuple[str, ...]
 
+    def to_dict(self) -> dict:
+        """The explanation as JSON data."""
+        return fields(self, None)
+
 
 @dataclasses.dataclass(frozen=True)
 class _Group:
     name: str
     paths: tuple[str, ...]
-    frame: str | None = None  # a frame group: this light path flipped, with no unknowns
+    frame: int | None = None  # a frame group: this GL light's frame flipped, with no unknowns
+
+    @property
+    def frame_path(self) -> str:
+        return f"lights.{self.frame}.frame"
 
 
 def candidate_groups(scene: Scene) -> list[_Group]:
@@ -68,20 +78,19 @@ def candidate_groups(scene: Scene) -> list[_Group]:
     for light in scene.lights:
         at = f"lights.{light.index}"
         groups.append(_Group(f"{at} position", (f"{at}.position",)))
-        groups.append(_Group(f"{at} colours", tuple(f"{at}.{c}" for c in ("ambient", "diffuse", "specular"))))
+        groups.append(_Group(f"{at} colours", tuple(f"{at}.{c}" for c in keys.LIGHT_COLOURS)))
         if not light.directional:
-            groups.append(_Group(f"{at} attenuation", tuple(
-                f"{at}.{k}_attenuation" for k in ("constant", "linear", "quadratic"))))
+            groups.append(_Group(f"{at} attenuation", tuple(f"{at}.{k}" for k in keys.ATTENUATIONS)))
         if light.spot:
             groups.append(_Group(f"{at} spot", (f"{at}.spot_direction", f"{at}.spot_exponent")))
         if _frame_start(scene, light.index) is not None:
-            groups.append(_Group(f"{at} frame", (), frame=f"{at}.frame"))
+            groups.append(_Group(f"{at} frame", (), frame=light.index))
     for obj in scene.objects:
         sides = ["material"] + (["back_material"] if scene.light_model.two_side and obj.back_keys else [])
         for side in sides:
             at = f"objects.{obj.name}" + ("" if side == "material" else " back_material")
             base = f"objects.{obj.name}.{side}"
-            groups.append(_Group(f"{at} colours", tuple(f"{base}.{c}" for c in ("ambient", "diffuse", "specular", "emission"))))
+            groups.append(_Group(f"{at} colours", tuple(f"{base}.{c}" for c in keys.MATERIAL_COLOURS)))
             groups.append(_Group(f"{at} shininess", (f"{base}.shininess",)))
     groups.append(_Group("light_model ambient", ("light_model.ambient",)))
     return groups
@@ -91,12 +100,13 @@ def _frame_start(scene: Scene, index: int) -> dict[str, np.ndarray] | None:
     """The position (and spot direction), in the light's own frame, that show the same image as
     the light's numbers read in the other frame (GL_POSITION set on the other side of gluLookAt),
     or None where a direction leaves the hemisphere its chart covers (`UnitVector`)."""
-    k = next(k for k, light in enumerate(scene.lights) if light.index == index)
+    k = scene.light_position(index)
     light = scene.lights[k]
     other = FRAMES[1 - FRAMES.index(light.frame)]
-    flipped = dataclasses.replace(scene, lights=tuple(
-        dataclasses.replace(l, frame=other) if i == k else l for i, l in enumerate(scene.lights)))
-    same = with_choices(flipped, {f"lights.{index}.frame": light.frame}).lights[k]
+    flipped = dataclasses.replace(
+        scene, lights=(*scene.lights[:k], dataclasses.replace(light, frame=other), *scene.lights[k + 1 :])
+    )
+    same = flipped.with_light_frame(index, light.frame).lights[k]
     at = f"lights.{index}"
     position = np.asarray(same.position, np.float64)
     values = {f"{at}.position": position[:3] if light.directional else position[:3] / position[3]}
@@ -114,8 +124,8 @@ def _canonical(p: Parameter) -> Parameter:
     only a little share one compiled program: fit's attenuation scales are the light's distance
     d to the powers 0, −1, −2, here 2^⌈log₂ d⌉ to them, as for positions."""
     t = p.transform
-    if isinstance(t, NonNegative) and p.path.endswith("_attenuation"):
-        power = ("constant", "linear", "quadratic").index(p.path.rsplit(".", 1)[1].split("_")[0])
+    if isinstance(t, NonNegative) and p.target.key in keys.ATTENUATIONS:
+        power = keys.ATTENUATIONS.index(p.target.key)
         if power:
             bucket = 2.0 ** np.ceil(np.log2(t.scale ** (-1.0 / power)) - 1e-9)
             return dataclasses.replace(p, transform=NonNegative(float(bucket**-power), t.shape))
@@ -141,8 +151,10 @@ class _Candidates(eqx.Module):
 
     def residuals(self, z0, selection, uses, delta):
         decoded = flatten(self.model.parameters)[1](z0 + selection @ delta)
-        params = {p.path: jnp.where(use, decoded[p.path], value)
-                  for p, use, value in zip(self.model.parameters, uses, self.values)}
+        params = {
+            p.path: jnp.where(use, decoded[p.path], value)
+            for p, use, value in zip(self.model.parameters, uses, self.values)
+        }
         render = self.model(params).reshape(-1, 4)[self.pixels, :3]
         return (self.weights * (render - self.target)).ravel()
 
@@ -169,7 +181,11 @@ def levenberg_marquardt(residuals, delta0: Float[Array, " K"], steps: int):
         trial = delta - jnp.linalg.solve(H + damping * jnp.diag(scale), g)
         new = cost(trial)
         better = new < current
-        state = (jnp.where(better, trial, delta), jnp.where(better, damping / 3, damping * 4), jnp.where(better, new, current))
+        state = (
+            jnp.where(better, trial, delta),
+            jnp.where(better, damping / 3, damping * 4),
+            jnp.where(better, new, current),
+        )
         return state, state[2]
 
     start = (delta0, jnp.asarray(1e-3, delta0.dtype), cost(delta0))
@@ -177,19 +193,15 @@ def levenberg_marquardt(residuals, delta0: Float[Array, " K"], steps: int):
     return delta, final, history
 
 
-_COMPILED: dict = {}
-
-
 def _compiled(candidates: _Candidates, steps: int):
     """The program solving all groups, compiled once per structure (scene layout, groups,
     shapes): scenes that differ only in values re-use it. Returns each group's unknowns, cost,
     whether it converged (cost still falling by under 1e-5 relative over the last 4 steps), and
     the cost at the scene's values."""
-    dynamic, static = eqx.partition(candidates, eqx.is_array)
-    leaves = jax.tree_util.tree_leaves(dynamic)
-    key = (static, jax.tree_util.tree_structure(dynamic), tuple((x.shape, x.dtype) for x in leaves), steps)
-    if key not in _COMPILED:
+    dynamic, key = structure(candidates)
+    static = key[0]
 
+    def build():
         def solve_all(dynamic):
             c = eqx.combine(dynamic, static)
 
@@ -203,8 +215,9 @@ def _compiled(candidates: _Candidates, steps: int):
             solved = [jax.vmap(solve)(*batch) for batch in c.batches]
             return (*(jnp.concatenate(parts) for parts in zip(*solved)), 0.5 * jnp.sum(r0 * r0))
 
-        _COMPILED[key] = jax.jit(solve_all).lower(dynamic).compile()
-    return _COMPILED[key], dynamic
+        return jax.jit(solve_all).lower(dynamic).compile()
+
+    return PROGRAMS.get(("explain", key, steps), build), dynamic
 
 
 def explain(
@@ -236,104 +249,159 @@ def explain(
     on pure noise a k-unknown group removes only about k/n of the cost, so its evidence is about
     −k·log n). When the first is not good, no group explains the difference.
 
-    `target`: an image file or an (H, W, 3|4) array; `mask` (H, W) picks the pixels to compare
-    (default: those an object covers).
+    **Arguments:**
+
+    - `scene`: a `Scene` or a scene file.
+    - `target`: an image file or an (H, W, 3|4) array.
+    - `groups`: the names of the candidate groups to try (default: all of `candidate_groups`).
+    - `mask`: an (H, W) boolean array picking the pixels to compare (default: those an object
+        covers).
+    - `steps`: the Levenberg–Marquardt steps each group takes.
+
+    **Returns:**
+
+    One `Explanation` per group, best first.
     """
     scene = scene if isinstance(scene, Scene) else load_scene(scene)
-    image, _ = _load_target(target, scene)
+    image, _ = load_target(target, scene)
     available = candidate_groups(scene)
     if groups is not None:
         names = [g.name for g in available]
         for name in groups:
             if name not in names:
-                raise SceneError("--group", name, f"is not a candidate group of this scene; they are: {', '.join(names)}")
+                raise ArgumentError(
+                    "groups", name, f"is not a candidate group of this scene; they are: {', '.join(names)}"
+                )
         available = [g for g in available if g.name in groups]
     if not available:
-        raise SceneError("--group", "", "name at least one group")
+        raise ArgumentError("groups", "", "name at least one group")
 
-    frames = {g.name: _frame_start(scene, int(g.frame.split(".")[1])) for g in available if g.frame}
-    union = list(dict.fromkeys([*(p for g in available for p in g.paths), *(p for v in frames.values() for p in v)]))
-    parameters = tuple(_canonical(resolve(scene, path)) for path in union)
-    model = ImageModel(prepare(scene), to_jax(scene.lighting), parameters)
+    layout = _Layout.of(scene, available)
+    candidates = _candidates(scene, layout, image, mask)
+    compiled, dynamic = _compiled(candidates, steps)
+    zs, costs, converged, start_cost = jax.block_until_ready(compiled(dynamic))
+    m = int(np.sum(np.asarray(candidates.weights)))
+    return _explanations(
+        scene, layout, np.asarray(zs), np.asarray(costs, np.float64), np.asarray(converged), float(start_cost), m
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class _Layout:
+    """The union of the groups' unknowns: its parameters, each path's offset into z, the scene's
+    values, the frame groups' starts, and the groups (small ones first) with their sizes."""
+
+    groups: list[_Group]
+    sizes: list[int]
+    parameters: tuple[Parameter, ...]
+    offsets: dict[str, int]
+    before: dict[str, np.ndarray]
+    frames: dict[str, dict[str, np.ndarray]]
+
+    @classmethod
+    def of(cls, scene: Scene, groups: list[_Group]) -> "_Layout":
+        frames = {g.name: _frame_start(scene, g.frame) for g in groups if g.frame is not None}
+        union = list(dict.fromkeys([*(p for g in groups for p in g.paths), *(p for v in frames.values() for p in v)]))
+        parameters = tuple(_canonical(resolve(scene, path)) for path in union)
+        before = {p.path: _unit(p, np.asarray(p.get(scene.lighting), np.float64)) for p in parameters}
+        offsets = dict(zip(union, np.cumsum([0] + [p.transform.size for p in parameters]).tolist()))
+        size = {p.path: p.transform.size for p in parameters}
+        sizes = [sum(size[path] for path in g.paths) for g in groups]
+        order = sorted(range(len(groups)), key=lambda i: (sizes[i] > SMALL, i))
+        return cls([groups[i] for i in order], [sizes[i] for i in order], parameters, offsets, before, frames)
+
+    def parameter(self, path: str) -> Parameter:
+        return self.parameters[list(self.offsets).index(path)]
+
+    def decoded(self, path: str, z) -> np.ndarray:
+        p, start = self.parameter(path), self.offsets[path]
+        return np.asarray(p.transform.decode(jnp.asarray(z[start : start + p.transform.size])), np.float64)
+
+
+def _candidates(scene: Scene, layout: _Layout, image: np.ndarray, mask) -> _Candidates:
+    """Every group's problem, in batches of small and large groups (see `_Candidates`)."""
+    model = ImageModel(prepare(scene), to_jax(scene.lighting), layout.parameters)
     covered = model.renderer.covered().reshape(-1)
     pixels = np.flatnonzero(covered)
     keep = covered if mask is None else covered & np.asarray(mask, bool).reshape(-1)
     weights = np.repeat(keep[pixels, None], 3, axis=1).astype(np.float64)
-
-    encode, decode, n = flatten(parameters)
-    before = {p.path: _unit(p, np.asarray(p.get(scene.lighting), np.float64)) for p in parameters}
-    z0 = encode(before)
+    encode, _, n = flatten(layout.parameters)
+    z0 = encode(layout.before)
     dtype = jnp.result_type(float)
-    offsets = dict(zip(union, np.cumsum([0] + [p.transform.size for p in parameters])))
-    sizes = [sum(_size(parameters, p) for p in g.paths) for g in available]
-    order = sorted(range(len(available)), key=lambda i: (sizes[i] > SMALL, i))
-    available, sizes = [available[i] for i in order], [sizes[i] for i in order]
-    batches = []
+    sizes, batches = layout.sizes, []
     for members in ([i for i, k in enumerate(sizes) if k <= SMALL], [i for i, k in enumerate(sizes) if k > SMALL]):
-        if not members:
-            continue
-        width = max(max(sizes[i] for i in members), 1)
-        starts = np.tile(z0, (len(members), 1))
-        selections = np.zeros((len(members), n, width))
-        uses = np.zeros((len(members), len(parameters)), bool)
-        for row, g in enumerate(available[i] for i in members):
-            column = 0
-            for path in g.paths:
-                for i in range(_size(parameters, path)):
-                    selections[row, offsets[path] + i, column] = 1.0
-                    column += 1
-            for path, value in frames.get(g.name, {}).items():
-                p = parameters[union.index(path)]
-                starts[row, offsets[path]:offsets[path] + p.transform.size] = p.transform.encode(value)
-            uses[row] = [p.path in g.paths or p.path in frames.get(g.name, {}) for p in parameters]
-        batches.append((jnp.asarray(starts, dtype), jnp.asarray(selections, dtype), jnp.asarray(uses)))
-    candidates = _Candidates(model, jnp.asarray(image.reshape(-1, 3)[pixels], dtype), jnp.asarray(pixels, jnp.int32),
-                             jnp.asarray(weights, dtype), tuple(jnp.asarray(before[p.path], dtype) for p in parameters),
-                             tuple(batches))
-    compiled, dynamic = _compiled(candidates, steps)
-    zs, costs, converged, start_cost = jax.block_until_ready(compiled(dynamic))
-    start_cost = float(start_cost)
-    m = int(weights.sum())
+        if members:
+            batches.append(
+                _batch(
+                    layout, [layout.groups[i] for i in members], z0, n, max(max(sizes[i] for i in members), 1), dtype
+                )
+            )
+    return _Candidates(
+        model,
+        jnp.asarray(image.reshape(-1, 3)[pixels], dtype),
+        jnp.asarray(pixels, jnp.int32),
+        jnp.asarray(weights, dtype),
+        tuple(jnp.asarray(layout.before[p.path], dtype) for p in layout.parameters),
+        tuple(batches),
+    )
+
+
+def _batch(layout: _Layout, groups: list[_Group], z0: np.ndarray, n: int, width: int, dtype):
+    """(z_g, S_g, uses_g) stacked for `groups`, S_g padded with zero columns to `width`."""
+    starts = np.tile(z0, (len(groups), 1))
+    selections = np.zeros((len(groups), n, width))
+    uses = np.zeros((len(groups), len(layout.parameters)), bool)
+    for row, g in enumerate(groups):
+        column = 0
+        for path in g.paths:
+            for i in range(layout.parameter(path).transform.size):
+                selections[row, layout.offsets[path] + i, column] = 1.0
+                column += 1
+        frame = layout.frames.get(g.name, {})
+        for path, value in frame.items():
+            p = layout.parameter(path)
+            starts[row, layout.offsets[path] : layout.offsets[path] + p.transform.size] = p.transform.encode(value)
+        uses[row] = [p.path in g.paths or p.path in frame for p in layout.parameters]
+    return jnp.asarray(starts, dtype), jnp.asarray(selections, dtype), jnp.asarray(uses)
+
+
+def _explanations(scene: Scene, layout: _Layout, zs, costs, converged, start_cost: float, m: int) -> list[Explanation]:
+    """Each group's `Explanation` from its solve, best first by BIC (see `explain`)."""
     floor = QUANTUM**2 / 12
-    information = lambda cost, k: m * np.log(max(2 * cost / max(m, 1), floor)) + k * np.log(max(m, 1))
+    information = lambda cost, k: m * np.log(max(2 * cost / max(m, 1), floor)) + k * np.log(max(m, 1))  # noqa: E731
     bic0 = information(start_cost, 0)
     explanations = []
-    by_path = {p.path: p for p in parameters}
-    decoded = lambda path, z: np.asarray(by_path[path].transform.decode(
-        jnp.asarray(z[offsets[path]:offsets[path] + by_path[path].transform.size])), np.float64)
-    for g, z, cost, ok, k in zip(available, np.asarray(zs), np.asarray(costs, np.float64), np.asarray(converged), sizes):
-        if g.frame:
-            index = int(g.frame.split(".")[1])
-            frame = next(light.frame for light in scene.lights if light.index == index)
-            values, was = {g.frame: FRAMES[1 - FRAMES.index(frame)]}, {g.frame: frame}
+    for g, z, cost, ok, k in zip(layout.groups, zs, costs, converged, layout.sizes):
+        if g.frame is not None:
+            frame = scene.light(g.frame).frame
+            values, was = {g.frame_path: FRAMES[1 - FRAMES.index(frame)]}, {g.frame_path: frame}
         else:  # only the group's own values: decoding all of them for every group was a fifth of a call
-            values, was = {p: decoded(p, z) for p in g.paths}, {p: before[p] for p in g.paths}
+            values, was = {p: layout.decoded(p, z) for p in g.paths}, {p: layout.before[p] for p in g.paths}
         reduction = float(np.clip(1 - cost / start_cost, 0.0, 1.0)) if start_cost > 0 else 0.0
         bic = information(float(cost), k)
-        explanations.append(Explanation(
-            group=g.name, values=values, before=was, cost_reduction=reduction, cost=float(cost), start_cost=start_cost,
-            residuals=m, unknowns=k, bic=bic, evidence=bic0 - bic,
-            good=bool(reduction >= GOOD_REDUCTION and bic0 - bic >= GOOD_EVIDENCE), converged=bool(ok),
-            gl=tuple(gl_calls(scene, values, was)),
-        ))
+        explanations.append(
+            Explanation(
+                group=g.name,
+                values=values,
+                before=was,
+                cost_reduction=reduction,
+                cost=float(cost),
+                start_cost=start_cost,
+                residuals=m,
+                unknowns=k,
+                bic=bic,
+                evidence=bic0 - bic,
+                good=bool(reduction >= GOOD_REDUCTION and bic0 - bic >= GOOD_EVIDENCE),
+                converged=bool(ok),
+                gl=tuple(gl_calls(scene, values, was)),
+            )
+        )
     return sorted(explanations, key=lambda e: e.bic)
 
 
 def _unit(p: Parameter, value: np.ndarray) -> np.ndarray:
     """Directions (spot directions, directional lights' positions) as the unit vectors a fit sees."""
     return value / np.linalg.norm(value) if isinstance(p.transform, UnitVector) else value
-
-
-def _size(parameters: Sequence[Parameter], path: str) -> int:
-    return next(p.transform.size for p in parameters if p.path == path)
-
-
-_GL_LIGHT = {"position": "GL_POSITION", "ambient": "GL_AMBIENT", "diffuse": "GL_DIFFUSE", "specular": "GL_SPECULAR",
-             "constant_attenuation": "GL_CONSTANT_ATTENUATION", "linear_attenuation": "GL_LINEAR_ATTENUATION",
-             "quadratic_attenuation": "GL_QUADRATIC_ATTENUATION", "spot_direction": "GL_SPOT_DIRECTION",
-             "spot_exponent": "GL_SPOT_EXPONENT", "spot_cutoff": "GL_SPOT_CUTOFF"}
-_GL_MATERIAL = {"ambient": "GL_AMBIENT", "diffuse": "GL_DIFFUSE", "specular": "GL_SPECULAR", "emission": "GL_EMISSION",
-                "shininess": "GL_SHININESS", "ambient_and_diffuse": "GL_AMBIENT_AND_DIFFUSE"}
 
 
 def _moved(value: np.ndarray, was: np.ndarray) -> bool:
@@ -353,37 +421,49 @@ def gl_calls(scene: Scene, values: dict, before: dict) -> list[str]:
     did not move are left out."""
     calls = []
     for path, value in values.items():
-        tokens = path.split(".")
-        was = before[path]
-        if tokens[-1] == "frame":
-            where = ("in display(), after gluLookAt (world frame: fixed in the scene)" if value == "world"
-                     else "under an identity modelview, as in init() (eye frame: moves with the viewer)")
-            calls.append(f"glLightfv(GL_LIGHT{tokens[1]}, GL_POSITION, ...);  // set {where}; was the {was} frame")
-            continue
-        if not _moved(value, was):
-            continue
-        if tokens[0] == "light_model":
-            alpha = scene.light_model.ambient[3]
-            calls.append(f"glLightModelfv(GL_LIGHT_MODEL_AMBIENT, {_numbers([*value, alpha])});  // was {_numbers([*was, alpha])}")
-        elif tokens[0] == "lights":
-            light = next(light for light in scene.lights if light.index == int(tokens[1]))
-            key = tokens[2]
-            tail = ([light.position[3]] if key == "position" else [] if key == "spot_direction" or np.ndim(value) == 0
-                    else [getattr(light, key)[3]])
-            suffix = "fv" if np.ndim(value) else "f"
-            calls.append(f"glLight{suffix}(GL_LIGHT{light.index}, {_GL_LIGHT[key]}, {_numbers([*np.atleast_1d(value), *tail])});"
-                         f"  // was {_numbers([*np.atleast_1d(was), *tail])}")
-        else:
-            obj = next(o for o in scene.objects if o.name == tokens[1] or tokens[1] == str(scene.objects.index(o)))
-            side = "GL_BACK" if tokens[2] == "back_material" else "GL_FRONT_AND_BACK"
-            key = tokens[3]
-            if key == "shininess":
-                calls.append(f"glMaterialf({side}, GL_SHININESS, {float(value):.4g});  // was {float(was):.4g}")
-            else:
-                material = obj.back_material if tokens[2] == "back_material" else obj.material
-                alpha = getattr(material, "diffuse" if key == "ambient_and_diffuse" else key)[3]
-                calls.append(f"glMaterialfv({side}, {_GL_MATERIAL[key]}, {_numbers([*value, alpha])});  // was {_numbers([*was, alpha])}")
+        target, was = parse(scene, path), before[path]
+        if target.is_frame:
+            calls.append(_frame_call(target.index, value, was))
+        elif _moved(value, was):
+            calls.append(_value_call(scene, target, value, was))
     return calls
+
+
+def _frame_call(index: int, frame: str, was: str) -> str:
+    where = (
+        "in display(), after gluLookAt (world frame: fixed in the scene)"
+        if frame == "world"
+        else "under an identity modelview, as in init() (eye frame: moves with the viewer)"
+    )
+    return f"glLightfv(GL_LIGHT{index}, GL_POSITION, ...);  // set {where}; was the {was} frame"
+
+
+def _value_call(scene: Scene, target, value, was) -> str:
+    if target.kind == "light_model":
+        alpha = scene.light_model.ambient[3]
+        return f"glLightModelfv(GL_LIGHT_MODEL_AMBIENT, {_numbers([*value, alpha])});  // was {_numbers([*was, alpha])}"
+    if target.kind == "light":
+        light, key = scene.light(target.index), target.key
+        tail = (
+            [light.position[3]]
+            if key == "position"
+            else []
+            if key == "spot_direction" or np.ndim(value) == 0
+            else [getattr(light, key)[3]]
+        )
+        suffix = "fv" if np.ndim(value) else "f"
+        return (
+            f"glLight{suffix}(GL_LIGHT{light.index}, {keys.GL_LIGHT[key]}, {_numbers([*np.atleast_1d(value), *tail])});"
+            f"  // was {_numbers([*np.atleast_1d(was), *tail])}"
+        )
+    obj, side, key = scene.objects[target.index], keys.GL_SIDE[target.side], target.key
+    if key == "shininess":
+        return f"glMaterialf({side}, GL_SHININESS, {float(value):.4g});  // was {float(was):.4g}"
+    material = getattr(obj, target.side)
+    alpha = getattr(material, "diffuse" if key == "ambient_and_diffuse" else key)[3]
+    return (
+        f"glMaterialfv({side}, {keys.GL_MATERIAL[key]}, {_numbers([*value, alpha])});  // was {_numbers([*was, alpha])}"
+    )
 
 
 def format_explanations(explanations: Sequence[Explanation], runners_up: int = 3) -> str:
@@ -394,29 +474,27 @@ def format_explanations(explanations: Sequence[Explanation], runners_up: int = 3
     best = explanations[0]
     lines = []
     if best.good:
-        lines.append(f"explained by {best.group}: removes {100 * best.cost_reduction:.1f}% of the difference "
-                     f"(cost {best.start_cost:.4g} -> {best.cost:.4g} over {best.residuals} residuals; "
-                     f"evidence over no change ΔBIC = {best.evidence:.1f})")
+        lines.append(
+            f"explained by {best.group}: removes {100 * best.cost_reduction:.1f}% of the difference "
+            f"(cost {best.start_cost:.4g} -> {best.cost:.4g} over {best.residuals} residuals; "
+            f"evidence over no change ΔBIC = {best.evidence:.1f})"
+        )
         lines += [f"    {call}" for call in best.gl] or ["    (no value moved by more than its noise)"]
     else:
-        lines.append(f"no single group explains the difference: the best, {best.group}, removes "
-                     f"{100 * best.cost_reduction:.1f}% of it (cost {best.start_cost:.4g} -> {best.cost:.4g}; "
-                     f"ΔBIC over no change {best.evidence:.1f}); a good explanation removes ≥ {100 * GOOD_REDUCTION:.0f}% "
-                     f"with ΔBIC ≥ {GOOD_EVIDENCE:g}")
+        lines.append(
+            f"no single group explains the difference: the best, {best.group}, removes "
+            f"{100 * best.cost_reduction:.1f}% of it (cost {best.start_cost:.4g} -> {best.cost:.4g}; "
+            f"ΔBIC over no change {best.evidence:.1f}); a good explanation removes ≥ {100 * GOOD_REDUCTION:.0f}% "
+            f"with ΔBIC ≥ {GOOD_EVIDENCE:g}"
+        )
     equal = [e for e in explanations[1:] if best.good and e.good and e.cost_reduction >= best.cost_reduction - 0.005]
     for e in equal:
-        lines.append(f"as exactly, with {e.unknowns} unknowns to {best.unknowns} (BIC +{e.bic - best.bic:.1f}): {e.group}")
+        lines.append(
+            f"as exactly, with {e.unknowns} unknowns to {best.unknowns} (BIC +{e.bic - best.bic:.1f}): {e.group}"
+        )
         lines += [f"    {call}" for call in e.gl]
     rest = [e for e in explanations[1:] if e not in equal][:runners_up]
     if rest:
         lines.append("runners-up (BIC behind the best; cost removed):")
         lines += [f"    {e.group:<36} +{e.bic - best.bic:10.1f}   {100 * e.cost_reduction:5.1f}%" for e in rest]
     return "\n".join(lines)
-
-
-def explanations_to_json(explanations: Sequence[Explanation]) -> list[dict]:
-    plain = lambda v: v if isinstance(v, str) else np.asarray(v).tolist()
-    return [{**{k: getattr(e, k) for k in ("group", "cost_reduction", "cost", "start_cost", "residuals", "unknowns",
-                                           "bic", "evidence", "good", "converged")},
-             "values": {p: plain(v) for p, v in e.values.items()}, "before": {p: plain(v) for p, v in e.before.items()},
-             "gl": list(e.gl)} for e in explanations]

@@ -9,8 +9,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._errors import SceneError
+from ._errors import ArgumentError
 from ._params import ImageModel, parametrize, resolve
+from ._plain import fields
 from ._scene import Scene, load_scene
 
 DEFAULT_STEP = float(np.finfo(np.float64).eps ** (1 / 3))  # balances h² truncation and ε/h rounding
@@ -30,6 +31,10 @@ class GradientCheck:
     numeric: float
     relative_error: float
     flagged: bool
+
+    def to_dict(self) -> dict:
+        """The check as JSON data."""
+        return fields(self, None)
 
 
 def _float64():
@@ -65,7 +70,9 @@ def _projection(model: ImageModel, weights, x):
 
 # compiled once per scene structure, re-used by checks of scenes that share it
 _project = eqx.filter_jit(_projection)
-_derivative = eqx.filter_jit(lambda model, weights, x, t: jax.jvp(lambda x: _projection(model, weights, x), (x,), (t,))[1])
+_derivative = eqx.filter_jit(
+    lambda model, weights, x, t: jax.jvp(lambda x: _projection(model, weights, x), (x,), (t,))[1]
+)
 
 
 def check_gradients(
@@ -78,13 +85,27 @@ def check_gradients(
     Runs in float64 (under `jax.enable_x64`, whatever the default), so that differences of
     relative size 1e-10 can be seen. A vertex on a kink of GL's equation (n·L = 0, the spot cone's
     edge) within a step of the value gets its component flagged too: there the image has no
-    derivative."""
+    derivative.
+
+    **Arguments:**
+
+    - `scene`: a `Scene` or a scene file.
+    - `free`: the dotted paths of the values to check.
+    - `step`: the central difference's step, relative to each value's scale (default
+        `DEFAULT_STEP`, eps^(1/3)).
+    - `tolerance`: the largest relative error not flagged.
+    - `seed`: the seed of the projection's weights.
+
+    **Returns:**
+
+    One `GradientCheck` per scalar component of the free values.
+    """
     if not free:
-        raise SceneError("--free", "", "name at least one value to check, e.g. --free lights.0.position")
+        raise ArgumentError("free", "", "name at least one value to check, e.g. --free lights.0.position")
     if step is not None and not step > 0:
-        raise SceneError("--step", "", f"must be > 0; got {step}")
+        raise ArgumentError("step", "", f"must be > 0; got {step}")
     if not tolerance >= 0:
-        raise SceneError("--tolerance", "", f"must be >= 0; got {tolerance}")
+        raise ArgumentError("tolerance", "", f"must be >= 0; got {tolerance}")
     scene = scene if isinstance(scene, Scene) else load_scene(scene)
     with _float64():
         params, render_fn = parametrize(scene, free)

@@ -9,9 +9,11 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from . import _safe
+from ._cache import LRUCache
 from ._geometry import mesh_in_eye_space, normalized
-from ._lighting import Lighting, ShadingPoints, to_jax, shade_objects
+from ._lighting import ShadingPoints, shade_objects
 from ._scene import Scene
+from ._state import Lighting, to_jax
 from ._visibility import Visibility, trace
 
 
@@ -27,7 +29,7 @@ class Renderer(eqx.Module):
 
     view: Float[Array, "4 4"]
     points: tuple[ShadingPoints, ...]
-    pixel: Int[Array, "P"]
+    pixel: Int[Array, " P"]
     gather: Int[Array, "P 3"]
     weights: Float[Array, "P 3"]
     clear_color: Float[Array, "4"]
@@ -38,8 +40,11 @@ class Renderer(eqx.Module):
         height, width = self.shape
         # `pixel` is sorted and unique (one first hit per pixel, in raster order): saying so spares
         # JAX's scatter the bookkeeping for repeated indices, which made a JVP 8x the forward pass
-        image = jnp.broadcast_to(self.clear_color, (height * width, 4)).at[self.pixel].set(
-            self.colours(lighting), indices_are_sorted=True, unique_indices=True)
+        image = (
+            jnp.broadcast_to(self.clear_color, (height * width, 4))
+            .at[self.pixel]
+            .set(self.colours(lighting), indices_are_sorted=True, unique_indices=True)
+        )
         return image.reshape(height, width, 4)
 
     def covered(self) -> Bool[np.ndarray, "H W"]:
@@ -52,8 +57,9 @@ class Renderer(eqx.Module):
         """The colours of the covered pixels (`pixel`) alone: what a fit compares, without
         the scatter into the whole image."""
         shaded = shade_objects(lighting, self.view, self.light_slots, self.points)
-        table = jnp.concatenate([front for front, _ in shaded] + [back for _, back in shaded]
-                                or [jnp.zeros((0, 4), self.clear_color.dtype)])
+        table = jnp.concatenate(
+            [front for front, _ in shaded] + [back for _, back in shaded] or [jnp.zeros((0, 4), self.clear_color.dtype)]
+        )
         # c = Σ_k w_k·table[gather_k], channel by channel: XLA on CPU gathers rows of a computed
         # (N, 4) table element by element, about 8x slower than four gathers from its columns
         channels = [sum(self.weights[:, k] * table[:, c][self.gather[:, k]] for k in range(3)) for c in range(4)]
@@ -63,9 +69,7 @@ class Renderer(eqx.Module):
 def vertex_points(scene: Scene) -> list[ShadingPoints]:
     """Each object's vertices in eye space, as numpy, with the normals GL lights with."""
     view = scene.camera.view_matrix()
-    return [
-        ShadingPoints(*mesh_in_eye_space(view, o.model_matrix, o.mesh, o.normalize)) for o in scene.objects
-    ]
+    return [ShadingPoints(*mesh_in_eye_space(view, o.model_matrix, o.mesh, o.normalize)) for o in scene.objects]
 
 
 def prepare(scene: Scene) -> Renderer:
@@ -76,16 +80,11 @@ def prepare(scene: Scene) -> Renderer:
     So it is kept for the last few geometries: the views of a fitting problem (its targets and
     its fit), the hypotheses of a frame choice and the repeated explains of the quiz cast their
     rays once."""
-    key = _geometry_key(scene)
-    if key not in _RENDERERS:
-        while len(_RENDERERS) >= KEPT_RENDERERS:
-            _RENDERERS.pop(next(iter(_RENDERERS)))
-        _RENDERERS[key] = _prepare(scene)
-    return _RENDERERS[key]
+    return _RENDERERS.get(_geometry_key(scene), lambda: _prepare(scene))
 
 
 KEPT_RENDERERS = 8
-_RENDERERS: dict[bytes, Renderer] = {}
+_RENDERERS = LRUCache(KEPT_RENDERERS)
 
 
 def _geometry_key(scene: Scene) -> bytes:
@@ -102,11 +101,30 @@ def _geometry_key(scene: Scene) -> bytes:
                 digest.update(repr(v).encode())
 
     c = scene.camera
-    add(c.eye, c.center, c.up, c.fovy, c.near, c.far, c.width, c.height, c.aspect, c.clear_color,
-        scene.light_model.two_side)
+    add(
+        c.eye,
+        c.center,
+        c.up,
+        c.fovy,
+        c.near,
+        c.far,
+        c.width,
+        c.height,
+        c.aspect,
+        c.clear_color,
+        scene.light_model.two_side,
+    )
     for o in scene.objects:
-        add(o.model_matrix, o.mesh.vertices, o.mesh.normals, o.mesh.faces, o.normalize, o.shade_model, o.lighting,
-            scene.light_slots(o))
+        add(
+            o.model_matrix,
+            o.mesh.vertices,
+            o.mesh.normals,
+            o.mesh.faces,
+            o.normalize,
+            o.shade_model,
+            o.lighting,
+            scene.light_slots(o),
+        )
     return digest.digest()
 
 
@@ -145,7 +163,7 @@ def _prepare(scene: Scene) -> Renderer:
 
 
 def _pixel_points(
-    normalize, vertex: ShadingPoints, visibility: Visibility, mine: Bool[np.ndarray, "P"], weights
+    normalize, vertex: ShadingPoints, visibility: Visibility, mine: Bool[np.ndarray, " P"], weights
 ) -> ShadingPoints:
     """An object's covered pixels as shading points: the hit point, and the normal interpolated
     with the same weights as colours (renormalised under GL_NORMALIZE)."""

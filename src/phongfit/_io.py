@@ -109,7 +109,9 @@ def read_image(path: str | os.PathLike) -> Float[np.ndarray, "H W C"]:
             raise SceneError(name, "", f"{spec.width}x{spec.height} is {message}")
         pixels = image_input.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
         if pixels is None or image_input.has_error:
-            raise SceneError(name, "", f"cannot read the image ({_one_line(image_input.geterror() or oiio.geterror())})")
+            raise SceneError(
+                name, "", f"cannot read the image ({_one_line(image_input.geterror() or oiio.geterror())})"
+            )
     finally:
         image_input.close()
     pixels = np.asarray(pixels, dtype=np.float32).reshape(spec.height, spec.width, spec.nchannels)

@@ -1,5 +1,5 @@
 """The lighting equation of OpenGL 2.1 (section 2.14.1) as Mesa evaluates it, per vertex in eye
-space. See ../shared/GL_LIGHTING.md; the notation here is the spec's:
+space (the reference is docs/lighting.md); the notation is the specification's:
 
     c = e_cm + a_cm·a_cs
         + Σ_i att_i·spot_i·[a_cm·a_cli + (n ⊙ L_i)·d_cm·d_cli + f_i·(n ⊙ h_i)^s_rm·s_cm·s_cli]
@@ -8,7 +8,6 @@ with u ⊙ v = max(u·v, 0), every channel clamped to [0, 1], alpha the material
 """
 
 from collections.abc import Sequence
-from typing import Literal
 
 import equinox as eqx
 import jax
@@ -16,32 +15,9 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from . import _safe
-from ._lights import Light
-from ._materials import Material
+from . import _lights, _safe
 from ._safe import Vector
-
-SpecularModel = Literal["blinn", "phong"]
-
-
-class LightModel(eqx.Module):
-    """glLightModel: GL_LIGHT_MODEL_AMBIENT (a_cs), LOCAL_VIEWER and TWO_SIDE, and which
-    specular term to use: GL's half vector ("blinn") or the lecture's mirror vector ("phong")."""
-
-    ambient: Float[Array, "4"]
-    local_viewer: bool = eqx.field(static=True)
-    two_side: bool = eqx.field(static=True)
-    specular: SpecularModel = eqx.field(static=True)
-
-
-class Lighting(eqx.Module):
-    """Everything a lighting fit can change, as one pytree: the light model, the lights in file
-    order, and each object's front (GL_FRONT) and back (GL_BACK) material in file order."""
-
-    light_model: LightModel
-    lights: tuple[Light, ...]
-    materials: tuple[Material, ...]
-    back_materials: tuple[Material, ...]
+from ._state import Light, Lighting, LightModel, Material
 
 
 class ShadingPoints(eqx.Module):
@@ -50,6 +26,13 @@ class ShadingPoints(eqx.Module):
 
     position: Float[Array, "N 3"]
     normal: Float[Array, "N 3"]
+
+    def __check_init__(self):
+        if np.shape(self.position)[-1:] != (3,) or np.shape(self.position) != np.shape(self.normal):
+            raise ValueError(
+                f"ShadingPoints: position and normal must both have shape (N, 3); got "
+                f"{np.shape(self.position)} and {np.shape(self.normal)}"
+            )
 
 
 def half_vector(direction: Vector, viewer: Vector) -> Vector:
@@ -69,7 +52,7 @@ def specular_factor(
     direction: Vector,
     viewer: Vector,
     shininess: Float[Array, ""],
-) -> Float[Array, "N"]:
+) -> Float[Array, " N"]:
     """f_i·(n ⊙ h)^s (or f_i·(v ⊙ r)^s), f_i = [n·L > 0], with 0^0 = 1 as Mesa's LIT gives."""
     if light_model.specular == "blinn":
         cosine = _safe.dot(normal, half_vector(direction, viewer))
@@ -91,7 +74,7 @@ def specular_lobes(
     vertex: Vector,
     normal: Vector,
     viewer: Vector,
-) -> list[Float[Array, "N"]]:
+) -> list[Float[Array, " N"]]:
     """`specular_factor` of each light. For many points, in a loop over the lights (lax.map of a
     lax.switch on the light) that XLA does not fuse into the colour: XLA on CPU writes each
     channel of the (N, 4) colour in a loop of its own, each of which would evaluate every
@@ -100,7 +83,9 @@ def specular_lobes(
     the loop's own costs (its compilation, a while loop per evaluation, two per VJP) outweigh
     that."""
     lobes = [
-        lambda light=light: specular_factor(light_model, normal, light.direction(vertex), viewer, material.shininess)
+        lambda light=light: specular_factor(
+            light_model, normal, _lights.direction(light, vertex), viewer, material.shininess
+        )
         for light in lights
     ]
     if not lights or jnp.size(vertex[0]) < LOOP_MIN_POINTS:
@@ -124,7 +109,7 @@ def shade_side(
         viewer = (0.0, 0.0, 1.0)
     colour = list(material.emission[:3] + material.ambient[:3] * light_model.ambient[:3])
     for light, specular in zip(lights, specular_lobes(light_model, lights, material, vertex, normal, viewer)):
-        direction, factor = light.incident(vertex)
+        direction, factor = _lights.incident(light, vertex)
         diffuse = jnp.maximum(_safe.dot(normal, direction), 0.0)
         ambient = material.ambient[:3] * light.ambient[:3]
         diffuse_colour = material.diffuse[:3] * light.diffuse[:3]
@@ -151,19 +136,6 @@ def shade(
         return front, front
     flipped = ShadingPoints(points.position, -points.normal)
     return front, shade_side(light_model, lights, back_material, flipped)
-
-
-def to_jax(tree):
-    """A copy of `tree` with every array leaf a JAX array: floats in the default float dtype
-    (float32, or float64 under jax_enable_x64), integers as int32."""
-
-    def convert(x):
-        x = np.asarray(x)
-        if np.issubdtype(x.dtype, np.floating):
-            return jnp.asarray(x, dtype=jnp.result_type(float))
-        return jnp.asarray(x, dtype=jnp.int32 if np.issubdtype(x.dtype, np.integer) else x.dtype)
-
-    return jax.tree_util.tree_map(convert, tree)
 
 
 def shade_objects(

@@ -67,13 +67,15 @@ PRIMITIVES = {
     "torus": (
         {"major_radius": 1.0, "minor_radius": 0.3, "major_sections": 32, "minor_sections": 16},
         lambda p: from_trimesh(
-            trimesh.creation.torus(
-                p["major_radius"], p["minor_radius"], p["major_sections"], p["minor_sections"]
-            )
+            trimesh.creation.torus(p["major_radius"], p["minor_radius"], p["major_sections"], p["minor_sections"])
         ),
         lambda p: (p["major_sections"] * p["minor_sections"], 2 * p["major_sections"] * p["minor_sections"]),
     ),
-    "box": ({"extents": [2.0, 2.0, 2.0]}, lambda p: from_trimesh(trimesh.creation.box(p["extents"])), lambda p: (8, 12)),
+    "box": (
+        {"extents": [2.0, 2.0, 2.0]},
+        lambda p: from_trimesh(trimesh.creation.box(p["extents"])),
+        lambda p: (8, 12),
+    ),
     "plane": ({"size": [2.0, 2.0]}, lambda p: plane(p["size"]), lambda p: (4, 2)),
 }
 

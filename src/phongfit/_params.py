@@ -4,22 +4,20 @@ bounded reparameterisation; and `parametrize`, the door for JAX users."""
 import dataclasses
 import difflib
 from collections.abc import Callable, Sequence
+from typing import Literal
 
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
-from ._errors import SceneError
+from ._errors import ArgumentError
 from ._image import Renderer, prepare
-from ._lighting import Lighting, to_jax
-from ._scene import Scene
+from ._scene import Scene, _keys as keys
+from ._state import Lighting, to_jax
 from ._transforms import AbstractTransform, Interval, NonNegative, Scaled, UnitVector
 
-_COLOURS = ("ambient", "diffuse", "specular", "emission")
-_ATTENUATIONS = ("constant_attenuation", "linear_attenuation", "quadratic_attenuation")
-_LIGHT_KEYS = ("position", "ambient", "diffuse", "specular", *_ATTENUATIONS, "spot_direction", "spot_cutoff", "spot_exponent")
-_MATERIAL_KEYS = ("ambient", "diffuse", "ambient_and_diffuse", "specular", "emission", "shininess")
+Kind = Literal["light", "material", "light_model"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,14 +50,43 @@ _RGB = (0, 3)  # RGB of RGBA, xyz of xyzw
 
 
 @dataclasses.dataclass(frozen=True)
+class Target:
+    """What a free path names, parsed once: a `kind` of owner ("light", "material" or
+    "light_model"), which one (`index`: the GL light index, or the object's position in the
+    scene; `side`: "material" or "back_material"), and the scene-file `key` (a light's frame is a
+    key too, though not a continuous value)."""
+
+    kind: Kind
+    key: str
+    index: int = 0
+    side: str = "material"
+
+    @property
+    def is_frame(self) -> bool:
+        return self.kind == "light" and self.key == "frame"
+
+
+@dataclasses.dataclass(frozen=True)
 class Parameter:
-    """One free path: the slots its value is written to (two for a tied ambient_and_diffuse, or
-    a front material whose back follows it) and the transform from the solver's unknowns."""
+    """One free path: what it names, the slots its value is written to (two for a tied
+    ambient_and_diffuse, or a front material whose back follows it), the transform from the
+    solver's unknowns, and the group of values it belongs to, in words."""
 
     path: str
+    target: Target
     slots: tuple[Slot, ...]
     transform: AbstractTransform
     group: str
+
+    @property
+    def stepwise(self) -> bool:
+        """Whether the value changes the image only in steps (a spot cutoff): no gradient follows it."""
+        return getattr(self.transform, "stepwise", False)
+
+    @property
+    def is_light_position(self) -> bool:
+        """A positional light's position (three unknowns; a directional one's has two)."""
+        return self.target.kind == "light" and self.target.key == "position" and self.transform.size == 3
 
     def get(self, lighting: Lighting) -> Array:
         return self.slots[0].get(lighting)
@@ -71,7 +98,7 @@ class Parameter:
 
 
 def _fail(path: str, message: str):
-    raise SceneError("--free", path, message)
+    raise ArgumentError("free", path, message)
 
 
 def _pick(path: str, token: str, options: Sequence[str]) -> str:
@@ -90,76 +117,90 @@ def scene_scale(scene: Scene) -> tuple[np.ndarray, float]:
     return (low + high) / 2, max(float(np.linalg.norm(high - low)) / 2, 1e-6)
 
 
-def resolve(scene: Scene, path: str) -> Parameter:
-    """The `Parameter` a dotted path names, or a SceneError saying what is valid."""
+def parse(scene: Scene, path: str) -> Target:
+    """The `Target` a dotted path names (`lights.N.KEY`, `objects.NAME.material.KEY`,
+    `objects.NAME.back_material.KEY`, `light_model.ambient`; objects by name or position), or a
+    SceneError saying what is valid."""
     tokens = path.split(".")
     head = _pick(path, tokens[0], ("lights", "objects", "light_model"))
     if head == "light_model":
         if tokens[1:] != ["ambient"]:
             _fail(path, "the light model's free value is light_model.ambient")
-        return Parameter(path, (Slot("light_model", 0, "ambient", _RGB),), NonNegative(1.0, (3,)), "light model ambient")
+        return Target("light_model", "ambient")
     if len(tokens) < 3:
         _fail(path, f"name a {head[:-1]} and a value, e.g. lights.0.position or objects.0.material.shininess")
     if head == "lights":
-        return _light_parameter(scene, path, tokens)
-    return _material_parameter(scene, path, tokens)
+        if not tokens[1].isdigit() or scene.light_position(int(tokens[1])) is None:
+            lights = ", ".join(str(light.index) for light in scene.lights) or "none"
+            _fail(path, f"no GL_LIGHT{tokens[1]} in the scene (lights: {lights})")
+        if len(tokens) != 3:
+            _fail(path, f"a light's free values are {', '.join(keys.LIGHT_VALUES)}")
+        return Target("light", _pick(path, tokens[2], (*keys.LIGHT_VALUES, "frame")), int(tokens[1]))
+    k = scene.object_position(tokens[1])
+    if k is None:
+        names = [o.name for o in scene.objects]
+        _fail(path, f"no object {tokens[1]!r} (objects: {', '.join(names) or 'none'}, or 0-{len(names) - 1})")
+    side = _pick(path, tokens[2], keys.SIDES)
+    if len(tokens) != 4:
+        _fail(path, f"a material's free values are {', '.join(keys.MATERIAL_KEYS)}")
+    return Target("material", _pick(path, tokens[3], keys.MATERIAL_KEYS), k, side)
 
 
-def _light_parameter(scene: Scene, path: str, tokens: list[str]) -> Parameter:
-    slots = {str(light.index): k for k, light in enumerate(scene.lights)}
-    if tokens[1] not in slots:
-        _fail(path, f"no GL_LIGHT{tokens[1]} in the scene (lights: {', '.join(slots) or 'none'})")
-    if len(tokens) != 3:
-        _fail(path, f"a light's free values are {', '.join(_LIGHT_KEYS)}")
-    k, key = slots[tokens[1]], _pick(path, tokens[2], _LIGHT_KEYS)
+def resolve(scene: Scene, path: str) -> Parameter:
+    """The `Parameter` a dotted path names, or a SceneError saying what is valid."""
+    target = parse(scene, path)
+    if target.kind == "light_model":
+        return Parameter(
+            path, target, (Slot("light_model", 0, "ambient", _RGB),), NonNegative(1.0, (3,)), "light model ambient"
+        )
+    if target.kind == "light":
+        if target.is_frame:
+            _fail(path, "a light's frame is a choice, not a continuous value: fit it with phongfit.fit")
+        return _light_parameter(scene, path, target)
+    return _material_parameter(scene, path, target)
+
+
+def _light_parameter(scene: Scene, path: str, target: Target) -> Parameter:
+    k, key = scene.light_position(target.index), target.key
     light = scene.lights[k]
     group = f"GL_LIGHT{light.index}"
-
     whole, first_three = Slot("lights", k, key), Slot("lights", k, key, _RGB)
     if key == "position":
         if light.directional:
             transform = UnitVector.about(light.position[:3])
-            return Parameter(path, (first_three,), transform, f"{group} position")
+            return Parameter(path, target, (first_three,), transform, f"{group} position")
         centre, radius = scene_scale(scene)
         # a power of two, so that starts at about the same distance share one compiled solve
-        scale = float(2.0 ** np.ceil(np.log2(max(float(np.linalg.norm(light.position[:3] / light.position[3])), radius))))
-        return Parameter(path, (first_three,), Scaled(scale, (3,)), f"{group} position")
-    if key in _COLOURS:
-        return Parameter(path, (first_three,), NonNegative(1.0, (3,)), f"{group} colours")
-    if key in _ATTENUATIONS:
+        scale = float(
+            2.0 ** np.ceil(np.log2(max(float(np.linalg.norm(light.position[:3] / light.position[3])), radius)))
+        )
+        return Parameter(path, target, (first_three,), Scaled(scale, (3,)), f"{group} position")
+    if key in keys.LIGHT_COLOURS:
+        return Parameter(path, target, (first_three,), NonNegative(1.0, (3,)), f"{group} colours")
+    if key in keys.ATTENUATIONS:
         if light.directional:
             _fail(path, f"GL_LIGHT{light.index} is directional (w = 0): GL does not attenuate it")
         centre, radius = scene_scale(scene)
         distance = max(float(np.linalg.norm(light.position[:3] / light.position[3] - centre)), radius)
-        scale = float(distance ** -_ATTENUATIONS.index(key))
-        return Parameter(path, (whole,), NonNegative(scale, ()), f"{group} attenuation")
+        scale = float(distance ** -keys.ATTENUATIONS.index(key))
+        return Parameter(path, target, (whole,), NonNegative(scale, ()), f"{group} attenuation")
     if not light.spot:
         _fail(path, f"GL_LIGHT{light.index} is not a spot (its spot_cutoff is 180); give it a cutoff in [0, 90] first")
     if key == "spot_direction":
-        return Parameter(path, (whole,), UnitVector.about(light.spot_direction), f"{group} spot")
+        return Parameter(path, target, (whole,), UnitVector.about(light.spot_direction), f"{group} spot")
     if key == "spot_cutoff":
-        return Parameter(path, (whole,), Interval(0.0, 90.0, stepwise=True), f"{group} spot")
-    return Parameter(path, (whole,), Interval(0.0, 128.0), f"{group} spot")
+        return Parameter(path, target, (whole,), Interval(0.0, 90.0, stepwise=True), f"{group} spot")
+    return Parameter(path, target, (whole,), Interval(0.0, 128.0), f"{group} spot")
 
 
-def _material_parameter(scene: Scene, path: str, tokens: list[str]) -> Parameter:
-    names = {o.name: k for k, o in enumerate(scene.objects)}
-    if tokens[1].isdigit() and int(tokens[1]) < len(scene.objects):
-        k = int(tokens[1])
-    elif tokens[1] in names:
-        k = names[tokens[1]]
-    else:
-        _fail(path, f"no object {tokens[1]!r} (objects: {', '.join(names) or 'none'}, or 0-{len(names) - 1})")
+def _material_parameter(scene: Scene, path: str, target: Target) -> Parameter:
+    k, key, side = target.index, target.key, target.side
     obj = scene.objects[k]
-    side = _pick(path, tokens[2], ("material", "back_material"))
-    if len(tokens) != 4:
-        _fail(path, f"a material's free values are {', '.join(_MATERIAL_KEYS)}")
-    key = _pick(path, tokens[3], _MATERIAL_KEYS)
     if side == "back_material" and not scene.light_model.two_side:
         _fail(path, "light_model.two_side is false, so back faces take the front material")
-    keys = ("diffuse", "ambient") if key == "ambient_and_diffuse" else (key,)  # starts from diffuse
+    names = ("diffuse", "ambient") if key == "ambient_and_diffuse" else (key,)  # starts from diffuse
     slots = []
-    for name in keys:
+    for name in names:
         components = None if name == "shininess" else _RGB
         if side == "material":
             slots.append(Slot("materials", k, name, components))
@@ -167,8 +208,8 @@ def _material_parameter(scene: Scene, path: str, tokens: list[str]) -> Parameter
             slots.append(Slot("back_materials", k, name, components))
     group = f"{obj.name} {side.replace('_', ' ')}"
     if key == "shininess":
-        return Parameter(path, tuple(slots), Interval(0.0, 128.0), f"{group} shininess")
-    return Parameter(path, tuple(slots), NonNegative(1.0, (3,)), f"{group} colours")
+        return Parameter(path, target, tuple(slots), Interval(0.0, 128.0), f"{group} shininess")
+    return Parameter(path, target, tuple(slots), NonNegative(1.0, (3,)), f"{group} colours")
 
 
 class ImageModel(eqx.Module):
@@ -202,11 +243,21 @@ class RenderFunction:
 
 
 def parametrize(scene: Scene, free: Sequence[str]) -> tuple[dict[str, Array], RenderFunction]:
-    """`(params, render_fn)`: the free paths' current values (RGB for colours, xyz for positions,
-    a unit vector for directions) and a differentiable, jit- and vmap-able function of them that
-    re-uses the scene's visibility (traced here, once)."""
+    """The image as a differentiable function of the `free` values, for your own losses.
+
+    **Arguments:**
+
+    - `scene`: the `Scene`; its visibility is traced here, once.
+    - `free`: the dotted paths of the values the function takes (see `phongfit.fit`).
+
+    **Returns:**
+
+    `(params, render_fn)`: the free paths' current values (RGB for colours, xyz for positions,
+    a unit vector for directions), and `render_fn(params) -> (H, W, 4)`, which `jax.jit`,
+    `jax.grad`, `jax.vmap` and `jax.jacfwd` take as they take any function.
+    """
     if len(set(free)) != len(free):
-        raise SceneError("--free", "", f"a path is given twice: {list(free)}")
+        raise ArgumentError("free", "", f"a path is given twice: {list(free)}")
     parameters = tuple(resolve(scene, path) for path in free)
     model = ImageModel(prepare(scene), to_jax(scene.lighting), parameters)
     return {p.path: p.get(model.lighting) for p in parameters}, RenderFunction(model)

@@ -11,7 +11,7 @@ import numpy as np
 
 from ._errors import SceneError
 from ._fit import FRAMES, LOSSES, SOLVERS, FitResult, fit, with_choices
-from ._params import parametrize, resolve
+from ._params import parametrize, parse, resolve
 from ._scene import Scene, default_scene, load_scene, with_camera
 
 _KEYS = ("description", "free", "truth", "expect", "views", "fit")
@@ -69,7 +69,9 @@ class FittingProblem:
             if path in result.intervals:
                 low, high = result.intervals[path]
                 if not low < float(self.truth[path]) <= high:
-                    failures.append(f"{path}: the true {self.truth[path]} is outside the interval ({low:.4g}, {high:.4g}] found")
+                    failures.append(
+                        f"{path}: the true {self.truth[path]} is outside the interval ({low:.4g}, {high:.4g}] found"
+                    )
                 continue
             truth, value = np.asarray(self.truth[path]), result.values[path]
             error = np.max(np.abs(value - truth)) / max(np.max(np.abs(truth)), 1e-12)
@@ -114,89 +116,108 @@ def load_problem(path: str | pathlib.Path) -> FittingProblem:
     """A fitting problem file, every key checked (SceneError naming the file and the key); view
     scenes and targets resolve relative to it."""
     path = pathlib.Path(path)
-    name = str(path)
-
-    def fail(key: str, message: str):
-        raise SceneError(name, key, message)
-
-    def table(value, key: str) -> dict:
-        if not isinstance(value, dict):
-            fail(key, "must be a table")
-        return value
-
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError) as error:
-        raise SceneError(name, "", f"cannot read the fitting problem ({error})") from None
+        raise SceneError(str(path), "", f"cannot read the fitting problem ({error})") from None
+    reader = _ProblemReader(path)
     for key in data:
         if key not in _KEYS:
-            fail(key, f"unknown key; valid keys: {', '.join(_KEYS)}")
+            reader.fail(key, f"unknown key; valid keys: {', '.join(_KEYS)}")
     free = data.get("free")
     if not isinstance(free, list) or not free or not all(isinstance(p, str) for p in free):
-        fail("free", "must be a non-empty array of parameter paths")
-    truth = table(data.get("truth", {}), "truth")
-    missing = [p for p in free if p not in truth]
-    if missing:
-        fail("truth", f"gives no true value for {', '.join(missing)}")
-    views = data.get("views", [])
-    if not isinstance(views, list) or not views:
-        fail("views", "give at least one [[views]] with a scene")
-    scenes = []
-    for k, view in enumerate(views):
-        for key in table(view, f"views[{k}]"):
-            if key not in ("scene", "target", "camera"):
-                fail(f"views[{k}].{key}", "unknown key; valid keys: scene, target, camera")
-        for key in ("scene", "target"):
-            if not isinstance(view.get(key, ""), str):
-                fail(f"views[{k}].{key}", "must be a file name (relative to the problem file)")
-        source = view.get("scene")
-        if source is None:
-            fail(f"views[{k}].scene", "is required: a scene file, or builtin:shaded_cylinder")
-        for key in ("scene", "target"):
-            if key in view and view[key] != "builtin:shaded_cylinder" and not (path.parent / view[key]).is_file():
-                fail(f"views[{k}].{key}", f"{str(path.parent / view[key])!r} does not exist")
-        scene = default_scene() if source == "builtin:shaded_cylinder" else load_scene(path.parent / source)
-        if "camera" in view:
-            scene = with_camera(scene, table(view["camera"], f"views[{k}].camera"), name)
-        target = view.get("target")
-        scenes.append((scene, path.parent / target if target else None))
-    values = {}
-    for p, value in truth.items():
-        if p.endswith(".frame"):
-            if value not in FRAMES:
-                fail(f"truth.{p}", f"must be one of {', '.join(FRAMES)}; got {value!r}")
-            values[p] = value
-            continue
-        try:
-            shape = np.shape(resolve(scenes[0][0], p).get(scenes[0][0].lighting))
-        except SceneError as error:
-            fail(f"truth.{p}", error.message)
-        items = value if isinstance(value, list) else [value]
-        if not all(_number(x) for x in items) or np.shape(value) != shape:
-            fail(f"truth.{p}", f"must be {'a number' if not shape else f'{shape[0]} numbers'}; got {value!r}")
-        values[p] = np.asarray(value, dtype=np.float64)
-    expect = table(data.get("expect", {}), "expect")
-    for key in expect:
-        if key != "entangled":
-            fail(f"expect.{key}", "unknown key; valid keys: entangled")
-    entangled = expect.get("entangled", [])
-    if not isinstance(entangled, list) or not all(isinstance(p, str) and p in free for p in entangled):
-        fail("expect.entangled", "must be an array of paths in free")
-    options = table(data.get("fit", {}), "fit")
-    for key, value in options.items():
-        if key not in _FIT_OPTIONS:
-            fail(f"fit.{key}", f"unknown key; valid keys: {', '.join(_FIT_OPTIONS)}")
-        valid, what = _FIT_OPTIONS[key]
-        if not valid(value):
-            fail(f"fit.{key}", f"must be {what}; got {value!r}")
+        reader.fail("free", "must be a non-empty array of parameter paths")
     if not isinstance(data.get("description", ""), str):
-        fail("description", "must be a string")
+        reader.fail("description", "must be a string")
+    views = reader.views(data.get("views", []))
     return FittingProblem(
         name=path.stem,
         description=str(data.get("description", "")),
         free=tuple(free),
-        truth=values,
-        entangled=tuple(entangled),
-        views=tuple(scenes),
-        options=dict(options),
+        truth=reader.truth(reader.table(data.get("truth", {}), "truth"), free, views[0][0]),
+        entangled=reader.entangled(reader.table(data.get("expect", {}), "expect"), free),
+        views=views,
+        options=reader.options(reader.table(data.get("fit", {}), "fit")),
     )
+
+
+class _ProblemReader:
+    """Reads one fitting problem's tables, naming the file and the key in every error."""
+
+    def __init__(self, path: pathlib.Path):
+        self.path = path
+        self.name = str(path)
+
+    def fail(self, key: str, message: str):
+        raise SceneError(self.name, key, message)
+
+    def table(self, value, key: str) -> dict:
+        if not isinstance(value, dict):
+            self.fail(key, "must be a table")
+        return value
+
+    def views(self, views) -> tuple[tuple[Scene, pathlib.Path | None], ...]:
+        if not isinstance(views, list) or not views:
+            self.fail("views", "give at least one [[views]] with a scene")
+        return tuple(self.view(self.table(view, f"views[{k}]"), f"views[{k}]") for k, view in enumerate(views))
+
+    def view(self, view: dict, at: str) -> tuple[Scene, pathlib.Path | None]:
+        for key in view:
+            if key not in ("scene", "target", "camera"):
+                self.fail(f"{at}.{key}", "unknown key; valid keys: scene, target, camera")
+        for key in ("scene", "target"):
+            if not isinstance(view.get(key, ""), str):
+                self.fail(f"{at}.{key}", "must be a file name (relative to the problem file)")
+        source = view.get("scene")
+        if source is None:
+            self.fail(f"{at}.scene", "is required: a scene file, or builtin:shaded_cylinder")
+        base = self.path.parent
+        for key in ("scene", "target"):
+            if key in view and view[key] != "builtin:shaded_cylinder" and not (base / view[key]).is_file():
+                self.fail(f"{at}.{key}", f"{str(base / view[key])!r} does not exist")
+        scene = default_scene() if source == "builtin:shaded_cylinder" else load_scene(base / source)
+        if "camera" in view:
+            scene = with_camera(scene, self.table(view["camera"], f"{at}.camera"), self.name)
+        target = view.get("target")
+        return scene, base / target if target else None
+
+    def truth(self, truth: dict, free: list[str], scene: Scene) -> dict:
+        missing = [p for p in free if p not in truth]
+        if missing:
+            self.fail("truth", f"gives no true value for {', '.join(missing)}")
+        return {p: self.true_value(p, value, scene) for p, value in truth.items()}
+
+    def true_value(self, p: str, value, scene: Scene):
+        try:
+            is_frame = parse(scene, p).is_frame
+            if is_frame:
+                if value not in FRAMES:
+                    self.fail(f"truth.{p}", f"must be one of {', '.join(FRAMES)}; got {value!r}")
+                return value
+            shape = np.shape(resolve(scene, p).get(scene.lighting))
+        except SceneError as error:
+            if error.source == self.name:
+                raise
+            self.fail(f"truth.{p}", error.message)
+        items = value if isinstance(value, list) else [value]
+        if not all(_number(x) for x in items) or np.shape(value) != shape:
+            self.fail(f"truth.{p}", f"must be {'a number' if not shape else f'{shape[0]} numbers'}; got {value!r}")
+        return np.asarray(value, dtype=np.float64)
+
+    def entangled(self, expect: dict, free: list[str]) -> tuple[str, ...]:
+        for key in expect:
+            if key != "entangled":
+                self.fail(f"expect.{key}", "unknown key; valid keys: entangled")
+        entangled = expect.get("entangled", [])
+        if not isinstance(entangled, list) or not all(isinstance(p, str) and p in free for p in entangled):
+            self.fail("expect.entangled", "must be an array of paths in free")
+        return tuple(entangled)
+
+    def options(self, options: dict) -> dict:
+        for key, value in options.items():
+            if key not in _FIT_OPTIONS:
+                self.fail(f"fit.{key}", f"unknown key; valid keys: {', '.join(_FIT_OPTIONS)}")
+            valid, what = _FIT_OPTIONS[key]
+            if not valid(value):
+                self.fail(f"fit.{key}", f"must be {what}; got {value!r}")
+        return dict(options)

@@ -9,8 +9,9 @@ import numpy as np
 from jaxtyping import Float
 
 from ._image import prepare, vertex_points
-from ._lighting import shade_objects, to_jax
+from ._lighting import shade_objects
 from ._scene import Scene, load_scene
+from ._state import to_jax
 
 SceneLike = Scene | str | pathlib.Path | Mapping[str, Any]
 
@@ -34,6 +35,15 @@ def shade_vertices(scene: SceneLike) -> list[tuple[Float[np.ndarray, "V 4"], Flo
 
 
 def render(scene: SceneLike) -> Float[np.ndarray, "H W 4"]:
-    """The scene's (height, width, 4) image in [0, 1], row 0 at the top."""
+    """The scene's image.
+
+    **Arguments:**
+
+    - `scene`: a `Scene`, a scene file (.toml or .json) or a dict of the same structure.
+
+    **Returns:**
+
+    The (height, width, 4) RGBA image in [0, 1] as a NumPy array, row 0 at the top.
+    """
     scene = _as_scene(scene)
     return np.asarray(eqx.filter_jit(prepare(scene))(to_jax(scene.lighting)))

@@ -33,9 +33,9 @@ import numpy as np
 from jaxtyping import Array, Bool, Float
 
 from ._io import _replace_atomically, atomic_write_text
-from ._lighting import Lighting
 from ._params import ImageModel, Parameter, parametrize
 from ._scene import Scene
+from ._state import Lighting
 from ._transforms import Interval, UnitVector, _Elementwise
 
 _AXES = "xyz"
@@ -103,8 +103,9 @@ def _analyse(model: ImageModel, params: dict[str, Array]):
     basis = jnp.eye(int(offsets[-1]), dtype=image.dtype)
 
     def along(e):
-        return tangent_image({path: e[a:b].reshape(shape)
-                              for path, shape, a, b in zip(paths, shapes, offsets[:-1], offsets[1:])})
+        return tangent_image(
+            {path: e[a:b].reshape(shape) for path, shape, a, b in zip(paths, shapes, offsets[:-1], offsets[1:])}
+        )
 
     return image, jax.vmap(along)(basis), model.renderer(_without_specular(model.with_params(params)))
 
@@ -144,18 +145,21 @@ class Sensitivity:
         columns = zip(self.labels, self.values, self.scales, inside, outside, share)
         return {label: dict(zip(names, map(float, numbers))) for label, *numbers in columns}
 
-    def to_json(self) -> str:
-        report = {
+    def to_dict(self) -> dict:
+        """The effects as JSON data, with the regions they are measured on (not the derivative
+        images: `plot` draws them)."""
+        return {
             "scene": self.source,
             "size": list(self.image.shape[:2]),
             "effect": "scale * mean over the region's pixels of |dR/dp| + |dG/dp| + |dB/dp|",
-            "highlight": {"pixels": int(self.highlight.sum()),
-                          "definition": "object pixels where the specular terms add at least half their "
-                                        "maximum (R+G+B) to the image"},
+            "highlight": {
+                "pixels": int(self.highlight.sum()),
+                "definition": "object pixels where the specular terms add at least half their "
+                "maximum (R+G+B) to the image",
+            },
             "elsewhere": {"pixels": int(self.elsewhere.sum()), "definition": "the objects' other pixels"},
             "parameters": self.effects,
         }
-        return json.dumps(report, indent=2) + "\n"
 
     def plot(self, path: str | os.PathLike, force: bool = False, columns: int = 6) -> pathlib.Path:
         """A grid of ∂(R+G+B)/∂p_k · σ_k, one labelled panel per component, in a diverging colour
@@ -190,13 +194,23 @@ class Sensitivity:
             plt.close(figure)
 
     def write_json(self, path: str | os.PathLike, force: bool = False) -> pathlib.Path:
-        return atomic_write_text(path, self.to_json(), force=force)
+        return atomic_write_text(path, json.dumps(self.to_dict(), indent=2) + "\n", force=force)
 
 
 def sensitivity(scene: Scene, free: Sequence[str] | None = None) -> Sensitivity:
-    """∂image/∂p for each component of the `free` paths (default: `default_free(scene)`), by
-    one forward-mode product each, and the highlight and the rest of the objects' pixels to
-    measure their effects on (see the module's docstring)."""
+    """What each value does to the image: ∂image/∂p by one forward-mode product per component.
+
+    **Arguments:**
+
+    - `scene`: the `Scene`.
+    - `free`: the dotted paths to differentiate by (default: every light's position, colours,
+        attenuation and spot, every material's colours and shininess, the light-model ambient).
+
+    **Returns:**
+
+    A `Sensitivity`: the derivative images, the highlight and the rest of the objects' pixels,
+    and each value's effect on both (see the module's docstring).
+    """
     free = default_free(scene) if free is None else list(free)
     params, render_fn = parametrize(scene, free)
     model = render_fn.model
@@ -211,5 +225,14 @@ def sensitivity(scene: Scene, free: Sequence[str] | None = None) -> Sensitivity:
     covered = model.renderer.covered()
     specular = (image - unspecular)[..., :3].sum(-1)
     highlight = covered & (specular > 0) & (specular >= specular.max() / 2)
-    return Sensitivity(scene.source, tuple(labels), tuple(paths), np.asarray(values), np.asarray(scales),
-                       image, derivatives[..., :3], highlight, covered & ~highlight)
+    return Sensitivity(
+        scene.source,
+        tuple(labels),
+        tuple(paths),
+        np.asarray(values),
+        np.asarray(scales),
+        image,
+        derivatives[..., :3],
+        highlight,
+        covered & ~highlight,
+    )

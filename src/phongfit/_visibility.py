@@ -17,12 +17,12 @@ class Visibility:
     the triangle's vertex ids within that object, barycentric weights (w0, w1, w2) of the hit
     point, the eye-space hit point, and whether the triangle is wound clockwise in window space."""
 
-    pixel: Int[np.ndarray, "P"]
-    object: Int[np.ndarray, "P"]
+    pixel: Int[np.ndarray, " P"]
+    object: Int[np.ndarray, " P"]
     vertices: Int[np.ndarray, "P 3"]
     barycentric: Float[np.ndarray, "P 3"]
     point: Float[np.ndarray, "P 3"]
-    clockwise: Bool[np.ndarray, "P"]
+    clockwise: Bool[np.ndarray, " P"]
 
 
 def trace(camera: Camera, meshes: list[tuple[np.ndarray, np.ndarray]]) -> Visibility:
@@ -40,9 +40,7 @@ def trace(camera: Camera, meshes: list[tuple[np.ndarray, np.ndarray]]) -> Visibi
     directions = camera.ray_directions().reshape(-1, 3)
     origins = camera.near * directions
     if len(faces):
-        intersector = trimesh.ray.ray_pyembree.RayMeshIntersector(
-            trimesh.Trimesh(vertices, faces, process=False)
-        )
+        intersector = trimesh.ray.ray_pyembree.RayMeshIntersector(trimesh.Trimesh(vertices, faces, process=False))
         unit = directions / np.linalg.norm(directions, axis=1, keepdims=True)
         face = intersector.intersects_first(origins, unit)
     else:
@@ -68,7 +66,7 @@ def trace(camera: Camera, meshes: list[tuple[np.ndarray, np.ndarray]]) -> Visibi
 
 def _moller_trumbore(
     origin: Float[np.ndarray, "P 3"], direction: Float[np.ndarray, "P 3"], corners: Float[np.ndarray, "P 3 3"]
-) -> tuple[Float[np.ndarray, "P"], Float[np.ndarray, "P 3"]]:
+) -> tuple[Float[np.ndarray, " P"], Float[np.ndarray, "P 3"]]:
     """Ray parameter t and barycentric weights of o + t·d on each triangle, in float64, clipped
     to the triangle (a hit Embree placed on an edge may fall a rounding error outside)."""
     e1 = corners[:, 1] - corners[:, 0]

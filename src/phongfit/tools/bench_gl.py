@@ -27,8 +27,9 @@ def available() -> str | None:
             buffer = arrays.GLubyteArray.zeros((256, 256, 4))
             if not osmesa.OSMesaMakeCurrent(context, buffer, GL.GL_UNSIGNED_BYTE, 256, 256):
                 raise RuntimeError("OSMesaMakeCurrent failed")
-            _STATE.update(GL=GL, context=context, buffer=buffer, reason=None,
-                          renderer=GL.glGetString(GL.GL_RENDERER).decode())
+            _STATE.update(
+                GL=GL, context=context, buffer=buffer, reason=None, renderer=GL.glGetString(GL.GL_RENDERER).decode()
+            )
         except Exception as error:  # noqa: BLE001 (no PyOpenGL, no libOSMesa, no context: all mean skip)
             _STATE["reason"] = f"{type(error).__name__}: {error}"
     return _STATE["reason"]

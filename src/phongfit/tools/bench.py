@@ -24,12 +24,19 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._lighting import ShadingPoints, shade, to_jax
+from .._lighting import ShadingPoints, shade
+from .._state import to_jax
+from .bench_report import report, targets
 
 FREE = ["lights.0.position", "objects.cylinder.material.shininess"]
 TRUTH = {"lights.0.position": [40.0, 80.0, 50.0], "objects.cylinder.material.shininess": 25.0}
-MATERIAL = {"ambient": [0.2, 0.2, 0.2, 1.0], "diffuse": [0.6, 0.5, 0.4, 1.0], "specular": [0.5, 0.5, 0.5, 1.0],
-            "emission": [0.02, 0.0, 0.01, 1.0], "shininess": 20.0}
+MATERIAL = {
+    "ambient": [0.2, 0.2, 0.2, 1.0],
+    "diffuse": [0.6, 0.5, 0.4, 1.0],
+    "specular": [0.5, 0.5, 0.5, 1.0],
+    "emission": [0.02, 0.0, 0.01, 1.0],
+    "shininess": 20.0,
+}
 AMBIENT = [0.2, 0.2, 0.2, 1.0]
 
 
@@ -53,16 +60,22 @@ def best_time(f, seconds: float = 0.5, repeats: int = 3) -> float:
 
 # -- the lighting equation three ways ------------------------------------------------------------
 
+
 def point_lights(count: int, seed: int = 0) -> list[dict]:
     """`count` attenuated point lights around the points, in eye space."""
     rng = np.random.default_rng(seed)
-    return [{
-        "position": [*rng.uniform(-5.0, 5.0, 2), rng.uniform(-8.0, 2.0), 1.0],
-        "ambient": [0.05, 0.05, 0.05, 1.0],
-        "diffuse": [*rng.uniform(0.1, 0.4, 3), 1.0],
-        "specular": [*rng.uniform(0.1, 0.3, 3), 1.0],
-        "constant_attenuation": 1.0, "linear_attenuation": 0.05, "quadratic_attenuation": 0.01,
-    } for _ in range(count)]
+    return [
+        {
+            "position": [*rng.uniform(-5.0, 5.0, 2), rng.uniform(-8.0, 2.0), 1.0],
+            "ambient": [0.05, 0.05, 0.05, 1.0],
+            "diffuse": [*rng.uniform(0.1, 0.4, 3), 1.0],
+            "specular": [*rng.uniform(0.1, 0.3, 3), 1.0],
+            "constant_attenuation": 1.0,
+            "linear_attenuation": 0.05,
+            "quadratic_attenuation": 0.01,
+        }
+        for _ in range(count)
+    ]
 
 
 def points(count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -84,40 +97,50 @@ def numpy_shade(position, normal, lights, material=MATERIAL, ambient=AMBIENT) ->
         to_light = np.float32(light["position"][:3]) - position
         distance = np.sqrt(np.einsum("ij,ij->i", to_light, to_light))
         direction = to_light / distance[:, None]
-        att = 1.0 / (np.float32(light["constant_attenuation"]) + np.float32(light["linear_attenuation"]) * distance
-                     + np.float32(light["quadratic_attenuation"]) * distance * distance)
+        att = 1.0 / (
+            np.float32(light["constant_attenuation"])
+            + np.float32(light["linear_attenuation"]) * distance
+            + np.float32(light["quadratic_attenuation"]) * distance * distance
+        )
         n_dot_l = np.einsum("ij,ij->i", normal, direction)
         half = direction + np.float32([0.0, 0.0, 1.0])
         half /= np.linalg.norm(half, axis=1, keepdims=True)
         n_dot_h = np.maximum(np.einsum("ij,ij->i", normal, half), np.float32(0.0))
         specular = np.where(n_dot_l > 0, n_dot_h ** m["shininess"], np.float32(0.0))
-        colour += att[:, None] * (m["ambient"][:3] * np.float32(light["ambient"][:3])
-                                  + np.maximum(n_dot_l, 0)[:, None] * (m["diffuse"][:3] * np.float32(light["diffuse"][:3]))
-                                  + specular[:, None] * (m["specular"][:3] * np.float32(light["specular"][:3])))
+        colour += att[:, None] * (
+            m["ambient"][:3] * np.float32(light["ambient"][:3])
+            + np.maximum(n_dot_l, 0)[:, None] * (m["diffuse"][:3] * np.float32(light["diffuse"][:3]))
+            + specular[:, None] * (m["specular"][:3] * np.float32(light["specular"][:3]))
+        )
     alpha = np.full((len(position), 1), m["diffuse"][3], np.float32)
     return np.clip(np.concatenate([colour, alpha], axis=1), 0.0, 1.0)
 
 
 def phongfit_shader(lights: list[dict], material=MATERIAL, ambient=AMBIENT):
     """`shade(points) -> (V, 4)`: phongfit's evaluator, jitted, for these lights (eye frame)."""
-    from ._scene import load_scene
+    from .._scene import load_scene
 
-    scene = load_scene({
-        "light_model": {"ambient": ambient},
-        "lights": [{"index": i, **light} for i, light in enumerate(lights)],
-        "objects": [{"mesh": {"primitive": "plane"}, "material": material}],
-    })
+    scene = load_scene(
+        {
+            "light_model": {"ambient": ambient},
+            "lights": [{"index": i, **light} for i, light in enumerate(lights)],
+            "objects": [{"mesh": {"primitive": "plane"}, "material": material}],
+        }
+    )
     lighting = to_jax(scene.lighting)
     # the lighting is an argument, as in a render or a fit, not constants folded into the program
-    evaluate = jax.jit(lambda t, p: shade(t.light_model, [light.in_eye_space(jnp.eye(4)) for light in t.lights],
-                                          t.materials[0], t.materials[0], p)[0])
+    evaluate = jax.jit(
+        lambda t, p: shade(
+            t.light_model, [light.in_eye_space(jnp.eye(4)) for light in t.lights], t.materials[0], t.materials[0], p
+        )[0]
+    )
     return lambda position, normal: evaluate(lighting, ShadingPoints(position, normal))
 
 
 def forward(vertex_counts, light_counts, seconds: float) -> list[dict]:
-    from . import _bench_gl
+    from . import bench_gl
 
-    gl_reason = _bench_gl.available()
+    gl_reason = bench_gl.available()
     rows = []
     for count in light_counts:
         lights = point_lights(count)
@@ -129,11 +152,12 @@ def forward(vertex_counts, light_counts, seconds: float) -> list[dict]:
             row = {"V": v, "L": count, "vertex_lights": v * count}
             row["phongfit_s"] = best_time(lambda f=evaluate, p=p, n=n: f(p, n).block_until_ready(), seconds)
             last = {}  # the colours of the timed NumPy runs, compared below without another run
-            row["numpy_s"] = best_time(lambda x=position, n=normal, l=lights: last.update(c=numpy_shade(x, n, l)), seconds,
-                                       repeats=1)
+            row["numpy_s"] = best_time(
+                lambda x=position, n=normal, l=lights, out=last: out.update(c=numpy_shade(x, n, l)), seconds, repeats=1
+            )
             row["numpy_max_diff"] = float(np.max(np.abs(last["c"] - ours)))
             if gl_reason is None:
-                draw = _bench_gl.PointsDraw(position, normal, lights, MATERIAL, AMBIENT)
+                draw = bench_gl.PointsDraw(position, normal, lights, MATERIAL, AMBIENT)
                 row["gl_s"] = best_time(draw, seconds)
                 k = min(v, 4096)
                 row["gl_max_diff"] = float(np.max(np.abs(draw.colours(k) - ours[:k])))
@@ -146,23 +170,26 @@ def forward(vertex_counts, light_counts, seconds: float) -> list[dict]:
             row["vs_numpy"] = row["numpy_s"] / row["phongfit_s"]
             if "gl_s" in row:
                 row["vs_gl"] = row["gl_s"] / row["phongfit_s"]
-            _log(f"  forward V={v:.0e} L={count}: {row['phongfit_vertex_lights_per_s'] / 1e6:.1f} M vertex-lights/s, "
-                 f"{row['vs_numpy']:.1f}x NumPy" + (f", {row['vs_gl']:.2f}x llvmpipe" if "vs_gl" in row else ""))
+            _log(
+                f"  forward V={v:.0e} L={count}: {row['phongfit_vertex_lights_per_s'] / 1e6:.1f} M vertex-lights/s, "
+                f"{row['vs_numpy']:.1f}x NumPy" + (f", {row['vs_gl']:.2f}x llvmpipe" if "vs_gl" in row else "")
+            )
             rows.append(row)
     return rows
 
 
 # -- derivatives and images ------------------------------------------------------------------------
 
+
 def cylinder(size: int):
-    from ._scene import default_scene, with_camera
+    from .._scene import default_scene, with_camera
 
     return with_camera(default_scene(), {"width": size, "height": size})
 
 
 def derivatives(size: int, frees: list[list[str]], seconds: float) -> list[dict]:
     """Forward pass, JVP (one direction), VJP (one cotangent) and jacfwd through render_fn."""
-    from ._params import parametrize
+    from .._params import parametrize
 
     rows = []
     for free in frees:
@@ -181,8 +208,10 @@ def derivatives(size: int, frees: list[list[str]], seconds: float) -> list[dict]
             row[f"{name}_s"] = best_time(lambda f=f, a=args[name]: jax.block_until_ready(f(*a)), seconds)
         for name in ("jvp", "vjp", "jacfwd"):
             row[f"{name}_vs_forward"] = row[f"{name}_s"] / row["forward_s"]
-        _log(f"  derivatives P={row['P']}: JVP {row['jvp_vs_forward']:.2f}x, VJP {row['vjp_vs_forward']:.2f}x, "
-             f"jacfwd {row['jacfwd_vs_forward']:.2f}x forward")
+        _log(
+            f"  derivatives P={row['P']}: JVP {row['jvp_vs_forward']:.2f}x, VJP {row['vjp_vs_forward']:.2f}x, "
+            f"jacfwd {row['jacfwd_vs_forward']:.2f}x forward"
+        )
         rows.append(row)
     return rows
 
@@ -191,8 +220,8 @@ def images(sizes, seconds: float) -> list[dict]:
     """prepare (visibility, once; traced afresh, not taken from prepare's cache of recent
     geometries) and one evaluation: all of it, and the vertex shading alone; the gather is the
     difference."""
-    from ._image import _prepare
-    from ._lighting import shade_objects
+    from .._image import _prepare
+    from .._lighting import shade_objects
 
     rows = []
     for size in sizes:
@@ -203,10 +232,15 @@ def images(sizes, seconds: float) -> list[dict]:
         lighting = to_jax(scene.lighting)
         image = jax.jit(lambda r, t: r(t))
         vertices = jax.jit(lambda r, t: shade_objects(t, r.view, r.light_slots, r.points))
-        row = {"size": size, "pixels": size * size, "prepare_s": prepare_s,
-               "evaluate_s": best_time(lambda f=image, a=(renderer, lighting): f(*a).block_until_ready(), seconds),
-               "shade_vertices_s": best_time(lambda f=vertices, a=(renderer, lighting): jax.block_until_ready(f(*a)),
-                                             seconds)}
+        row = {
+            "size": size,
+            "pixels": size * size,
+            "prepare_s": prepare_s,
+            "evaluate_s": best_time(lambda f=image, a=(renderer, lighting): f(*a).block_until_ready(), seconds),
+            "shade_vertices_s": best_time(
+                lambda f=vertices, a=(renderer, lighting): jax.block_until_ready(f(*a)), seconds
+            ),
+        }
         row["gather_s"] = max(row["evaluate_s"] - row["shade_vertices_s"], 0.0)
         _log(f"  image {size}²: prepare {prepare_s * 1e3:.1f} ms, evaluation {row['evaluate_s'] * 1e3:.2f} ms")
         rows.append(row)
@@ -215,8 +249,9 @@ def images(sizes, seconds: float) -> list[dict]:
 
 # -- fitting ---------------------------------------------------------------------------------------
 
+
 def _target(size: int):
-    from ._params import parametrize
+    from .._params import parametrize
 
     scene = cylinder(size)
     _, render_fn = parametrize(scene, FREE)
@@ -240,16 +275,22 @@ def _compiles(f) -> tuple[object, int]:
 def fitting(size: int) -> dict:
     """phongfit.fit (LM, one start) twice, then scipy's least_squares (trf, 2-point) on the same
     jitted render_fn's residuals over the covered pixels, from the same start."""
-    from ._fit import fit
-    from ._params import parametrize
+    from .._fit import fit
+    from .._params import parametrize
 
     scene, target = _target(size)
     first = fit(scene, target, FREE, starts=1)
     second, compiles = _compiles(lambda: fit(scene, target, FREE, starts=1))
     runs = [second.run_time] + [fit(scene, target, FREE, starts=1).run_time for _ in range(2)]
-    row = {"size": size, "steps": first.num_steps, "compile_s": first.compile_time, "run_s": min(runs),
-           "second_fit_compile_s": second.compile_time, "second_fit_compilations": compiles,
-           "error": _error(first.values)}
+    row = {
+        "size": size,
+        "steps": first.num_steps,
+        "compile_s": first.compile_time,
+        "run_s": min(runs),
+        "second_fit_compile_s": second.compile_time,
+        "second_fit_compilations": compiles,
+        "error": _error(first.values),
+    }
     try:
         import scipy.optimize
     except ImportError as error:
@@ -268,13 +309,19 @@ def fitting(size: int) -> dict:
         return np.asarray(residual(jnp.asarray(x, jnp.float32)))
 
     t0 = time.perf_counter()
-    result = scipy.optimize.least_squares(fun, x0, jac="2-point", method="trf", x_scale="jac",
-                                          bounds=([-np.inf] * 3 + [0.0], [np.inf] * 3 + [128.0]))
-    row.update(scipy_s=time.perf_counter() - t0, scipy_evals=calls[0],
-               scipy_error=_error({FREE[0]: result.x[:3], FREE[1]: result.x[3]}))
+    result = scipy.optimize.least_squares(
+        fun, x0, jac="2-point", method="trf", x_scale="jac", bounds=([-np.inf] * 3 + [0.0], [np.inf] * 3 + [128.0])
+    )
+    row.update(
+        scipy_s=time.perf_counter() - t0,
+        scipy_evals=calls[0],
+        scipy_error=_error({FREE[0]: result.x[:3], FREE[1]: result.x[3]}),
+    )
     row["vs_scipy"] = row["scipy_s"] / row["run_s"]
-    _log(f"  fit {size}²: {row['run_s'] * 1e3:.1f} ms after a {row['compile_s']:.1f} s compile; scipy "
-         f"{row['scipy_s'] * 1e3:.0f} ms ({row['vs_scipy']:.1f}x); {compiles} compilations in a second fit")
+    _log(
+        f"  fit {size}²: {row['run_s'] * 1e3:.1f} ms after a {row['compile_s']:.1f} s compile; scipy "
+        f"{row['scipy_s'] * 1e3:.0f} ms ({row['vs_scipy']:.1f}x); {compiles} compilations in a second fit"
+    )
     return row
 
 
@@ -316,8 +363,8 @@ print(json.dumps({"total_s": time.perf_counter() - t0, "import_s": imported, "fi
 def fit_files(size: int, folder: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path]:
     """The ShadedCylinder at size² as a scene file and its target, rendered at TRUTH, as an EXR
     float image in `folder`: what `phongfit fit SCENE --target IMG --free ...` reads."""
-    from ._io import write_image
-    from ._write import save_scene
+    from .._io import write_image
+    from .._scene import save_scene
 
     scene, target = _target(size)
     return save_scene(scene, folder / "scene.json"), write_image(folder / "target.exr", target)
@@ -327,8 +374,12 @@ def _child(files: tuple[pathlib.Path, pathlib.Path], cache: str) -> dict:
     """A fresh interpreter that imports phongfit and fits the scene file to the target file
     (cold): its times for the imports, the whole fit, the solve's compilation and its run."""
     scene, target = files
-    out = subprocess.run([sys.executable, "-c", _CHILD, str(scene), str(target), json.dumps(FREE), cache],
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(scene), str(target), json.dumps(FREE), cache],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -338,7 +389,12 @@ def cold_and_warm(size: int) -> dict:
     second is warm)."""
     with tempfile.TemporaryDirectory() as folder:
         files, cache = fit_files(size, pathlib.Path(folder)), str(pathlib.Path(folder) / "cache")
-        row = {"size": size, "cold": _child(files, ""), "cache_fill": _child(files, cache), "warm": _child(files, cache)}
+        row = {
+            "size": size,
+            "cold": _child(files, ""),
+            "cache_fill": _child(files, cache),
+            "warm": _child(files, cache),
+        }
     _log(f"  cold fit {size}²: {row['cold']['total_s']:.1f} s in all; warm cache {row['warm']['total_s']:.1f} s")
     return row
 
@@ -348,8 +404,13 @@ def memory(size: int) -> dict:
         child = _child(fit_files(size, pathlib.Path(folder)), "")
     peak = (child["maxrss_kib"] - child["baseline_maxrss_kib"]) / 1024
     _log(f"  memory {size}² fit: {peak:.0f} MiB over the {child['baseline_maxrss_kib'] / 1024:.0f} MiB after imports")
-    return {"size": size, "peak_mib": child["maxrss_kib"] / 1024, "after_imports_mib": child["baseline_maxrss_kib"] / 1024,
-            "fit_mib": peak, "how": "a subprocess's peak RSS (VmHWM) after the fit less its peak after imports"}
+    return {
+        "size": size,
+        "peak_mib": child["maxrss_kib"] / 1024,
+        "after_imports_mib": child["baseline_maxrss_kib"] / 1024,
+        "fit_mib": peak,
+        "how": "a subprocess's peak RSS (VmHWM) after the fit less its peak after imports",
+    }
 
 
 def batched(count: int, size: int) -> dict:
@@ -357,7 +418,7 @@ def batched(count: int, size: int) -> dict:
     different values: phongfit.fit_many against a loop of phongfit.fit (both after compiling)."""
     import phongfit
 
-    from ._params import parametrize
+    from .._params import parametrize
 
     if not hasattr(phongfit, "fit_many"):
         return {"status": "not available: phongfit.fit_many does not exist"}
@@ -365,8 +426,17 @@ def batched(count: int, size: int) -> dict:
     _, render_fn = parametrize(scene, FREE)
     render = jax.jit(render_fn)
     rng = np.random.default_rng(1)
-    targets = [np.asarray(render({FREE[0]: np.float32([40.0, 80.0, 50.0]) * rng.uniform(0.8, 1.2, 3).astype(np.float32),
-                                  FREE[1]: np.float32(rng.uniform(10.0, 40.0))})) for _ in range(count)]
+    targets = [
+        np.asarray(
+            render(
+                {
+                    FREE[0]: np.float32([40.0, 80.0, 50.0]) * rng.uniform(0.8, 1.2, 3).astype(np.float32),
+                    FREE[1]: np.float32(rng.uniform(10.0, 40.0)),
+                }
+            )
+        )
+        for _ in range(count)
+    ]
     phongfit.fit(scene, targets[0], FREE, starts=1)
     phongfit.fit_many(scene, targets, FREE, starts=1)
     t0 = time.perf_counter()
@@ -375,10 +445,22 @@ def batched(count: int, size: int) -> dict:
     t0 = time.perf_counter()
     many = phongfit.fit_many(scene, targets, FREE, starts=1)
     many_s = time.perf_counter() - t0
-    agree = max(float(np.max(np.abs(a.values[p] - b.values[p]) / (1 + np.abs(b.values[p])))) for a, b in zip(many, loop) for p in FREE)
-    row = {"fits": count, "size": size, "loop_s": loop_s, "fit_many_s": many_s, "speedup": loop_s / many_s,
-           "max_relative_difference": agree}
-    _log(f"  batched: {count} fits at {size}², fit_many {many_s:.2f} s vs a loop {loop_s:.2f} s ({row['speedup']:.1f}x)")
+    agree = max(
+        float(np.max(np.abs(a.values[p] - b.values[p]) / (1 + np.abs(b.values[p]))))
+        for a, b in zip(many, loop)
+        for p in FREE
+    )
+    row = {
+        "fits": count,
+        "size": size,
+        "loop_s": loop_s,
+        "fit_many_s": many_s,
+        "speedup": loop_s / many_s,
+        "max_relative_difference": agree,
+    }
+    _log(
+        f"  batched: {count} fits at {size}², fit_many {many_s:.2f} s vs a loop {loop_s:.2f} s ({row['speedup']:.1f}x)"
+    )
     return row
 
 
@@ -389,18 +471,26 @@ def exponent(x, y) -> float:
 
 # -- the whole run ---------------------------------------------------------------------------------
 
+
 def machine() -> dict:
     try:
         with open("/proc/cpuinfo") as info:
             cpu = next(line.split(":", 1)[1].strip() for line in info if line.startswith("model name"))
     except (OSError, StopIteration):
         cpu = platform.processor() or platform.machine()
-    from . import _bench_gl
+    from . import bench_gl
 
-    return {"cpu": cpu, "nproc": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
-            "jax": jax.__version__, "backend": jax.default_backend(), "devices": [str(d) for d in jax.devices()],
-            "gl": _bench_gl.renderer() if _bench_gl.available() is None else f"skipped: {_bench_gl.available()}",
-            "date": time.strftime("%Y-%m-%d %H:%M")}
+    return {
+        "cpu": cpu,
+        "nproc": os.cpu_count(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+        "gl": bench_gl.renderer() if bench_gl.available() is None else f"skipped: {bench_gl.available()}",
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+    }
 
 
 def run(quick: bool = False) -> dict:
@@ -409,11 +499,15 @@ def run(quick: bool = False) -> dict:
     skipped = "skipped: --quick"
     results = {"machine": machine(), "quick": quick}
     _log("forward lighting")
-    results["forward"] = forward([1000, 10000] if quick else [1000, 10000, 100000, 1000000],
-                                 [1, 8] if quick else [1, 4, 8], seconds)
+    results["forward"] = forward(
+        [1000, 10000] if quick else [1000, 10000, 100000, 1000000], [1, 8] if quick else [1, 4, 8], seconds
+    )
     _log("derivatives")
-    results["derivatives"] = derivatives(32 if quick else 256, [FREE] if quick else [FREE, FREE + [
-        "objects.cylinder.material.diffuse", "objects.cylinder.material.specular"]], seconds)
+    results["derivatives"] = derivatives(
+        32 if quick else 256,
+        [FREE] if quick else [FREE, FREE + ["objects.cylinder.material.diffuse", "objects.cylinder.material.specular"]],
+        seconds,
+    )
     _log("images")
     results["images"] = images([32, 64] if quick else [64, 128, 256, 512, 1024], seconds)
     _log("fitting")
@@ -427,7 +521,9 @@ def run(quick: bool = False) -> dict:
     # difference of two such times) can read 0
     image_rows = [r for r in results["images"] if r["pixels"] >= max(x["pixels"] for x in results["images"]) // 16]
     results["exponents"] = {
-        "time_vs_vertex_lights": exponent([r["vertex_lights"] for r in forward_rows], [r["phongfit_s"] for r in forward_rows]),
+        "time_vs_vertex_lights": exponent(
+            [r["vertex_lights"] for r in forward_rows], [r["phongfit_s"] for r in forward_rows]
+        ),
         "evaluation_vs_pixels": exponent([r["pixels"] for r in image_rows], [r["evaluate_s"] for r in image_rows]),
         "gather_vs_pixels": exponent([r["pixels"] for r in image_rows], [max(r["gather_s"], 1e-7) for r in image_rows]),
     }
@@ -435,114 +531,8 @@ def run(quick: bool = False) -> dict:
     return results
 
 
-def targets(results: dict) -> list[dict]:
-    """Issue 6's targets that this run measured: [{"target", "measured", "met"}]."""
-    out = []
-
-    def add(target, measured, met):
-        out.append({"target": target, "measured": measured, "met": bool(met)})
-
-    big = max(results["forward"], key=lambda r: (r["V"], r["L"]))
-    where = f"V={big['V']:.0e}, L={big['L']}"
-    if "vs_gl" in big:
-        add(f">= 2x llvmpipe ({where})", f"{big['vs_gl']:.2f}x", big["vs_gl"] >= 2)
-    add(f">= 20x NumPy ({where})", f"{big['vs_numpy']:.1f}x", big["vs_numpy"] >= 20)
-    d = results["derivatives"][0]
-    add(f"JVP <= 2x forward (P={d['P']})", f"{d['jvp_vs_forward']:.2f}x", d["jvp_vs_forward"] <= 2)
-    add(f"VJP <= 3x forward (P={d['P']})", f"{d['vjp_vs_forward']:.2f}x", d["vjp_vs_forward"] <= 3)
-    f = results["fit"]
-    if isinstance(f, str):
-        return out
-    if "vs_scipy" in f:
-        add(f">= 10x scipy 2-point least_squares ({f['size']}²)", f"{f['vs_scipy']:.1f}x", f["vs_scipy"] >= 10)
-    add("no re-compilation between fits of one structure", f"{f['second_fit_compilations']} compilations",
-        f["second_fit_compilations"] == 0)
-    if isinstance(results["compile"], dict):
-        cold, warm = results["compile"]["cold"]["total_s"], results["compile"]["warm"]["total_s"]
-        add("<= 5 s cold, imports and compilation included", f"{cold:.1f} s", cold <= 5)
-        add("<= 1.5 s cold with the persistent cache warm", f"{warm:.1f} s", warm <= 1.5)
-    if isinstance(results["memory"], dict):
-        add("peak memory of a 1024² fit <= 2 GB", f"{results['memory']['fit_mib']:.0f} MiB",
-            results["memory"]["fit_mib"] * 2**20 <= 2e9)
-    if isinstance(results["batched"], dict) and "speedup" in results["batched"]:
-        b = results["batched"]
-        add(f">= 10x a loop for {b['fits']} small fits", f"{b['speedup']:.1f}x", b["speedup"] >= 10)
-    e = results["exponents"]["time_vs_vertex_lights"]
-    add("cost linear in V·L (exponent ~1)", f"{e:.2f}", 0.8 <= e <= 1.2)
-    return out
-
-
-def report(results: dict) -> str:
-    m = results["machine"]
-    lines = [f"phongfit bench{' --quick' if results['quick'] else ''}: {m['date']}",
-             (f"machine: {m['cpu']}, nproc {m['nproc']}; jax {m['jax']} ({m['backend']}: {', '.join(m['devices'])}); "
-              f"GL: {m['gl']}"), "",
-             "forward lighting, M vertex-lights/s (best of repeats); ratios phongfit / other; max |diff| vs phongfit",
-             (f"{'V':>8} {'L':>2} {'phongfit':>9} {'NumPy':>8} {'llvmpipe':>9} {'x NumPy':>8} {'x GL':>6} "
-              f"{'diff NumPy':>10} {'diff GL':>8}")]
-    for r in results["forward"]:
-        gl = lambda k, fmt, r=r: format(r[k], fmt) if k in r else "-"
-        lines.append(f"{r['V']:>8.0e} {r['L']:>2} {r['phongfit_vertex_lights_per_s'] / 1e6:>9.1f} "
-                     f"{r['numpy_vertex_lights_per_s'] / 1e6:>8.1f} "
-                     f"{r['gl_vertex_lights_per_s'] / 1e6 if 'gl_s' in r else float('nan'):>9.1f} "
-                     f"{r['vs_numpy']:>8.1f} {gl('vs_gl', '.2f'):>6} {r['numpy_max_diff']:>10.1e} {gl('gl_max_diff', '.1e'):>8}")
-    if any("gl" in r for r in results["forward"]):
-        lines.append(f"  llvmpipe {results['forward'][0].get('gl')}")
-    lines += ["", "derivatives through parametrize's render_fn (ShadedCylinder), time relative to one forward pass"]
-    for r in results["derivatives"]:
-        lines.append(f"  {r['size']}², P={r['P']:>2}: forward {r['forward_s'] * 1e3:.2f} ms; JVP {r['jvp_vs_forward']:.2f}x, "
-                     f"VJP {r['vjp_vs_forward']:.2f}x, jacfwd {r['jacfwd_vs_forward']:.2f}x")
-    lines += ["", "image formation (ShadedCylinder): prepare = visibility, once; evaluation = shading + gather"]
-    for r in results["images"]:
-        lines.append(f"  {r['size']:>4}²: prepare {r['prepare_s'] * 1e3:8.1f} ms; evaluation {r['evaluate_s'] * 1e3:7.3f} ms "
-                     f"(vertex shading {r['shade_vertices_s'] * 1e3:.3f} ms, gather {r['gather_s'] * 1e3:.3f} ms)")
-    f = results["fit"]
-    lines += ["", *(_fit_lines(f) if isinstance(f, dict) else [f"fit: {f}"])]
-    c = results["compile"]
-    if isinstance(c, dict):
-        lines.append(f"  fresh process, whole fit at {c['size']}² from a scene file and an EXR target: "
-                     f"cold {_cold_line(c['cold'])}; persistent cache warm {_cold_line(c['warm'])}")
-    else:
-        lines.append(f"  compile times: {c}")
-    mem = results["memory"]
-    lines.append(f"  memory of a {mem['size']}² fit: {mem['fit_mib']:.0f} MiB ({mem['how']}; peak "
-                 f"{mem['peak_mib']:.0f} MiB)" if isinstance(mem, dict) else f"  memory: {mem}")
-    b = results["batched"]
-    if isinstance(b, dict) and "speedup" in b:
-        lines.append(f"  batched: {b['fits']} fits at {b['size']}², fit_many {b['fit_many_s']:.2f} s vs a loop of fit "
-                     f"{b['loop_s']:.2f} s: {b['speedup']:.1f}x (max relative difference {b['max_relative_difference']:.1e})")
-    else:
-        lines.append(f"  batched: {b if isinstance(b, str) else b['status']}")
-    e = results["exponents"]
-    lines += ["", (f"exponents (log-log fit): forward time ~ (V·L)^{e['time_vs_vertex_lights']:.2f} (the two largest V); "
-                   f"evaluation ~ pixels^{e['evaluation_vs_pixels']:.2f}, gather ~ pixels^{e['gather_vs_pixels']:.2f} "
-                   "(the sizes from a sixteenth of the largest's pixels up)"), "",
-              "targets (issue 6):"]
-    lines += [f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['measured']}" for t in results["targets"]]
-    return "\n".join(lines)
-
-
-def _cold_line(child: dict) -> str:
-    rest = child["fit_s"] - child["compile_s"] - child["run_s"]
-    return (f"{child['total_s']:.2f} s (imports {child['import_s']:.2f} s, solve compile {child['compile_s']:.2f} s, "
-            f"solve {child['run_s']:.2f} s, the rest of the fit {rest:.2f} s)")
-
-
-def _fit_lines(f: dict) -> list[str]:
-    lines = [f"fit: ShadedCylinder light position + shininess at {f['size']}², one start",
-             (f"  phongfit.fit: {f['steps']} steps, {f['run_s'] * 1e3:.1f} ms after a {f['compile_s']:.2f} s compile; "
-              f"relative error {f['error']:.1e}; a second fit compiled {f['second_fit_compilations']} times "
-              f"({f['second_fit_compile_s'] * 1e3:.0f} ms of set-up)")]
-    if "vs_scipy" in f:
-        lines.append(f"  scipy least_squares 2-point: {f['scipy_evals']} renders, {f['scipy_s'] * 1e3:.0f} ms, "
-                     f"relative error {f['scipy_error']:.1e}: phongfit {f['vs_scipy']:.1f}x faster")
-    else:
-        lines.append(f"  scipy: {f['scipy']}")
-    return lines
-
-
 def main(quick: bool, json_path: str | None, force: bool) -> None:
-    from ._io import atomic_write_text
+    from .._io import atomic_write_text
 
     if json_path and pathlib.Path(json_path).exists() and not force:
         raise FileExistsError(f"{json_path}: exists; pass --force to replace it")

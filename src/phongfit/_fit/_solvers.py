@@ -59,7 +59,7 @@ class StopWhenStationary(optx.AbstractLeastSquaresSolver):
     def step(self, fn, y, args, options, state, tags):
         # tested here, not in `terminate`, which optimistix also calls (and compiles) before the loop
         y, inner, aux = self.solver.step(fn, y, args, options, state.inner, tags)
-        return y, StationaryState(inner, _stationary(inner.f_info)), aux
+        return y, StationaryState(inner, stationary(inner.f_info)), aux
 
     def terminate(self, fn, y, args, options, state, tags):
         done, result = self.solver.terminate(fn, y, args, options, state.inner, tags)
@@ -69,7 +69,7 @@ class StopWhenStationary(optx.AbstractLeastSquaresSolver):
         return self.solver.postprocess(fn, y, aux, args, options, state.inner, tags, result)
 
 
-def _stationary(f_info: optx.FunctionInfo.ResidualJac):
+def stationary(f_info: optx.FunctionInfo.ResidualJac):
     """The test above. ½‖J J⁺ r‖² is half the squared length of r's projection on the range of
     J, here Σⱼ(qⱼ·r)² over an orthonormal basis qⱼ of J's columns made by Gram–Schmidt twice
     over (stable to float32's resolution): from J itself, not JᵀJ, so that weakly determined

@@ -1,5 +1,5 @@
-"""The scene file: TOML or JSON with GL's names, GL's defaults for every key left out, and every
-value checked before any work is done (see the README's "Scene files" for the reference)."""
+"""Reading a scene file: TOML or JSON with GL's names, GL's defaults for every key left out, and
+every value checked before any work is done (docs/scene-format.md is the reference)."""
 
 import dataclasses
 import difflib
@@ -9,83 +9,22 @@ import math
 import pathlib
 import tomllib
 from collections.abc import Mapping, Sequence
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import trimesh
 
-from ._camera import Camera
-from ._errors import SceneError
-from ._lighting import LightModel, Lighting
-from ._lights import Light, default_light_colours
-from ._limits import over
-from ._materials import Material
-from ._meshes import MESH_FORMATS, PRIMITIVES, Mesh, from_trimesh, load_mesh_file
+from .._camera import Camera
+from .._errors import SceneError
+from .._limits import over
+from .._meshes import MESH_FORMATS, PRIMITIVES, Mesh, from_trimesh, load_mesh_file
+from .._state import Light, LightModel, Material
+from . import _keys as keys
+from ._model import Scene, SceneObject
 
-Normalize = bool | Literal["rescale"]
 # the largest magnitude a number may have: its square, and the product of two, stay finite in
 # float32 (3.4e38), so that distances, dot products and colour products never overflow
 MAX_MAGNITUDE = 1e18
-
-
-@dataclasses.dataclass(frozen=True)
-class SceneObject:
-    """One glBegin/glEnd batch: a mesh drawn under `model_matrix` with its own material, the
-    lights enabled while it is drawn (GL indices), GL_NORMALIZE / GL_RESCALE_NORMAL, the shade
-    model, and "vertex" lighting (GL's) or "pixel" lighting (the same equation per pixel)."""
-
-    name: str
-    mesh: Mesh
-    model_matrix: np.ndarray
-    lights: tuple[int, ...]
-    normalize: Normalize
-    shade_model: Literal["smooth", "flat"]
-    lighting: Literal["vertex", "pixel"]
-    material: Material
-    back_material: Material
-    back_keys: tuple[str, ...] = ()  # what back_material sets; the rest follows `material`
-    mesh_source: Any = None  # the file's `mesh` value, a mesh file's path made absolute
-
-
-@dataclasses.dataclass(frozen=True)
-class Scene:
-    camera: Camera
-    light_model: LightModel
-    lights: tuple[Light, ...]
-    objects: tuple[SceneObject, ...]
-    source: str = "<scene>"
-
-    @property
-    def lighting(self) -> Lighting:
-        """The pytree the evaluator is a function of (values as numpy arrays)."""
-        return Lighting(
-            self.light_model,
-            self.lights,
-            tuple(o.material for o in self.objects),
-            tuple(o.back_material for o in self.objects),
-        )
-
-    def with_lighting(self, lighting: Lighting) -> "Scene":
-        """The same scene with the values of `lighting` (as float64 numpy arrays)."""
-        lighting = _to_numpy(lighting)
-        objects = tuple(
-            dataclasses.replace(o, material=front, back_material=back)
-            for o, front, back in zip(self.objects, lighting.materials, lighting.back_materials)
-        )
-        return dataclasses.replace(
-            self, light_model=lighting.light_model, lights=lighting.lights, objects=objects
-        )
-
-    def light_slots(self, obj: SceneObject) -> tuple[int, ...]:
-        """Positions in `lights` of the lights enabled while `obj` is drawn."""
-        slot = {light.index: k for k, light in enumerate(self.lights)}
-        return tuple(slot[i] for i in obj.lights)
-
-
-def _to_numpy(tree):
-    import jax
-
-    return jax.tree_util.tree_map(lambda x: np.asarray(x, dtype=np.float64), tree)
 
 
 def load_scene(source: str | pathlib.Path | Mapping[str, Any]) -> Scene:
@@ -122,10 +61,10 @@ def with_camera(scene: Scene, overrides: Mapping[str, Any], source: str = "<came
     """The scene seen through its camera with the keys of `overrides` changed (checked as a
     [camera] table is)."""
     c = scene.camera
-    current = {k: getattr(c, k) for k in _CAMERA_KEYS}
+    current = {k: getattr(c, k) for k in keys.CAMERA_KEYS}
     current = {k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in current.items()}
     reader = _Reader(source, pathlib.Path.cwd())
-    table = reader.table(overrides, "camera", _CAMERA_KEYS)
+    table = reader.table(overrides, "camera", keys.CAMERA_KEYS)
     if not {"width", "height"}.isdisjoint(table) and "aspect" not in table:
         current.pop("aspect")
     return dataclasses.replace(scene, camera=reader.camera({**current, **table}))
@@ -153,25 +92,11 @@ def _reason(error: Exception) -> str:
     return getattr(error, "strerror", None) or str(error)
 
 
-_CAMERA_KEYS = ("eye", "center", "up", "fovy", "near", "far", "width", "height", "aspect", "clear_color")
-_LIGHT_MODEL_KEYS = ("ambient", "local_viewer", "two_side", "specular")
-_LIGHT_KEYS = (
-    "index", "frame", "position", "ambient", "diffuse", "specular", "spot_direction",
-    "spot_cutoff", "spot_exponent", "constant_attenuation", "linear_attenuation",
-    "quadratic_attenuation", "enabled", "model_matrix",
-)
-_OBJECT_KEYS = (
-    "name", "mesh", "model_matrix", "lights", "normalize", "shade_model", "lighting",
-    "material", "back_material",
-)
-_MATERIAL_KEYS = ("ambient", "diffuse", "ambient_and_diffuse", "specular", "emission", "shininess")
-_PRIMITIVE_COUNTS = {"strips": (3, 2**40), "major_sections": (3, 2**40), "minor_sections": (3, 2**40), "subdivisions": (0, 20)}
-_MATERIAL_DEFAULTS = {
-    "ambient": (0.2, 0.2, 0.2, 1.0),
-    "diffuse": (0.8, 0.8, 0.8, 1.0),
-    "specular": (0.0, 0.0, 0.0, 1.0),
-    "emission": (0.0, 0.0, 0.0, 1.0),
-    "shininess": 0.0,
+_PRIMITIVE_COUNTS = {
+    "strips": (3, 2**40),
+    "major_sections": (3, 2**40),
+    "minor_sections": (3, 2**40),
+    "subdivisions": (0, 20),
 }
 
 
@@ -188,96 +113,108 @@ class _Reader:
     # -- sections ------------------------------------------------------------------------
 
     def scene(self, data: Any) -> Scene:
-        data = self.table(data, "", ("camera", "light_model", "lights", "objects"))
-        camera = self.camera(self.table(data.get("camera", {}), "camera", _CAMERA_KEYS))
-        light_model = self.light_model(self.table(data.get("light_model", {}), "light_model", _LIGHT_MODEL_KEYS))
+        data = self.table(data, "", keys.SECTIONS)
+        camera = self.camera(self.table(data.get("camera", {}), "camera", keys.CAMERA_KEYS))
+        light_model = self.light_model(
+            self.table(data.get("light_model", {}), "light_model", tuple(keys.LIGHT_MODEL_DEFAULTS))
+        )
         lights = tuple(self.light(item, f"lights[{k}]", k) for k, item in enumerate(self.array(data, "lights")))
-        seen: dict[int, int] = {}
-        for k, light in enumerate(lights):
-            if light.index in seen:
-                self.fail(f"lights[{k}].index", f"GL_LIGHT{light.index} is already lights[{seen[light.index]}]; each index 0-7 once")
-            seen[light.index] = k
+        seen = self.unique(
+            [light.index for light in lights],
+            "lights[{}].index",
+            lambda index, first: f"GL_LIGHT{index} is already lights[{first}]; each index 0-7 once",
+        )
         enabled = tuple(light.index for light in lights if light.enabled)
         objects = tuple(
             self.object(item, f"objects[{k}]", k, seen, enabled) for k, item in enumerate(self.array(data, "objects"))
         )
-        names: dict[str, int] = {}
-        for k, obj in enumerate(objects):
-            if obj.name in names:
-                self.fail(f"objects[{k}].name", f"{obj.name!r} is already the name of objects[{names[obj.name]}]; names are unique")
-            names[obj.name] = k
+        self.unique(
+            [obj.name for obj in objects],
+            "objects[{}].name",
+            lambda name, first: f"{name!r} is already the name of objects[{first}]; names are unique",
+        )
         return Scene(camera, light_model, lights, objects, self.source)
 
+    def unique(self, values: list, key: str, message) -> dict:
+        """Each value's first position, failing at `key` (formatted with the position) with
+        `message(value, first position)` on a value given twice."""
+        first: dict = {}
+        for k, value in enumerate(values):
+            if value in first:
+                self.fail(key.format(k), message(value, first[value]))
+            first[value] = k
+        return first
+
     def camera(self, t: dict) -> Camera:
-        eye = self.floats(t.get("eye", (0.0, 0.0, 10.0)), "camera.eye", 3)
-        center = self.floats(t.get("center", (0.0, 0.0, 0.0)), "camera.center", 3)
-        up = self.floats(t.get("up", (0.0, 1.0, 0.0)), "camera.up", 3)
+        t = {**keys.CAMERA_DEFAULTS, **t}
+        eye = self.floats(t["eye"], "camera.eye", 3)
+        center = self.floats(t["center"], "camera.center", 3)
+        up = self.floats(t["up"], "camera.up", 3)
         forward = center - eye
         if not np.linalg.norm(forward):  # zero, or too short to normalise
             self.fail("camera.center", "equals camera.eye; gluLookAt needs a direction to look in")
         if not np.linalg.norm(np.cross(forward / np.linalg.norm(forward), up)):
             self.fail("camera.up", "is parallel to center - eye; gluLookAt needs an up vector off the line of sight")
-        fovy = self.number(t.get("fovy", 30.0), "camera.fovy", low=0.0, high=180.0, open_low=True, open_high=True)
-        near = self.number(t.get("near", 1.0), "camera.near", low=0.0, open_low=True)
-        far = self.number(t.get("far", 20.0), "camera.far", low=0.0, open_low=True)
+        fovy = self.number(t["fovy"], "camera.fovy", low=0.0, high=180.0, open_low=True, open_high=True)
+        near = self.number(t["near"], "camera.near", low=0.0, open_low=True)
+        far = self.number(t["far"], "camera.far", low=0.0, open_low=True)
         if far <= near:
             self.fail("camera.far", f"must be greater than camera.near ({near:g}); got {far:g}")
-        width = self.integer(t.get("width", 256), "camera.width", 1, 65536)
-        height = self.integer(t.get("height", 256), "camera.height", 1, 65536)
+        width = self.integer(t["width"], "camera.width", 1, 65536)
+        height = self.integer(t["height"], "camera.height", 1, 65536)
         if message := over(width * height, "pixels", "PHONGFIT_MAX_PIXELS"):
             self.fail("camera.width", f"{width}x{height} is {message}")
         aspect = self.number(t["aspect"], "camera.aspect", low=0.0, open_low=True) if "aspect" in t else width / height
-        clear = self.colour(t.get("clear_color", (0.0, 0.0, 0.0, 0.0)), "camera.clear_color")
+        clear = self.colour(t["clear_color"], "camera.clear_color")
         return Camera(eye, center, up, fovy, near, far, width, height, aspect, clear)
 
     def light_model(self, t: dict) -> LightModel:
+        t = {**keys.LIGHT_MODEL_DEFAULTS, **t}
         return LightModel(
-            ambient=self.colour(t.get("ambient", (0.2, 0.2, 0.2, 1.0)), "light_model.ambient"),
-            local_viewer=self.boolean(t.get("local_viewer", False), "light_model.local_viewer"),
-            two_side=self.boolean(t.get("two_side", False), "light_model.two_side"),
-            specular=self.choice(t.get("specular", "blinn"), "light_model.specular", ("blinn", "phong")),
+            ambient=self.colour(t["ambient"], "light_model.ambient"),
+            local_viewer=self.boolean(t["local_viewer"], "light_model.local_viewer"),
+            two_side=self.boolean(t["two_side"], "light_model.two_side"),
+            specular=self.choice(t["specular"], "light_model.specular", keys.SPECULAR_MODELS),
         )
 
     def light(self, item: Any, key: str, position_in_list: int) -> Light:
-        t = self.table(item, key, _LIGHT_KEYS)
+        t = self.table(item, key, keys.LIGHT_KEYS)
         index = self.integer(t.get("index", position_in_list), f"{key}.index", 0, 7)
-        colours = default_light_colours(index)
-        position = self.floats(t.get("position", (0.0, 0.0, 1.0, 0.0)), f"{key}.position", 4)
+        t = {**keys.LIGHT_DEFAULTS, **keys.light_colours(index), **t}
+        position = self.floats(t["position"], f"{key}.position", 4)
         w = position[3]
         if w != 0 and (abs(w) < 1 / MAX_MAGNITUDE or np.abs(position[:3] / w).max() > MAX_MAGNITUDE):
-            self.fail(f"{key}.position", f"the point xyz/w is beyond {MAX_MAGNITUDE:g} (w = {w:g}); "
-                      "give w = 0 for a light at infinity")
-        cutoff = self.number(t.get("spot_cutoff", 180.0), f"{key}.spot_cutoff")
+            self.fail(
+                f"{key}.position",
+                f"the point xyz/w is beyond {MAX_MAGNITUDE:g} (w = {w:g}); give w = 0 for a light at infinity",
+            )
+        cutoff = self.number(t["spot_cutoff"], f"{key}.spot_cutoff")
         if not (0.0 <= cutoff <= 90.0 or cutoff == 180.0):
             self.fail(f"{key}.spot_cutoff", f"must be in [0, 90] or exactly 180; got {cutoff:g}")
-        spot_direction = self.floats(t.get("spot_direction", (0.0, 0.0, -1.0)), f"{key}.spot_direction", 3)
+        spot_direction = self.floats(t["spot_direction"], f"{key}.spot_direction", 3)
         if cutoff != 180.0 and not np.any(spot_direction):
             self.fail(f"{key}.spot_direction", "is the zero vector; a spot light needs a direction")
 
-        def attenuation(name, default):
-            return self.number(t.get(name, default), f"{key}.{name}", low=0.0)
+        def attenuation(name):
+            return np.float64(self.number(t[name], f"{key}.{name}", low=0.0))
 
         return Light(
             position=position,
-            ambient=self.colour(t.get("ambient", colours["ambient"]), f"{key}.ambient"),
-            diffuse=self.colour(t.get("diffuse", colours["diffuse"]), f"{key}.diffuse"),
-            specular=self.colour(t.get("specular", colours["specular"]), f"{key}.specular"),
+            **{name: self.colour(t[name], f"{key}.{name}") for name in keys.LIGHT_COLOURS},
             spot_direction=spot_direction,
             spot_cutoff=np.float64(cutoff),
-            spot_exponent=np.float64(self.number(t.get("spot_exponent", 0.0), f"{key}.spot_exponent", 0.0, 128.0)),
-            constant_attenuation=np.float64(attenuation("constant_attenuation", 1.0)),
-            linear_attenuation=np.float64(attenuation("linear_attenuation", 0.0)),
-            quadratic_attenuation=np.float64(attenuation("quadratic_attenuation", 0.0)),
+            spot_exponent=np.float64(self.number(t["spot_exponent"], f"{key}.spot_exponent", 0.0, 128.0)),
+            **{name: attenuation(name) for name in keys.ATTENUATIONS},
             model_matrix=self.matrix(t.get("model_matrix", np.eye(4).tolist()), f"{key}.model_matrix"),
             index=index,
-            frame=self.choice(t.get("frame", "eye"), f"{key}.frame", ("eye", "world")),
-            enabled=self.boolean(t.get("enabled", True), f"{key}.enabled"),
+            frame=self.choice(t["frame"], f"{key}.frame", keys.FRAMES),
+            enabled=self.boolean(t["enabled"], f"{key}.enabled"),
             directional=bool(position[3] == 0),
             spot=cutoff != 180.0,
         )
 
     def object(self, item: Any, key: str, k: int, defined: dict[int, int], enabled: tuple[int, ...]) -> SceneObject:
-        t = self.table(item, key, _OBJECT_KEYS)
+        t = self.table(item, key, keys.OBJECT_KEYS)
         name = t.get("name", f"object{k}")
         if not isinstance(name, str) or not name or name.isdigit() or "." in name:
             self.fail(f"{key}.name", f"must be a non-empty string, not all digits and without '.'; got {name!r}")
@@ -285,22 +222,30 @@ class _Reader:
             self.fail(f"{key}.mesh", "is required: a primitive table, a mesh file or inline arrays")
         lights = enabled
         if "lights" in t:
-            lights = tuple(self.integer(i, f"{key}.lights[{j}]", 0, 7) for j, i in enumerate(self.list(t["lights"], f"{key}.lights")))
+            lights = tuple(
+                self.integer(i, f"{key}.lights[{j}]", 0, 7)
+                for j, i in enumerate(self.list(t["lights"], f"{key}.lights"))
+            )
             for j, i in enumerate(lights):
                 if i not in defined:
-                    self.fail(f"{key}.lights[{j}]", f"GL_LIGHT{i} is not in [[lights]] (defined: {sorted(defined) or 'none'})")
+                    self.fail(
+                        f"{key}.lights[{j}]", f"GL_LIGHT{i} is not in [[lights]] (defined: {sorted(defined) or 'none'})"
+                    )
             if len(set(lights)) != len(lights):
                 self.fail(f"{key}.lights", f"lists a light twice: {list(lights)}")
-        normalize = t.get("normalize", False)
+        t = {**keys.OBJECT_DEFAULTS, **t}
+        normalize = t["normalize"]
         if normalize != "rescale" and not isinstance(normalize, bool):
             self.fail(f"{key}.normalize", f'must be true, false or "rescale"; got {normalize!r}')
-        material = self.material(t.get("material", {}), f"{key}.material", _MATERIAL_DEFAULTS)
+        material = self.material(t.get("material", {}), f"{key}.material", keys.MATERIAL_DEFAULTS)
         back, back_keys = material, ()
         if "back_material" in t:
-            front_values = {n: getattr(material, n) for n in _MATERIAL_DEFAULTS}
+            front_values = {n: getattr(material, n) for n in keys.MATERIAL_DEFAULTS}
             back = self.material(t["back_material"], f"{key}.back_material", front_values)
-            given = set(t["back_material"]) | ({"ambient", "diffuse"} if "ambient_and_diffuse" in t["back_material"] else set())
-            back_keys = tuple(n for n in _MATERIAL_DEFAULTS if n in given)
+            given = set(t["back_material"]) | (
+                {"ambient", "diffuse"} if "ambient_and_diffuse" in t["back_material"] else set()
+            )
+            back_keys = tuple(n for n in keys.MATERIAL_DEFAULTS if n in given)
         return SceneObject(
             name=name,
             mesh=self.mesh(t["mesh"], f"{key}.mesh"),
@@ -308,8 +253,8 @@ class _Reader:
             model_matrix=self.matrix(t.get("model_matrix", np.eye(4).tolist()), f"{key}.model_matrix"),
             lights=lights,
             normalize=normalize,
-            shade_model=self.choice(t.get("shade_model", "smooth"), f"{key}.shade_model", ("smooth", "flat")),
-            lighting=self.choice(t.get("lighting", "vertex"), f"{key}.lighting", ("vertex", "pixel")),
+            shade_model=self.choice(t["shade_model"], f"{key}.shade_model", keys.SHADE_MODELS),
+            lighting=self.choice(t["lighting"], f"{key}.lighting", keys.LIGHTING_MODES),
             material=material,
             back_material=back,
             back_keys=back_keys,
@@ -317,7 +262,7 @@ class _Reader:
 
     def material(self, item: Any, key: str, defaults: Mapping[str, Any]) -> Material:
         """glMaterial on GL_FRONT_AND_BACK (or GL_BACK over it): keys left out keep `defaults`."""
-        t = self.table(item, key, _MATERIAL_KEYS)
+        t = self.table(item, key, keys.MATERIAL_KEYS)
         values = dict(defaults)
         if "ambient_and_diffuse" in t:
             for name in ("ambient", "diffuse"):
@@ -327,8 +272,8 @@ class _Reader:
             names = {"ambient": "ambient_and_diffuse", "diffuse": "ambient_and_diffuse"}
         else:
             names = {}
-        values.update({n: t[n] for n in _MATERIAL_DEFAULTS if n in t})
-        colour = {n: self.colour(values[n], f"{key}.{names.get(n, n)}") for n in ("ambient", "diffuse", "specular", "emission")}
+        values.update({n: t[n] for n in keys.MATERIAL_DEFAULTS if n in t})
+        colour = {n: self.colour(values[n], f"{key}.{names.get(n, n)}") for n in keys.MATERIAL_COLOURS}
         shininess = self.number(values["shininess"], f"{key}.shininess", 0.0, 128.0)
         return Material(**colour, shininess=np.float64(shininess))
 
@@ -376,7 +321,10 @@ class _Reader:
         return self.checked_mesh(Mesh(vertices, normals, faces), key)
 
     def within_caps(self, key: str, vertices: int, faces: int, what: str) -> None:
-        for count, kind, variable in ((vertices, "vertices", "PHONGFIT_MAX_VERTICES"), (faces, "faces", "PHONGFIT_MAX_FACES")):
+        for count, kind, variable in (
+            (vertices, "vertices", "PHONGFIT_MAX_VERTICES"),
+            (faces, "faces", "PHONGFIT_MAX_FACES"),
+        ):
             if message := over(count, kind, variable):
                 self.fail(key, f"{what} has {message}")
 
@@ -425,7 +373,9 @@ class _Reader:
         if not math.isfinite(x):
             self.fail(key, f"must be finite; got {x}")
         if abs(x) > MAX_MAGNITUDE:
-            self.fail(key, f"must be at most {MAX_MAGNITUDE:g} in magnitude (float32 squares overflow beyond); got {x:g}")
+            self.fail(
+                key, f"must be at most {MAX_MAGNITUDE:g} in magnitude (float32 squares overflow beyond); got {x:g}"
+            )
         below = low is not None and (x <= low if open_low else x < low)
         above = high is not None and (x >= high if open_high else x > high)
         if below or above:
@@ -490,7 +440,10 @@ class _Reader:
         if kind is float:
             out = [self.floats(r, f"{key}[{i}]", 3) for i, r in enumerate(items)]
             return np.array(out, dtype=np.float64).reshape(-1, 3)
-        out = [[self.integer(x, f"{key}[{i}][{j}]", 0, 2**62) for j, x in enumerate(self.list(r, f"{key}[{i}]"))] for i, r in enumerate(items)]
+        out = [
+            [self.integer(x, f"{key}[{i}][{j}]", 0, 2**62) for j, x in enumerate(self.list(r, f"{key}[{i}]"))]
+            for i, r in enumerate(items)
+        ]
         for i, r in enumerate(out):
             if len(r) != 3:
                 self.fail(f"{key}[{i}]", f"a face has 3 vertex indices; got {len(r)}")
@@ -499,5 +452,10 @@ class _Reader:
 
 def _type(value: Any) -> str:
     return {bool: "a boolean", str: "a string", int: "a number", float: "a number", type(None): "nothing"}.get(
-        type(value), "a table" if isinstance(value, Mapping) else "an array" if isinstance(value, (list, tuple)) else type(value).__name__
+        type(value),
+        "a table"
+        if isinstance(value, Mapping)
+        else "an array"
+        if isinstance(value, (list, tuple))
+        else type(value).__name__,
     )

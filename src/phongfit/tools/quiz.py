@@ -8,18 +8,25 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from ._explain import Explanation, explain, format_explanations, levenberg_marquardt
-from ._fit import FRAMES, QUANTUM, with_choices
-from ._geometry import eye_normals, eye_positions, normalized
-from ._image import prepare
-from ._lighting import ShadingPoints, shade, to_jax
-from ._params import parametrize
-from ._render import render
-from ._scene import Scene, default_scene, with_camera
+from .._explain import Explanation, explain, format_explanations, levenberg_marquardt
+from .._fit import FRAMES, QUANTUM, with_choices
+from .._geometry import eye_normals, eye_positions, normalized
+from .._image import prepare
+from .._lighting import ShadingPoints, shade
+from .._params import parametrize
+from .._plain import fields
+from .._render import render
+from .._scene import Scene, default_scene, with_camera
+from .._state import to_jax
 
 SIZE = 64
-HIGHLIGHT_GROUPS = ("lights.0 position", "lights.0 colours", "lights.0 attenuation",
-                    "objects.cylinder colours", "objects.cylinder shininess")
+HIGHLIGHT_GROUPS = (
+    "lights.0 position",
+    "lights.0 colours",
+    "lights.0 attenuation",
+    "objects.cylinder colours",
+    "objects.cylinder shininess",
+)
 TINT = np.array([0.3, 0.5, 1.0])
 
 
@@ -33,6 +40,10 @@ class Answer:
     numbers: dict
     expected: str
     ok: bool
+
+    def to_dict(self) -> dict:
+        """The answer as JSON data."""
+        return fields(self, None)
 
 
 def highlight_scene() -> Scene:
@@ -68,9 +79,14 @@ def highlight_targets(image: np.ndarray, covered: np.ndarray) -> dict[str, tuple
     body, s, known = dichromatic(image, covered)
     white = np.ones(3)
     out = {
-        "broader": (body + s[..., None] ** (1 / 1.6**2) * white, known,
-                    ("the highlight layer raised to the power 1/1.6² (a lobe cⁿ, c ≤ 1, whose width at half maximum "
-                    "grows ×1.6); its peak rises too, as the lobe's base c stays under 1 on this cylinder")),
+        "broader": (
+            body + s[..., None] ** (1 / 1.6**2) * white,
+            known,
+            (
+                "the highlight layer raised to the power 1/1.6² (a lobe cⁿ, c ≤ 1, whose width at half maximum "
+                "grows ×1.6); its peak rises too, as the lobe's base c stays under 1 on this cylinder"
+            ),
+        ),
         "brighter": (body + 1.5 * s[..., None] * white, known, "the highlight ×1.5 (its peak specular contribution)"),
         "colour": (body + s[..., None] * TINT, known, f"the highlight tinted to RGB {TINT.tolist()} (bluish)"),
         "disappear": (body, known, "the highlight removed: the body term alone"),
@@ -85,8 +101,11 @@ def _specular(e: Explanation) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def _unchanged_except_specular(e: Explanation) -> bool:
-    return all(np.max(np.abs(np.asarray(v) - np.asarray(e.before[p]))) < 0.05
-               for p, v in e.values.items() if not p.endswith(".specular"))
+    return all(
+        np.max(np.abs(np.asarray(v) - np.asarray(e.before[p]))) < 0.05
+        for p, v in e.values.items()
+        if not p.endswith(".specular")
+    )
 
 
 def _check_highlight(change: str, explanations: list[Explanation]) -> bool:
@@ -98,8 +117,11 @@ def _check_highlight(change: str, explanations: list[Explanation]) -> bool:
         return False
     if change == "broader":
         return best.group.endswith("shininess") and float(*best.values.values()) < float(*best.before.values())
-    candidates = [best] if change != "disappear" else [
-        e for e in explanations if e.good and e.cost_reduction >= best.cost_reduction - 0.005]
+    candidates = (
+        [best]
+        if change != "disappear"
+        else [e for e in explanations if e.good and e.cost_reduction >= best.cost_reduction - 0.005]
+    )
     for e in candidates:
         specular = _specular(e)
         if specular is None or not _unchanged_except_specular(e):
@@ -131,18 +153,32 @@ def question_highlight() -> list[Answer]:
     for change, (target, mask, what) in highlight_targets(image, covered).items():
         explanations = explain(scene, target, groups=HIGHLIGHT_GROUPS, mask=mask)
         best = explanations[0]
-        answers.append(Answer(
-            question=f"Q1 ({change}): how would you change ShadedCylinder to make the highlight "
-                     + {"broader": "broader", "brighter": "brighter", "colour": "a different colour",
-                        "disappear": "disappear"}[change] + "?",
-            answer=(f"target: {what}; solved for the smallest change of the light's and the material's values",
-                    *format_explanations(explanations).splitlines()),
-            numbers={"group": best.group, "cost_reduction": best.cost_reduction, "good": best.good,
-                     "values": {p: v if isinstance(v, str) else np.asarray(v).tolist() for p, v in best.values.items()},
-                     "before": {p: v if isinstance(v, str) else np.asarray(v).tolist() for p, v in best.before.items()},
-                     "runners_up": {e.group: e.bic - best.bic for e in explanations[1:]}},
-            expected=EXPECTED[change], ok=_check_highlight(change, explanations),
-        ))
+        answers.append(
+            Answer(
+                question=f"Q1 ({change}): how would you change ShadedCylinder to make the highlight "
+                + {
+                    "broader": "broader",
+                    "brighter": "brighter",
+                    "colour": "a different colour",
+                    "disappear": "disappear",
+                }[change]
+                + "?",
+                answer=(
+                    f"target: {what}; solved for the smallest change of the light's and the material's values",
+                    *format_explanations(explanations).splitlines(),
+                ),
+                numbers={
+                    "group": best.group,
+                    "cost_reduction": best.cost_reduction,
+                    "good": best.good,
+                    "values": {p: v if isinstance(v, str) else np.asarray(v).tolist() for p, v in best.values.items()},
+                    "before": {p: v if isinstance(v, str) else np.asarray(v).tolist() for p, v in best.before.items()},
+                    "runners_up": {e.group: e.bic - best.bic for e in explanations[1:]},
+                },
+                expected=EXPECTED[change],
+                ok=_check_highlight(change, explanations),
+            )
+        )
     return answers
 
 
@@ -165,8 +201,17 @@ def trackball_views(scene: Scene) -> list[Scene]:
     for axis, degrees in TRACKBALL:
         inverse = _rotation(axis, degrees).T
         c = scene.camera
-        views.append(with_camera(scene, {"eye": (inverse @ (c.eye - c.center) + c.center).tolist(),
-                                         "up": (inverse @ c.up).tolist(), "width": 48, "height": 48}))
+        views.append(
+            with_camera(
+                scene,
+                {
+                    "eye": (inverse @ (c.eye - c.center) + c.center).tolist(),
+                    "up": (inverse @ c.up).tolist(),
+                    "width": 48,
+                    "height": 48,
+                },
+            )
+        )
     return views
 
 
@@ -203,22 +248,35 @@ def question_frame() -> Answer:
     ratio = costs[other] / max(costs[frame], floor)
     position = ", ".join(f"{x:.4g}" for x in default_scene().lights[0].position)
     if frame == "eye":
-        words = ("Just the scene: the light stays with the viewer (eye frame), as GL_POSITION is set in init() "
-                 "under the identity modelview.")
-        change = ("To make the light turn with the scene, set it in display() after the trackball matrix:",
-                  "    glLoadIdentity(); gluLookAt(0, 0, 10, 0, 0, 0, 0, 1, 0); glMultMatrixf(trackball);",
-                  f"    glLightfv(GL_LIGHT0, GL_POSITION, {{{position}}});  // now in world frame, turned by the mouse")
+        words = (
+            "Just the scene: the light stays with the viewer (eye frame), as GL_POSITION is set in init() "
+            "under the identity modelview."
+        )
+        change = (
+            "To make the light turn with the scene, set it in display() after the trackball matrix:",
+            "    glLoadIdentity(); gluLookAt(0, 0, 10, 0, 0, 0, 0, 1, 0); glMultMatrixf(trackball);",
+            f"    glLightfv(GL_LIGHT0, GL_POSITION, {{{position}}});  // now in world frame, turned by the mouse",
+        )
     else:
         words = "The scene and the light together: GL_POSITION is set after the trackball matrix (world frame)."
-        change = ("To keep the light with the viewer, set GL_POSITION before it, under the identity modelview:",
-                  f"    glLoadIdentity(); glLightfv(GL_LIGHT0, GL_POSITION, {{{position}}});")
+        change = (
+            "To keep the light with the viewer, set GL_POSITION before it, under the identity modelview:",
+            f"    glLoadIdentity(); glLightfv(GL_LIGHT0, GL_POSITION, {{{position}}});",
+        )
     return Answer(
         question="Q2: does the mouse rotate the scene and the light together, or just the scene?",
-        answer=(words, (f"the light's position fitted to {len(views)} trackball views in each frame: the {frame} frame "
+        answer=(
+            words,
+            (
+                f"the light's position fitted to {len(views)} trackball views in each frame: the {frame} frame "
                 f"leaves cost {costs[frame]:.3g}, the {other} frame {costs[other]:.3g}, {ratio:.3g}x the cost "
-                f"8-bit rounding alone would leave ({floor:.3g})"), *change),
+                f"8-bit rounding alone would leave ({floor:.3g})"
+            ),
+            *change,
+        ),
         numbers={"frame": frame, "costs": costs, "ratio": ratio},
-        expected="eye frame (the lecture's program sets the light in init())", ok=frame == "eye" and ratio > 100,
+        expected="eye frame (the lecture's program sets the light in init())",
+        ok=frame == "eye" and ratio > 100,
     )
 
 
@@ -244,7 +302,9 @@ def normal_error(scene: Scene, M: np.ndarray) -> float:
 
     def colours(normals):
         points = ShadingPoints(jnp.asarray(positions), jnp.asarray(normals))
-        return np.asarray(shade(lighting.light_model, lights, lighting.materials[0], lighting.back_materials[0], points)[0])
+        return np.asarray(
+            shade(lighting.light_model, lights, lighting.materials[0], lighting.back_materials[0], points)[0]
+        )
 
     right = colours(eye_normals(mv, obj.mesh.normals, True))
     wrong = colours(normalized(obj.mesh.normals @ mv[:3, :3].T))
@@ -255,18 +315,26 @@ def question_normals() -> Answer:
     """Q3: which transformations make normals need adjusting (M^-T instead of M)."""
     scene = default_scene()
     errors = {name: normal_error(scene, M) for name, (M, _) in NORMAL_TRANSFORMS.items()}
-    lines = [f"{name:<36} lighting error with M instead of M^-T: {error:.4f} ({255 * error:.1f} 8-bit steps)"
-             for name, error in errors.items()]
-    ok = all((errors[name] > 20 / 255) if large else (errors[name] < 1e-5) for name, (_, large) in NORMAL_TRANSFORMS.items())
+    lines = [
+        f"{name:<36} lighting error with M instead of M^-T: {error:.4f} ({255 * error:.1f} 8-bit steps)"
+        for name, error in errors.items()
+    ]
+    ok = all(
+        (errors[name] > 20 / 255) if large else (errors[name] < 1e-5) for name, (_, large) in NORMAL_TRANSFORMS.items()
+    )
     return Answer(
         question="Q3: describe two transformations after which the surface normals need adjustment.",
-        answer=(("A non-uniform scale and a shear: normals must be transformed by M^-T (the inverse transpose), "
+        answer=(
+            (
+                "A non-uniform scale and a shear: normals must be transformed by M^-T (the inverse transpose), "
                 "not M, or they stop being perpendicular to the surface; rotations and uniform scales keep "
-                "them perpendicular, and GL_NORMALIZE (or GL_RESCALE_NORMAL) restores a uniform scale's length."),
-                *lines),
+                "them perpendicular, and GL_NORMALIZE (or GL_RESCALE_NORMAL) restores a uniform scale's length."
+            ),
+            *lines,
+        ),
         numbers={"errors": errors},
         expected="large (> 20 8-bit steps) for the non-uniform scale and the shear, zero for the rotation and the "
-                 "uniform scale with GL_NORMALIZE",
+        "uniform scale with GL_NORMALIZE",
         ok=ok,
     )
 
@@ -279,11 +347,13 @@ def quiz() -> list[Answer]:
 def format_answers(answers: list[Answer]) -> str:
     blocks = []
     for a in answers:
-        blocks.append("\n".join([a.question, *(f"  {line}" for line in a.answer),
-                                 f"  expected: {a.expected}: {'yes' if a.ok else 'NO'}"]))
+        blocks.append(
+            "\n".join(
+                [
+                    a.question,
+                    *(f"  {line}" for line in a.answer),
+                    f"  expected: {a.expected}: {'yes' if a.ok else 'NO'}",
+                ]
+            )
+        )
     return "\n\n".join(blocks)
-
-
-def answers_to_json(answers: list[Answer]) -> list[dict]:
-    return [{"question": a.question, "answer": list(a.answer), "numbers": a.numbers, "expected": a.expected, "ok": a.ok}
-            for a in answers]

@@ -4,37 +4,19 @@ import json
 import os
 import pathlib
 
-import numpy as np
-
-from ._io import atomic_write_text
-from ._scene import Scene
-
-_MATERIAL_KEYS = ("ambient", "diffuse", "specular", "emission", "shininess")
+from .._io import atomic_write_text
+from .._plain import plain
+from . import _keys as keys
+from ._model import Scene
 
 
 def scene_to_dict(scene: Scene, base: pathlib.Path | None = None) -> dict:
     """The scene as file data; mesh file paths relative to `base` where one is given."""
     c = scene.camera
     data = {
-        "camera": {
-            "eye": c.eye, "center": c.center, "up": c.up, "fovy": c.fovy, "near": c.near, "far": c.far,
-            "width": c.width, "height": c.height, "aspect": c.aspect, "clear_color": c.clear_color,
-        },
-        "light_model": {
-            "ambient": scene.light_model.ambient,
-            "local_viewer": scene.light_model.local_viewer,
-            "two_side": scene.light_model.two_side,
-            "specular": scene.light_model.specular,
-        },
-        "lights": [
-            {
-                "index": light.index, "frame": light.frame, "enabled": light.enabled,
-                **{k: getattr(light, k) for k in (
-                    "position", "ambient", "diffuse", "specular", "spot_direction", "spot_cutoff", "spot_exponent",
-                    "constant_attenuation", "linear_attenuation", "quadratic_attenuation", "model_matrix")},
-            }
-            for light in scene.lights
-        ],
+        "camera": {k: getattr(c, k) for k in keys.CAMERA_KEYS},
+        "light_model": {k: getattr(scene.light_model, k) for k in keys.LIGHT_MODEL_DEFAULTS},
+        "lights": [{k: getattr(light, k) for k in keys.LIGHT_KEYS} for light in scene.lights],
         "objects": [],
     }
     for o in scene.objects:
@@ -42,27 +24,19 @@ def scene_to_dict(scene: Scene, base: pathlib.Path | None = None) -> dict:
         if isinstance(mesh, str) and base is not None:
             mesh = os.path.relpath(mesh, base)
         obj = {
-            "name": o.name, "mesh": mesh, "model_matrix": o.model_matrix, "lights": list(o.lights),
-            "normalize": o.normalize, "shade_model": o.shade_model, "lighting": o.lighting,
-            "material": {k: getattr(o.material, k) for k in _MATERIAL_KEYS},
+            "name": o.name,
+            "mesh": mesh,
+            "model_matrix": o.model_matrix,
+            "lights": list(o.lights),
+            "normalize": o.normalize,
+            "shade_model": o.shade_model,
+            "lighting": o.lighting,
+            "material": {k: getattr(o.material, k) for k in keys.MATERIAL_VALUES},
         }
         if o.back_keys:
             obj["back_material"] = {k: getattr(o.back_material, k) for k in o.back_keys}
         data["objects"].append(obj)
-    return _plain(data)
-
-
-def _plain(value):
-    """numpy → Python numbers and lists, for TOML and JSON."""
-    if isinstance(value, dict):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
+    return plain(data)
 
 
 def save_scene(scene: Scene, path: str | os.PathLike, force: bool = False) -> pathlib.Path:

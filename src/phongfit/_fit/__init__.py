@@ -1,0 +1,233 @@
+"""Fitting: free lighting values recovered from target images by second-order least squares
+(optimistix), with multi-start over light positions, standard errors from the Gauss–Newton
+covariance and a plain-words account of what the images cannot determine."""
+
+import time
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .._errors import ArgumentError
+from .._params import parametrize
+from .._scene import Scene, load_scene
+from ._choices import FRAMES as FRAMES, fit_choice, is_choice, with_choices as with_choices
+from ._devices import shard_pixels, sharding, stacked
+from ._evaluation import evaluate, evaluate_batch, finish, own_rows, unpadded
+from ._options import LOSSES as LOSSES, FitOptions as FitOptions, Solver, solver_of
+from ._problem import QUANTUM as QUANTUM, load_target as load_target, make_setup
+from ._result import FitResult as FitResult
+from ._search import TRUST_REGION, Trials, search, searched_paths
+from ._solve import best_index, compiled_solver, pick, recording
+from ._solvers import SOLVERS as SOLVERS, solver_name
+
+
+def _listed(value) -> list:
+    return list(value) if isinstance(value, (list, tuple)) else [value]
+
+
+def _scenes(scenes) -> list[Scene]:
+    return [s if isinstance(s, Scene) else load_scene(s) for s in scenes]
+
+
+def _check_free(free: Sequence[str]) -> None:
+    if isinstance(free, str):
+        raise ArgumentError("free", free, 'must be a list of paths, e.g. ["lights.0.position"]')
+    if not free:
+        raise ArgumentError("free", "", "name at least one parameter to fit")
+
+
+def fit(
+    scene: "Scene | str | Sequence",
+    target,
+    free: Sequence[str],
+    solver: "str | Solver" = "lm",
+    options: FitOptions | None = None,
+    *,
+    mask=None,
+    devices=None,
+    **keywords,
+) -> FitResult:
+    """Fit the `free` paths of `scene` so that its render matches `target`.
+
+    **Arguments:**
+
+    - `scene`: a `Scene`, a scene file, or a list of them (views or lighting conditions that
+        share the free values).
+    - `target`: an image file (EXR/TIFF/HDR float, PNG 8-bit) or an (H, W, 3|4) array (floats,
+        or uint8 and uint16 read as k/255 and k/65535, as their PNGs would be); a list, one per
+        scene.
+    - `free`: the dotted paths of the values to fit, e.g. `["lights.0.position"]`.
+    - `solver`: "lm" (Levenberg–Marquardt), "dogleg", "gauss-newton" or "bfgs", or an optimistix
+        least-squares solver or minimiser, used as given.
+    - `options`: a `FitOptions`; its fields may also be given as keywords.
+    - `mask`: one boolean (H, W) per view picking the pixels to fit (default: those an object
+        covers).
+    - `devices`: a list of JAX devices, or "all", to split the fitted pixels among: for images
+        too large for one device. The result is the same as on one device, to rounding.
+
+    **Returns:**
+
+    A `FitResult`: the fitted values and scene, standard errors, the solver's outcome, and what
+    the images do not determine.
+    """
+    options = FitOptions.of(options, keywords)
+    _check_free(free)
+    optimiser = solver_of(solver, options)
+    scenes, targets = _listed(scene), _listed(target)
+    masks = _listed(mask) if isinstance(mask, (list, tuple)) else [mask] * len(scenes)
+    if len(scenes) != len(targets):
+        raise ArgumentError("target", "", f"{len(targets)} targets for {len(scenes)} scenes; give one per scene")
+    scenes = _scenes(scenes)
+    choices = [p for p in free if is_choice(scenes[0], p)]
+    if choices:
+        if len(choices) > 1:
+            raise ArgumentError("free", choices[1], "one frame at a time")
+        return fit_choice(
+            fit, choices[0], scenes, targets, free, solver=solver, options=options, mask=masks, devices=devices
+        )
+
+    setup = make_setup(scenes, targets, masks, free, options)
+    searched = searched_paths(setup.problem)
+    name = solver_name(optimiser)
+    if searched and name not in TRUST_REGION.values():
+        raise ArgumentError(
+            "solver",
+            solver if isinstance(solver, str) else name,
+            f"{searched[0]} is fitted by a search that alternates with a trust-region "
+            f"solve ({' or '.join(TRUST_REGION)}): an undamped step jumps across the spot's cone edge",
+        )
+    return _solve(setup, optimiser, options, devices, name, bool(searched))
+
+
+def _solve(setup, optimiser, options: FitOptions, devices, name: str, searched: bool) -> FitResult:
+    """One fit's compiled multi-start solve, the searches of what its gradient does not see, and
+    the result."""
+    problem = setup.problem if devices is None else shard_pixels(setup.problem, devices)
+    z_starts = jnp.asarray(setup.z_starts, dtype=jnp.result_type(float))
+    with recording(options.verbose) as (session, recorder):
+        t0 = time.perf_counter()
+        compiled, dynamic = compiled_solver(
+            problem, z_starts, optimiser, options.max_steps, options.verbose or options.history
+        )
+        compile_time = time.perf_counter() - t0
+        t0 = time.perf_counter()
+
+        def solve(dynamic_and_starts):
+            return compiled(dynamic_and_starts, session)
+
+        (zs, costs, results, steps), at_best = jax.block_until_ready(solve(dynamic))
+        intervals = {}
+        if searched:
+            trials = Trials()
+            zs, costs, results, steps, intervals = search(
+                setup.problem, solve, dynamic[0], (zs, costs, results, steps), trials
+            )
+            at_best = None  # the searches moved the solution
+            name += (
+                f" (the last of its solves, between searches of the values the gradient does not see: "
+                f"{trials.count} trial points)"
+            )
+        elif devices is not None:  # the solve's residuals were padded for the devices
+            rows = own_rows(setup.problem, problem)
+            at_best = tuple(np.asarray(x)[rows] for x in at_best)
+        run_time = time.perf_counter() - t0
+    best = int(best_index(costs))
+    evaluation = evaluate(setup.problem, zs[best], z_starts[0], at_best)
+    return finish(
+        setup,
+        float(costs[best]),
+        pick(results, best),
+        int(steps[best]),
+        evaluation,
+        intervals,
+        name,
+        compile_time,
+        run_time,
+        list(recorder.costs),
+    )
+
+
+def fit_many(
+    scenes: "Scene | str | Sequence",
+    targets: Sequence,
+    free: Sequence[str],
+    solver: "str | Solver" = "lm",
+    options: FitOptions | None = None,
+    *,
+    masks=None,
+    devices=None,
+    **keywords,
+) -> list[FitResult]:
+    """Independent fits of the same `free` paths, one per target, solved together in one
+    compiled program (vmap over the fits, and over each fit's starts).
+
+    **Arguments:**
+
+    - `scenes`: one scene for every target, or one scene per target, all of the same structure
+        (the same objects, lights and image size; values and geometry may differ).
+    - `targets`: the target images, as `fit` takes them.
+    - `free`, `solver`, `options` (and its fields as keywords): as for `fit`; `verbose` and
+        `history` are not kept for a batch.
+    - `masks`: one mask for every target, or one per target.
+    - `devices`: a list of JAX devices, or "all", to split the fits among.
+
+    **Returns:**
+
+    One `FitResult` per target: what `fit` gives for that scene and target alone.
+    """
+    options = FitOptions.of(options, keywords)
+    _check_free(free)
+    optimiser = solver_of(solver, options)
+    targets = list(targets)
+    scenes = list(scenes) if isinstance(scenes, (list, tuple)) else [scenes] * len(targets)
+    masks = list(masks) if isinstance(masks, (list, tuple)) else [masks] * len(targets)
+    if len(scenes) != len(targets) or len(masks) != len(targets):
+        raise ArgumentError(
+            "targets",
+            "",
+            f"{len(targets)} targets for {len(scenes)} scenes and {len(masks)} masks; "
+            "give one scene (or one per target) and one mask (or one per target)",
+        )
+    loaded = {id(s): s if isinstance(s, Scene) else load_scene(s) for s in scenes}
+    for path in free:
+        if loaded and is_choice(next(iter(loaded.values())), path):
+            raise ArgumentError("free", path, "fit_many fits continuous values; fit a light's frame with fit")
+    models = {k: parametrize(s, free)[1].model for k, s in loaded.items()}  # one visibility per distinct scene
+    setups = [
+        make_setup([loaded[id(s)]], [t], [m], free, options, [models[id(s)]]) for s, t, m in zip(scenes, targets, masks)
+    ]
+    searched = searched_paths(setups[0].problem) if setups else []
+    if searched:
+        raise ArgumentError("free", searched[0], "is fitted by a search that fit_many does not batch; use fit")
+    problems, batch = stacked([s.problem for s in setups], devices)
+    z_starts = jnp.asarray(
+        np.stack([setups[min(k, len(setups) - 1)].z_starts for k in range(batch)]), dtype=jnp.result_type(float)
+    )
+    if devices is not None:
+        z_starts = jax.device_put(z_starts, sharding(devices))
+    t0 = time.perf_counter()
+    compiled, dynamic = compiled_solver(problems, z_starts, optimiser, options.max_steps, False, batched=True)
+    compile_time = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    (zs, costs, results, steps), at_bests = jax.block_until_ready(compiled(dynamic, jnp.int32(0)))
+    bests = np.asarray(best_index(costs))
+    evaluations = jax.device_get(evaluate_batch(problems, zs[np.arange(batch), bests], z_starts[:, 0], at_bests))
+    costs, steps = jax.device_get((costs, steps))
+    run_time = (time.perf_counter() - t0) / len(setups)
+    return [
+        finish(
+            setup,
+            float(costs[k, bests[k]]),
+            pick(results, (k, bests[k])),
+            int(steps[k, bests[k]]),
+            unpadded(evaluations, k, setup.problem, problems),
+            {},
+            solver_name(optimiser),
+            compile_time,
+            run_time,
+            [],
+        )
+        for k, setup in enumerate(setups)
+    ]

@@ -1,0 +1,223 @@
+"""A fit's residuals as a function of the solver's unknowns: the targets, the robust losses and
+the problem the solvers see."""
+
+import dataclasses
+import pathlib
+from collections.abc import Sequence
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float, Int
+
+from .._errors import ArgumentError, SceneError
+from .._io import read_image
+from .._params import ImageModel, Parameter, flatten, parametrize, scene_scale
+from .._scene import Scene
+from ._options import FitOptions
+
+QUANTUM = 1.0 / 255.0
+
+
+def load_target(target, scene: Scene) -> tuple[np.ndarray, bool]:
+    """(H, W, 3) float target and whether it is 8-bit. A file's faults are a SceneError naming
+    the file; an array's an ArgumentError naming `target`."""
+    is_file = isinstance(target, (str, pathlib.Path))
+
+    def fail(message: str):
+        raise SceneError(str(target), "", message) if is_file else ArgumentError("target", "", message)
+
+    if is_file:
+        image = read_image(target)
+    else:
+        try:
+            image = np.asarray(target)
+            if image.dtype in (np.uint8, np.uint16):  # k/255 or k/65535, as an image file's are read
+                image = image / np.float32(np.iinfo(image.dtype).max)
+            elif not np.issubdtype(image.dtype, np.floating):
+                raise TypeError
+            image = image.astype(np.float32)
+        except (TypeError, ValueError):
+            got = type(target).__name__ + (f" of {target.dtype}" if hasattr(target, "dtype") else "")
+            fail(f"must be an image file or an (H, W, 3|4) array of floats, uint8 or uint16; got {got}")
+    # 8-bit: every value k/255 (a 16-bit PNG's are not); of files, only PNGs are taken as 8-bit
+    on_grid = bool(np.all(np.abs(image * 255 - np.round(image * 255)) < 1e-4))
+    eight_bit = on_grid and (not is_file or pathlib.Path(target).suffix.lower() == ".png")
+    shape = (scene.camera.height, scene.camera.width)
+    if image.ndim != 3 or image.shape[:2] != shape or image.shape[2] not in (3, 4):
+        fail(f"is {image.shape}; the scene renders ({shape[0]}, {shape[1]}, 3 or 4)")
+    if not np.all(np.isfinite(image)):
+        fail("has NaN or infinite pixels")
+    return image[..., :3], eight_bit
+
+
+def _robust(loss: str, scale: float):
+    """r ↦ r̃ with Σr̃² = Σ c²·ρ((r/c)²): Huber's ρ(s) = s (s ≤ 1), 2√s − 1; Cauchy's log(1 + s)."""
+    if loss == "linear":
+        return lambda r: r
+
+    def rho(s):
+        if loss == "huber":
+            return jnp.where(s <= 1, s, 2 * jnp.sqrt(jnp.where(s <= 1, 1.0, s)) - 1)
+        return jnp.log1p(s)
+
+    def transform(r):
+        s = (r / scale) ** 2
+        positive = s > 0
+        factor = jnp.where(positive, jnp.sqrt(rho(jnp.where(positive, s, 1.0)) / jnp.where(positive, s, 1.0)), 1.0)
+        return r * factor
+
+    return transform
+
+
+class Problem(eqx.Module):
+    """Residuals of all views as a function of the flat unknowns z: at each view's fitted
+    `pixels` (flat indices into the image), whose colours are row `sources` of its covered
+    pixels' colours, or the clear colour (the row past them) for background pixels. A solver
+    moves only the unknowns where `moving` is 1: it sees no derivative for the others."""
+
+    models: tuple[ImageModel, ...]
+    targets: tuple[Float[Array, "P 3"], ...]
+    pixels: tuple[Array, ...]
+    sources: tuple[Int[Array, " P"], ...]
+    weights: tuple[Float[Array, " P"], ...]
+    moving: Float[Array, " N"]
+    parameters: tuple[Parameter, ...] = eqx.field(static=True)
+    loss: str = eqx.field(static=True)
+    loss_scale: float = eqx.field(static=True)
+
+    def decode(self, z):
+        return flatten(self.parameters)[1](z)
+
+    def renders(self, z):
+        return _renders(self, z)
+
+    def residuals(self, z):
+        robust = _robust(self.loss, self.loss_scale)
+        return jnp.concatenate(
+            [(robust(r - t) * w[:, None]).ravel() for r, t, w in zip(self.renders(z), self.targets, self.weights)]
+        )
+
+    def __call__(self, z, args=None):
+        return _through_jacobian(self.residuals, self.moving)(z)
+
+    def padded(self, sizes: Sequence[int]) -> "Problem":
+        """The same residuals with view v's pixels padded to `sizes[v]` by weight-0 copies of its
+        first pixel: equal shapes for a batch of fits, or pixels divisible among devices."""
+        pad = [s - len(p) for s, p in zip(sizes, self.pixels)]
+        grow = lambda x, k, fill: np.concatenate([x, np.broadcast_to(fill, (k, *np.shape(x)[1:]))])
+        return dataclasses.replace(
+            self,
+            targets=tuple(grow(t, k, t[0]) for t, k in zip(self.targets, pad)),
+            pixels=tuple(grow(p, k, p[0]) for p, k in zip(self.pixels, pad)),
+            sources=tuple(grow(s, k, s[0]) for s, k in zip(self.sources, pad)),
+            weights=tuple(grow(w, k, 0.0) for w, k in zip(self.weights, pad)),
+        )
+
+
+@eqx.filter_jit
+def _renders(problem: Problem, z) -> list[Float[Array, "P 3"]]:
+    """Each view's colours at its fitted pixels, jitted on its own: a solve calls the residuals
+    and their derivatives many times while it is traced, and this traces the render once."""
+    params = problem.decode(z)
+    renders = []
+    for model, source in zip(problem.models, problem.sources):
+        r = model.renderer
+        colours = jnp.concatenate([r.colours(model.with_params(params)), r.clear_color[None]])
+        renders.append(colours[source, :3])
+    return renders
+
+
+def _through_jacobian(f, moving):
+    """`f` with its JVP taken through its Jacobian J = ∂f/∂z, materialised by one `jacfwd`:
+    ṙ = J·(m ⊙ ż), m the 0/1 mask of the unknowns a solver may move. Where m is 1 the
+    derivatives are the same; what a solver linearises, transposes (for Jᵀr) and materialises
+    is then a matrix rather than the render's own linearisation and reverse mode, so the
+    compiled solve is a third of the size and compiles about three times faster."""
+
+    @jax.custom_jvp
+    def through(z):
+        return f(z)
+
+    @through.defjvp
+    def jvp(primals, tangents):
+        (z,), (dz,) = primals, tangents
+        return f(z), jax.jacfwd(f)(z) @ (moving * dz)
+
+    return through
+
+
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """One fit's problem before solving: the residuals, the views they come from, and the start."""
+
+    problem: Problem
+    scenes: list[Scene]
+    start_values: dict[str, np.ndarray]
+    z_starts: np.ndarray
+    eight_bit: bool
+
+
+def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], options: FitOptions, models=None) -> Setup:
+    """The residuals of `targets` against the renders of `scenes` (their `models`, when the
+    visibility has been traced already), and the starting points."""
+    views, images, pixels, sources, eight_bit = [], [], [], [], True
+    for k, (s, t, m) in enumerate(zip(scenes, targets, masks)):
+        model = models[k] if models is not None else parametrize(s, free)[1].model
+        image, is_8bit = load_target(t, s)
+        eight_bit &= is_8bit
+        covered = np.asarray(model.renderer.pixel)
+        row = np.full(s.camera.height * s.camera.width, len(covered))  # the clear colour's row
+        row[covered] = np.arange(len(covered))
+        keep = np.ones(row.size, bool) if options.include_background else row < len(covered)
+        if m is not None:
+            keep &= np.asarray(m, bool).reshape(-1)
+        views.append(model)
+        pixels.append(np.flatnonzero(keep))
+        sources.append(row[keep])
+        images.append(image.reshape(-1, 3)[keep])
+    parameters = views[0].parameters
+    encode = flatten(parameters)[0]
+    start_values = {p.path: np.asarray(p.get(views[0].lighting)) for p in parameters}
+    problem = Problem(
+        tuple(views),
+        tuple(map(jnp.asarray, images)),
+        tuple(map(jnp.asarray, pixels)),
+        tuple(jnp.asarray(s, jnp.int32) for s in sources),
+        tuple(jnp.ones(len(p), jnp.result_type(float)) for p in pixels),
+        jnp.ones(len(encode(start_values)), jnp.result_type(float)),
+        parameters,
+        options.loss,
+        options.loss_scale,
+    )
+    starts = options.starts
+    if starts is None:
+        starts = 16 if any(p.stepwise for p in parameters) else 8 if any(p.is_light_position for p in parameters) else 1
+    z_starts = spread_starts(parameters, scenes, encode(start_values), starts, options.seed)
+    return Setup(problem, list(scenes), start_values, z_starts, eight_bit)
+
+
+def spread_starts(
+    parameters: Sequence[Parameter], scenes: Sequence[Scene], z0: np.ndarray, count: int, seed: int
+) -> np.ndarray:
+    """`count` starting points: the scene's own first, then light positions spread over a box
+    around the scene (half-width: the start's distance from the scene's centre), other values
+    as given."""
+    rng = np.random.default_rng(seed)
+    starts = np.tile(z0, (count, 1))
+    offset = 0
+    centre, radius = scene_scale(scenes[0])
+    for p in parameters:
+        size = p.transform.size
+        if p.stepwise:  # an even grid over the open interval
+            t = p.transform
+            for k in range(1, count):
+                starts[k, offset] = t.encode(t.low + (t.high - t.low) * (k - 0.5) / (count - 1))[0]
+        elif p.is_light_position:
+            start = np.asarray(p.transform.decode(jnp.asarray(z0[offset : offset + 3])))
+            half = max(float(np.linalg.norm(start - centre)), 2 * radius)
+            for k in range(1, count):
+                starts[k, offset : offset + 3] = p.transform.encode(centre + rng.uniform(-half, half, 3))
+        offset += size
+    return starts

@@ -1,0 +1,126 @@
+"""What a fit found, how well the images determine it, and its report."""
+
+import dataclasses
+import pathlib
+
+import numpy as np
+
+from .._io import _replace_atomically
+from .._plain import fields
+from .._scene import Scene
+
+
+@dataclasses.dataclass(frozen=True)
+class FitResult:
+    """What a fit found, and how well the images determine it.
+
+    `values` and `stderr` map each free path to its fitted value and standard error in the scene
+    file's units; `cost` is ½Σr² over the fitted pixels (RGB, [0, 1] units); `entangled` lists,
+    in words, what the images could not separate.
+    """
+
+    scene: Scene
+    values: dict[str, np.ndarray]
+    stderr: dict[str, np.ndarray]
+    start: dict[str, np.ndarray]
+    converged: bool
+    message: str
+    num_steps: int
+    cost: float
+    start_cost: float
+    residuals: int
+    starts: int
+    compile_time: float
+    run_time: float
+    psnr: float
+    ssim: float
+    saturated: dict[str, int]
+    entangled: list[str]
+    eight_bit: bool
+    history: list[float] = dataclasses.field(default_factory=list)
+    hypotheses: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+    intervals: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
+
+    def report(self) -> str:
+        """A Ceres-style summary: parameters, then the solve, then what to watch."""
+        lines = [f"{'parameter':<44} {'start':>24} {'fitted':>24} {'± stderr':>22}"]
+        for path, value in self.values.items():
+            lines.append(f"{path:<44} {_fmt(self.start[path]):>24} {_fmt(value):>24} {_fmt(self.stderr[path]):>22}")
+        lines += [
+            "",
+            (
+                f"solver: {self.message}; {'converged' if self.converged else 'NOT converged'} "
+                f"in {self.num_steps} steps (best of {self.starts} start{'s' if self.starts > 1 else ''})"
+            ),
+            f"evaluations: {self.num_steps + 1} residual vectors and "
+            + (
+                "gradients (reverse mode)"
+                if self.message.startswith("BFGS")
+                else "Jacobians (each one linearisation, one JVP per unknown)"
+            ),
+            f"cost ½Σr²: {self.start_cost:.6g} -> {self.cost:.6g} over {self.residuals} residuals"
+            + (" (8-bit target: errors include the quantisation floor)" if self.eight_bit else ""),
+            f"time: compile {self.compile_time:.2f} s, solve {self.run_time:.3f} s",
+            f"fitted render vs target: PSNR {self.psnr:.2f} dB, SSIM {self.ssim:.4f}",
+        ]
+        if self.saturated["clamped"] or self.saturated["stuck"]:
+            lines.append(
+                f"saturated: {self.saturated['clamped']} lit colour channels clamped at 1 in the fit carry no "
+                f"gradient; {self.saturated['stuck']} residuals still off by over half an 8-bit step have no "
+                "gradient to move them"
+            )
+        lines += [f"not determined: {e}" for e in self.entangled]
+        for path, costs in self.hypotheses.items():
+            best, *others = sorted(costs, key=costs.get)
+            lines.append(
+                f"{path}: {best!r} explains the images (cost {costs[best]:.4g}); "
+                + "; ".join(f"{o!r} leaves {costs[o]:.4g} ({costs[o] / max(costs[best], 1e-300):.3g}x)" for o in others)
+            )
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        """The result as JSON data (the fitted scene left out: `phongfit.save_scene` writes it)."""
+        return fields(self, [f.name for f in dataclasses.fields(self) if f.name != "scene"])
+
+    def plot(self, path, target, force: bool = False) -> pathlib.Path:
+        """A figure of the first view: target, fitted render, signed residual (RGB mean, diverging)
+        and the cost per step; written atomically like every output."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from .._render import render
+        from ._problem import load_target
+
+        fitted = render(self.scene)[..., :3]
+        target = load_target(target, self.scene)[0]
+        residual = (fitted - target).mean(axis=-1)
+        limit = max(float(np.abs(residual).max()), 1e-12)
+        figure, axes = plt.subplots(1, 4, figsize=(16, 4.2))
+        for ax, image, title in zip(axes[:2], (target, fitted), ("target", "fit")):
+            ax.imshow(np.clip(image, 0, 1))
+            ax.set_title(title)
+            ax.axis("off")
+        shown = axes[2].imshow(residual, cmap="RdBu_r", vmin=-limit, vmax=limit)
+        axes[2].set_title("fit − target (RGB mean)")
+        axes[2].axis("off")
+        figure.colorbar(shown, ax=axes[2], fraction=0.046)
+        axes[3].semilogy(np.arange(1, len(self.history) + 1), np.maximum(self.history, 1e-30), marker=".")
+        axes[3].set_xlabel("step")
+        axes[3].set_ylabel("cost ½Σr²")
+        axes[3].set_title(f"{self.num_steps} steps, PSNR {self.psnr:.1f} dB")
+        figure.tight_layout()
+        try:
+            return _replace_atomically(pathlib.Path(path), force, lambda t: figure.savefig(t, dpi=90, format="png"))
+        finally:
+            plt.close(figure)
+
+
+def _fmt(value) -> str:
+    if isinstance(value, str):
+        return repr(value)
+    value = np.asarray(value)
+    if value.ndim == 0:
+        return f"{float(value):.6g}"
+    return "[" + ", ".join(f"{x:.4g}" for x in value) + "]"

@@ -1,0 +1,264 @@
+"""What the gradient does not find: the intervals of stepwise values (spot cutoffs), the joint
+search of a spot's axis and cutoff, and the starting points of a multi-start fit."""
+
+import dataclasses
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import _lights, _safe
+from .._params import Parameter
+from .._transforms import Interval
+from ._problem import Problem
+from ._solve import best_index
+
+
+class Trials:
+    """How many points the searches have priced (each one a render)."""
+
+    def __init__(self):
+        self.count = 0
+
+
+STEP_ROUNDS, STEP_KEPT = 4, 4  # rounds, and the starts searched after the first (the best)
+
+
+def _cone_angles(problem: Problem, z, parameter: Parameter) -> np.ndarray:
+    """The angles (degrees) between a spot's axis and the direction from the light to each point
+    it lights, at the values z: the cutoffs at which the image changes."""
+    k = parameter.slots[0].index
+    angles = []
+    for model in problem.models:
+        lighting = model.with_params(problem.decode(z))
+        light = lighting.lights[k].in_eye_space(model.renderer.view)
+        axis = np.asarray(light.spot_direction) / np.linalg.norm(np.asarray(light.spot_direction))
+        for slots, points in zip(model.renderer.light_slots, model.renderer.points):
+            if k in slots:
+                direction = np.stack(_lights.direction(light, _safe.components(points.position)), axis=-1)
+                angles.append(np.degrees(np.arccos(np.clip(-direction @ axis, -1.0, 1.0))))
+    return np.concatenate(angles) if angles else np.zeros(0)
+
+
+def _refine_steps(problem: Problem, z, trials: Trials):
+    """Each stepwise value moved to the middle of the interval, between two consecutive cone
+    angles, where the cost is least, and that interval. The search is coarse to fine: the
+    intervals' middles at 64 quantiles of the bracket (at first, all the cone angles), then the
+    bracket narrowed to the best one's neighbours, until every interval in it is priced; each
+    level is one vmapped batch of renders."""
+    intervals, offset = {}, 0
+    z = np.asarray(z, dtype=np.float64)
+    for p in problem.parameters:
+        if p.stepwise:
+            t = p.transform
+            events = np.unique(np.clip(_cone_angles(problem, jnp.asarray(z, jnp.result_type(float)), p), t.low, t.high))
+            edges = np.unique(np.concatenate([[t.low], events, [t.high]]))
+            price = functools.partial(_interval_costs, problem, z, offset, t, edges, trials)
+            lo, hi = 0, len(edges) - 2
+            while True:
+                which = np.unique(np.linspace(lo, hi, min(COARSE, hi - lo + 1)).round().astype(int))
+                costs = price(which)
+                k = int(np.argmin(costs))
+                if len(which) == hi - lo + 1:
+                    break
+                lo, hi = which[max(k - 1, 0)], which[min(k + 1, len(which) - 1)]
+            low, high = _same_cost_run(price, which, costs, k, len(edges) - 1)
+            intervals[p.path] = (float(edges[low]), float(edges[high + 1]))
+            z[offset] = t.encode(sum(intervals[p.path]) / 2)[0]
+        offset += p.transform.size
+    return z, intervals
+
+
+def _same_cost_run(price, which, costs, k: int, count: int) -> tuple[int, int]:
+    """The first and last of the consecutive intervals around interval which[k] that cost the
+    same as it, pricing more beyond `which` (of `count` in all) while the run reaches its ends.
+    Neighbours with the same cost differ only in points no fitted pixel shows (the far side of
+    an object inside the cone): the value is determined only to their union."""
+    low = high = k
+    while True:
+        same = np.isclose(costs, costs[k], rtol=1e-6, atol=0.0)
+        while low > 0 and same[low - 1]:
+            low -= 1
+        while high < len(costs) - 1 and same[high + 1]:
+            high += 1
+        if low == 0 and which[0] > 0:
+            more = np.arange(max(which[0] - COARSE, 0), which[0])
+        elif high == len(costs) - 1 and which[-1] < count - 1:
+            more = np.arange(which[-1] + 1, min(which[-1] + 1 + COARSE, count))
+        else:
+            return int(which[low]), int(which[high])
+        extra = price(more)
+        left = more[0] < which[0]
+        which, costs = (
+            (np.concatenate([more, which]), np.concatenate([extra, costs]))
+            if left
+            else (np.concatenate([which, more]), np.concatenate([costs, extra]))
+        )
+        k, low, high = (k + len(more), low + len(more), high + len(more)) if left else (k, low, high)
+
+
+COARSE = 64
+
+
+def _interval_costs(problem: Problem, z, offset: int, t, edges, trials: Trials, which) -> np.ndarray:
+    """The cost with the stepwise unknown at `offset` in the middle of each interval `which`."""
+    candidates = np.tile(z, (len(which), 1))
+    candidates[:, offset] = t.encode((edges[which] + edges[which + 1]) / 2)
+    return _batched(_costs, problem, candidates, trials)
+
+
+def _batched(function, problem: Problem, candidates: np.ndarray, trials: Trials):
+    """`function(problem, rows)` at the rows of `candidates`, as one batch padded to a power of
+    two rows (few shapes, few compilations)."""
+    padded = int(2 ** np.ceil(np.log2(len(candidates))))
+    trials.count += len(candidates)
+    rows = np.concatenate([candidates, np.repeat(candidates[-1:], padded - len(candidates), axis=0)])
+    out = function(problem, jnp.asarray(rows, dtype=jnp.result_type(float)))
+    return jax.tree_util.tree_map(lambda x: np.asarray(x, dtype=np.float64)[: len(candidates)], out)
+
+
+@eqx.filter_jit
+def _costs(problem: Problem, zs):
+    return jax.vmap(lambda z: 0.5 * jnp.sum(problem(z) ** 2))(zs)
+
+
+@eqx.filter_jit
+def _profiled_costs(problem: Problem, zs):
+    """At each z, the Gauss–Newton step of the unknowns `problem.moving` marks, δ = −J⁺r (the
+    held unknowns' columns of J zeroed), and the cost the linearised model predicts after it,
+    ½‖r + Jδ‖²: the cost at the held values with the rest fitted again (variable projection)."""
+
+    def profiled(z):
+        r = problem.residuals(z)
+        J = jax.jacfwd(problem.residuals)(z) * problem.moving
+        step = -jnp.linalg.lstsq(J, r)[0]
+        return 0.5 * jnp.sum((r + J @ step) ** 2), z + step
+
+    return jax.vmap(profiled)(zs)
+
+
+CONE_ROUNDS, CONE_GAIN = 8, 1e-4  # at most, and the least relative fall in the cost a round must give to go on
+CONE_TURNS = 2  # stencils turned at random tried at each step size before it is halved
+CONE_STEPS = (
+    0.02,
+    0.5,
+    1e-5,
+)  # first direction step (tangent units ≈ radians), first cutoff step (degrees), last direction step
+
+
+def _light_unknowns(problem: Problem) -> dict[tuple[int, str], tuple[int, Parameter]]:
+    """(light index, key) → where the free light value's unknowns start in z, and its parameter."""
+    offsets = np.cumsum([0] + [p.transform.size for p in problem.parameters])
+    return {
+        (p.slots[0].index, p.target.key): (int(o), p)
+        for p, o in zip(problem.parameters, offsets)
+        if p.target.kind == "light"
+    }
+
+
+def _cones(problem: Problem) -> list[tuple[int, int | None, Interval | None]]:
+    """For each light whose spot direction is free: where its two unknowns start in z, and where
+    its cutoff's does with the cutoff's transform (None, None when the cutoff is held)."""
+    unknowns = _light_unknowns(problem)
+    cones = []
+    for (light, key), (offset, _) in unknowns.items():
+        if key == "spot_direction":
+            cutoff, p = unknowns.get((light, "spot_cutoff"), (None, None))
+            cones.append((offset, cutoff, p and p.transform))
+    return cones
+
+
+def _rotation(rng, dims: int) -> np.ndarray:
+    """A random rotation (QR of a Gaussian matrix, signs fixed)."""
+    q, r = np.linalg.qr(rng.normal(size=(dims, dims)))
+    return q * np.sign(np.diag(r))
+
+
+def _search_cone(
+    problem: Problem, z, trials: Trials, direction: int, cutoff: int | None, t: Interval | None
+) -> np.ndarray:
+    """A compass search over a spot's axis (its two tangent coordinates) and cutoff together, on
+    the exact cost with the unknowns `problem.moving` marks fitted again at each point
+    (`_profiled_costs`): the 2k + 1 points z and z ± h·Reᵢ (R a random rotation) as one batch,
+    moving to the best while it beats the centre, else turning R again, and halving h after
+    CONE_TURNS turns in a row that found nothing better.
+
+    Moving the axis moves the cone's edge across vertices, which changes the image in steps the
+    gradient does not see (a vertex is in the cone or not), and the cutoff must move with it to
+    keep the other side of the edge in place; so the two are searched jointly, not followed.
+    The cells in which no vertex changes sides are thin slivers in these three coordinates:
+    turning the stencil lets the search enter them along any direction."""
+    z = np.asarray(z, dtype=np.float64)
+    dims = 2 + (cutoff is not None)
+    stencil = np.concatenate([np.zeros((1, dims)), np.eye(dims), -np.eye(dims)])
+    centre = 0
+    h = np.array([CONE_STEPS[0]] * 2 + [CONE_STEPS[1]] * (dims - 2))
+    rng, misses = np.random.default_rng(0), 0
+    while h[0] >= CONE_STEPS[2]:
+        moves = stencil @ _rotation(rng, dims) * h
+        candidates = np.tile(z, (len(stencil), 1))
+        candidates[:, direction : direction + 2] += moves[:, :2]
+        if t is not None:
+            value = float(t.decode(jnp.asarray(z[cutoff : cutoff + 1])))
+            candidates[:, cutoff] = t.encode(value + moves[:, 2])
+        costs, stepped = _batched(_profiled_costs, problem, candidates, trials)
+        best = int(np.argmin(costs))
+        if costs[best] < costs[centre]:
+            z, misses = stepped[best], 0
+        else:
+            misses += 1
+            if misses == CONE_TURNS:
+                h, misses = h / 2, 0
+    return z
+
+
+TRUST_REGION = {"lm": "LevenbergMarquardt", "dogleg": "Dogleg"}  # the names, and their solvers' classes
+
+
+def searched_paths(problem: Problem) -> list[str]:
+    """The free paths the gradient does not fit alone: stepwise values and spot axes."""
+    return [
+        p.path for p in problem.parameters if p.stepwise or (p.target.kind, p.target.key) == ("light", "spot_direction")
+    ]
+
+
+def search(problem: Problem, solve, dynamic: Problem, solved, trials: Trials):
+    """What the gradient cannot find: from every start, alternate a search of the stepwise
+    values (the rest held) with the solve (all starts at once, through the same compiled
+    program); then, from the best, alternate each free spot axis's joint search with its cutoff
+    (`_search_cone`) with the solve of the rest, the axis held; last, each stepwise value's
+    interval. Returns `solved` at the end, with the best start's result in every row, and the
+    intervals."""
+    zs, costs, results, steps = solved
+    if any(p.stepwise for p in problem.parameters):
+        for first in [True] + [False] * (STEP_ROUNDS - 1):
+            refined = np.array(zs, dtype=np.float64)
+            for k in np.argsort(np.asarray(costs))[: None if first else STEP_KEPT]:
+                refined[k] = _refine_steps(problem, refined[k], trials)[0]
+            zs, costs, results, steps = jax.block_until_ready(solve((dynamic, jnp.asarray(refined, zs.dtype)))[0])
+    best = int(best_index(costs))
+    zs, costs, results, steps = jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(x[best], x.shape), (zs, costs, results, steps)
+    )
+    cones = _cones(problem)
+    if cones:
+        moving = np.ones(zs.shape[1])
+        for direction, *_ in cones:
+            moving[direction : direction + 2] = 0
+        held = eqx.tree_at(lambda d: d.moving, dynamic, jnp.asarray(moving, zs.dtype))
+        searched = dataclasses.replace(problem, moving=held.moving)
+        for _ in range(CONE_ROUNDS):
+            z, before = np.asarray(zs[0]), float(costs[0])
+            for cone in cones:
+                z = _search_cone(searched, z, trials, *cone)
+            zs, costs, results, steps = jax.block_until_ready(
+                solve((held, jnp.broadcast_to(jnp.asarray(z, zs.dtype), zs.shape)))[0]
+            )
+            if costs[0] > (1 - CONE_GAIN) * before:
+                break
+    z, intervals = _refine_steps(problem, zs[0], trials)
+    zs = jnp.broadcast_to(jnp.asarray(z, dtype=zs.dtype), zs.shape)
+    costs = jnp.broadcast_to(_costs(problem, zs[:1])[0], costs.shape)
+    return zs, costs, results, steps, intervals

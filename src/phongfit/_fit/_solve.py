@@ -1,0 +1,137 @@
+"""The multi-start solve as one compiled XLA program, and the cost per step sent back to the
+fit that asked for it."""
+
+import contextlib
+import itertools
+import threading
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+from jaxtyping import Array, Float
+
+from ._compile import PROGRAMS, structure
+from ._problem import Problem
+from ._solvers import StopWhenStationary, last_accepted
+
+
+class Recorder:
+    """One fit's cost per solver step, as its compiled solve sends them (and printed, if `echo`)."""
+
+    def __init__(self, echo: bool):
+        self.echo = echo
+        self.costs: list[float] = []
+
+    def step(self, step, cost) -> None:
+        if np.max(np.asarray(step)) == 0:  # no accepted step yet: its cost is a placeholder
+            return
+        best = float(np.min(np.asarray(cost)))
+        self.costs.append(best)
+        if self.echo:
+            print(f"  step {int(np.max(np.asarray(step))):4d}  cost {best:.6g}", flush=True)
+
+
+# The running fits that asked for their steps, by the session number each passes to its
+# compiled program: one program serves every fit of its structure, in any thread.
+_RECORDERS: dict[int, Recorder] = {}
+_SESSIONS = itertools.count(1)
+_LOCK = threading.Lock()
+
+
+@contextlib.contextmanager
+def recording(echo: bool):
+    """A session number for one solve, and the `Recorder` its steps reach while it runs."""
+    recorder, session = Recorder(echo), next(_SESSIONS)
+    with _LOCK:
+        _RECORDERS[session] = recorder
+    try:
+        yield session, recorder
+    finally:
+        with _LOCK:
+            del _RECORDERS[session]
+
+
+def _deliver(session, step, cost) -> None:
+    with _LOCK:
+        recorder = _RECORDERS.get(int(np.max(np.asarray(session))))
+    if recorder is not None:
+        recorder.step(step, cost)
+
+
+def _reporting(solver, session):
+    """`solver` with optimistix's per-step `verbose` hook sending each step's cost, with the
+    session number, to the host: a round trip per step, so only when the steps are wanted."""
+
+    def hook(**info) -> None:
+        cost = info.get("loss_last_accepted_step", info.get("loss", (None, None)))[1]
+        if cost is not None:
+            jax.debug.callback(_deliver, session, info["num_steps"][1], cost)
+
+    inner = (lambda s: s.solver.verbose) if isinstance(solver, StopWhenStationary) else (lambda s: s.verbose)
+    try:
+        return eqx.tree_at(inner, solver, hook)
+    except AttributeError:  # a solver of the caller's with no verbose hook: its steps are not reported
+        return solver
+
+
+def compiled_solver(problem: Problem, z_starts, solver, max_steps: int, report: bool, batched: bool = False):
+    """The whole multi-start solve as one compiled XLA program, compiled once per structure
+    (parameters, scene layout, shapes, shardings, the solver and whether it reports its steps):
+    a new target or start re-uses it. Called with `(dynamic, session)`, it returns every start's
+    solution, cost, outcome and steps, and the residuals and Jacobian at the best start's
+    solution (`_at_solution`). `batched`: `problem` and `z_starts` carry a leading axis of
+    independent fits, all solved in the one program."""
+    dynamic, key = structure((problem, z_starts))
+    static = key[0]
+
+    def build():
+        def solve(problem, z, session):
+            optimiser = _reporting(solver, session) if report else solver
+            solution = optx.least_squares(problem, optimiser, z, max_steps=max_steps, throw=False)
+            r, jacobian = _at_solution(problem, solution)
+            return (solution.value, 0.5 * jnp.sum(r * r), solution.result, solution.stats["num_steps"]), (r, jacobian)
+
+        def solve_starts(dynamic, session):
+            problem, z_starts = eqx.combine(dynamic, static)
+            if len(z_starts) == 1:  # batching the solver's loop would cost a third of its tracing and compiling
+                solved, at_best = solve(problem, z_starts[0], session)
+                solved = jax.tree_util.tree_map(lambda x: x[None], solved)
+            else:
+                solved, at_solutions = jax.vmap(lambda z: solve(problem, z, session))(z_starts)
+                at_best = jax.tree_util.tree_map(lambda x: x[best_index(solved[1])], at_solutions)
+            return solved, at_best
+
+        program = jax.vmap(solve_starts, in_axes=(0, None)) if batched else solve_starts
+        return jax.jit(program).lower(dynamic, jnp.int32(0)).compile()
+
+    return PROGRAMS.get(("solve", key, _solver_key(solver), max_steps, report, batched), build), dynamic
+
+
+def _solver_key(solver):
+    """The solver by value: its static parts, and its arrays' contents (a Gauss–Newton line
+    search holds its step size as one), which the program is compiled with as constants."""
+    arrays, key = structure(solver)
+    return key, tuple(np.asarray(x).tobytes() for x in jax.tree_util.tree_leaves(arrays))
+
+
+def _at_solution(problem: Problem, solution: optx.Solution) -> tuple[Float[Array, " M"], Float[Array, "M N"]]:
+    """The residuals r and their Jacobian J at the solution. The Gauss–Newton solvers (lm,
+    dogleg, gauss-newton) hold both for their last accepted point, which is the solution: J is
+    read from its linearisation, J·(m ⊙ ż) (`_through_jacobian`), at the unit vectors, with no
+    render traced or compiled again. BFGS holds only the cost's gradient: r and J are evaluated."""
+    f_info = last_accepted(solution.state)
+    if isinstance(f_info, optx.FunctionInfo.ResidualJac):
+        return f_info.residual, f_info.jac.as_matrix()
+    return problem.residuals(solution.value), jax.jacfwd(problem.residuals)(solution.value)
+
+
+def best_index(costs):
+    """The index of the least finite cost (along the last axis)."""
+    return jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf), axis=-1)
+
+
+def pick(results, index):
+    """One solve's outcome from a batch of optimistix RESULTS."""
+    return jax.tree_util.tree_map(lambda x: x[index], results)

@@ -1,0 +1,180 @@
+"""How well the images determine the fitted values: standard errors, what they cannot tell
+apart, and whether the solve converged."""
+
+from collections.abc import Sequence
+
+import numpy as np
+import optimistix as optx
+from jaxtyping import Float
+
+from .._params import Parameter, scene_scale
+from .._scene import Scene, _keys as keys
+from ._problem import QUANTUM, Problem
+from ._search import _light_unknowns
+from ._solvers import STATIONARY, least_decrease
+
+
+def verdict(outcome, name: str, residual: np.ndarray, jacobian: np.ndarray) -> tuple[bool, str]:
+    """Whether the solve converged, and why it stopped, in words.
+
+    A solve that ran to `max_steps` is converged all the same when it is stationary: when a full
+    Gauss–Newton step δ = J⁺r, here in float64, would lower the cost by ½‖Jδ‖² ≤ `least_decrease`
+    (BFGS has no such test of its own; the Gauss–Newton solvers' is `StopWhenStationary`'s)."""
+    if outcome == optx.RESULTS.successful:
+        return True, name
+    if outcome != optx.RESULTS.nonlinear_max_steps_reached:
+        return False, f"{name} ({optx.RESULTS[outcome]})"
+    step = np.linalg.lstsq(jacobian, residual, rcond=None)[0]
+    predicted, cost = 0.5 * float(np.sum((jacobian @ step) ** 2)), 0.5 * float(residual @ residual)
+    threshold = least_decrease(cost, *jacobian.shape)
+    length = np.sqrt(STATIONARY * predicted / threshold) if predicted > 0 else 0.0  # in standard errors
+    if predicted <= threshold:
+        return True, (
+            f"{name} (stopped at max_steps, stationary: a Gauss-Newton step would move the values by "
+            f"{length:.2g} standard errors)"
+        )
+    return False, (
+        f"{name} (max_steps reached while the cost still falls: a Gauss-Newton step would move the "
+        f"values by {length:.2g} standard errors; raise max_steps)"
+    )
+
+
+def widened(problem: Problem, path: str, interval: tuple[float, float], stderr: dict):
+    """A cutoff's interval, found with its spot's axis as fitted, widened on each side by three
+    standard errors of the axis's angle when the axis is free too: turning the axis by α moves
+    the cone's edge by at most α, and the cutoff that keeps it in place with it. Also the words
+    that say so (empty when the axis is held)."""
+    light = next(p.slots[0].index for p in problem.parameters if p.path == path)
+    axis = _light_unknowns(problem).get((light, "spot_direction"))
+    if axis is None:
+        return interval, ""
+    angle = 3 * np.degrees(np.sqrt(np.sum(np.square(stderr[axis[1].path]))))
+    return (interval[0] - angle, interval[1] + angle), (
+        f" ({interval_text(*interval)} with the axis as fitted, widened by 3 of its standard errors, {angle:.2g}°)"
+    )
+
+
+def interval_text(low: float, high: float) -> str:
+    """(low, high] with the fewest significant digits (4 at least) that tell its ends apart."""
+    digits = next((d for d in range(4, 10) if f"{low:.{d}g}" != f"{high:.{d}g}"), 10)
+    return f"({low:.{digits}g}, {high:.{digits}g}]"
+
+
+def uncertainty(
+    problem: Problem,
+    r: Float[np.ndarray, " M"],
+    jacobian: Float[np.ndarray, "M N"],
+    D: Float[np.ndarray, "K N"],
+    values: dict[str, np.ndarray],
+    eight_bit: bool,
+    scene: Scene,
+):
+    """Standard errors from σ²(JᵀJ)⁻¹ (σ² = Σr²/(m − n)), mapped to the file's units through the
+    reparameterisation's Jacobian D: Σ = D·Σ_z·Dᵀ.
+
+    On 8-bit targets the rounding error is not white noise: a region whose pixels all round to
+    the same value has errors that move together, and no number of its pixels averages them out.
+    So the rounding errors e are modelled as fully correlated inside each connected region of
+    equal 8-bit value (per channel) and independent between regions, each of variance q²/12
+    (q = 1/255); the unknowns move by J⁺e, which adds (q²/12)·Σ_regions (J⁺1_region)(J⁺1_region)ᵀ.
+
+    Where the solver stopped short of the optimum (a tolerance met along a weakly determined
+    direction, or float32 rounding in the residuals), the Gauss–Newton step δ = J⁺r that would
+    remain is added too, as δδᵀ: a noise-free fit is then not claimed to be exact.
+    """
+    owners = [p for p in problem.parameters for _ in range(p.transform.size)]
+    stepwise = np.array([p.stepwise for p in owners])
+    J = jacobian * ~stepwise  # stepwise values' errors are their steps
+    m, n = J.shape
+    JtJ = J.T @ J
+    sigma2 = float(r @ r) / max(m - n, 1)
+    cov = sigma2 * np.linalg.pinv(JtJ, rcond=1e-12, hermitian=True)
+    pseudo_inverse = np.linalg.pinv(J)
+    step = pseudo_inverse @ r
+    cov = cov + np.outer(step, step)
+    if eight_bit:
+        regions = _equal_value_regions(problem)
+        moved = np.zeros((regions.max() + 1, n))
+        np.add.at(moved, regions, pseudo_inverse.T)
+        cov = cov + (QUANTUM**2 / 12) * moved.T @ moved
+    undetermined, entangled = identifiability(JtJ, owners, scene)
+    cov[undetermined, :] = cov[:, undetermined] = 0.0
+    variance = np.einsum("ij,jk,ik->i", D, cov, D)
+    variance[np.abs(D[:, undetermined]).sum(axis=1) > 0] = np.inf
+    stderr, offset = {}, 0
+    for path, value in values.items():
+        size = int(np.size(value))
+        stderr[path] = np.sqrt(np.maximum(variance[offset : offset + size], 0.0)).reshape(np.shape(value))
+        offset += size
+    return stderr, entangled
+
+
+def _equal_value_regions(problem: Problem) -> np.ndarray:
+    """For each residual (view, pixel, channel), a label of its connected region of equal 8-bit
+    target value within that view and channel."""
+    from skimage.measure import label
+
+    labels, first = [], 0
+    for model, target, pixels in zip(problem.models, problem.targets, problem.pixels):
+        height, width = model.renderer.shape
+        full = np.full((height * width, 3), -1, np.int64)
+        full[np.asarray(pixels)] = np.round(255 * np.asarray(target))
+        per_channel = []
+        for c in range(3):
+            regions = label(full[:, c].reshape(height, width), background=-1, connectivity=1).reshape(-1)
+            per_channel.append(regions[np.asarray(pixels)] + first)
+            first += int(regions.max()) + 1
+        labels.append(np.stack(per_channel, axis=1).ravel())
+    return np.concatenate(labels)
+
+
+def identifiability(JtJ: np.ndarray, owners: Sequence[Parameter], scene: Scene) -> tuple[np.ndarray, list[str]]:
+    """Unknowns the images do not determine, and why in words: a value with no effect on any
+    fitted pixel, or a combination of values whose effects cancel (an eigenvector of the
+    column-normalised JᵀJ whose eigenvalue is under 1e-6 of the largest)."""
+    norms = np.sqrt(np.diag(JtJ))
+    dead = (norms <= 1e-12 * max(norms.max(), 1e-300)) & ~np.array([p.stepwise for p in owners])
+    messages = [
+        f"{path} does not change any fitted pixel (hidden, outside a spot, saturated, or multiplied by zero)"
+        for path in dict.fromkeys(owners[i].path for i in np.flatnonzero(dead))
+    ]
+    live = np.flatnonzero(norms > 1e-12 * max(norms.max(), 1e-300))
+    undetermined = set(np.flatnonzero(dead))
+    if len(live) > 1:
+        normalised = JtJ[np.ix_(live, live)] / np.outer(norms[live], norms[live])
+        eigenvalues, vectors = np.linalg.eigh(normalised)
+        for value, vector in zip(eigenvalues, vectors.T):
+            if value > 1e-6 * eigenvalues[-1]:
+                break
+            involved = live[np.abs(vector) > 0.2]
+            undetermined |= set(involved)
+            paths = list(dict.fromkeys(owners[i].path for i in involved))
+            messages.append(_entangled_words(paths, [owners[i] for i in involved], scene))
+    return np.array(sorted(undetermined), dtype=int), list(dict.fromkeys(messages))
+
+
+def _entangled_words(paths: list[str], owners: list[Parameter], scene: Scene) -> str:
+    targets = [p.target for p in owners]
+    if all(t.kind == "light" and t.key in keys.ATTENUATIONS for t in targets):
+        light = scene.light(targets[0].index)
+        centre, radius = scene_scale(scene)
+        distance = np.linalg.norm(light.position[:3] / light.position[3] - centre) if not light.directional else np.inf
+        return (
+            f"{' and '.join(paths)} cannot be separated: the light is {distance:.3g} units from objects "
+            f"{2 * radius:.3g} across, so 1/(k0 + k1·d + k2·d²) barely changes over them and only its value "
+            "there is determined; fix all but one, or move the light closer"
+        )
+    colours = (*keys.MATERIAL_COLOURS, "ambient_and_diffuse")
+    if (
+        all(t.key in colours for t in targets)
+        and len({p.group for p in owners}) > 1
+        and len({t.key for t in targets}) <= 2
+    ):
+        return (
+            f"{' and '.join(paths)} appear only as a product (GL multiplies light and material colours "
+            "channel by channel); fix one of them"
+        )
+    return (
+        f"{' and '.join(paths)} change the image in the same way, so the images do not tell them apart; "
+        "fix all but one, or add a view or a light that separates them"
+    )

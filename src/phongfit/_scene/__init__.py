@@ -1,0 +1,12 @@
+"""The scene file: its vocabulary (`_keys`), the model it is read into (`_model`), the reader
+and the writer."""
+
+from ._keys import FRAMES as FRAMES
+from ._model import Scene as Scene, SceneObject as SceneObject
+from ._reader import (
+    MAX_MAGNITUDE as MAX_MAGNITUDE,
+    default_scene as default_scene,
+    load_scene as load_scene,
+    with_camera as with_camera,
+)
+from ._writer import save_scene as save_scene, scene_to_dict as scene_to_dict, to_toml as to_toml

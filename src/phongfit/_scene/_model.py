@@ -1,0 +1,105 @@
+"""The scene: a camera, GL's lighting state, and the objects drawn under it."""
+
+import dataclasses
+from typing import Any, Literal
+
+import jax
+import numpy as np
+
+from .._camera import Camera
+from .._meshes import Mesh
+from .._state import Light, Lighting, LightModel, Material
+from ._keys import FRAMES
+
+Normalize = bool | Literal["rescale"]
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneObject:
+    """One glBegin/glEnd batch: a mesh drawn under `model_matrix` with its own material, the
+    lights enabled while it is drawn (GL indices), GL_NORMALIZE / GL_RESCALE_NORMAL, the shade
+    model, and "vertex" lighting (GL's) or "pixel" lighting (the same equation per pixel)."""
+
+    name: str
+    mesh: Mesh
+    model_matrix: np.ndarray
+    lights: tuple[int, ...]
+    normalize: Normalize
+    shade_model: Literal["smooth", "flat"]
+    lighting: Literal["vertex", "pixel"]
+    material: Material
+    back_material: Material
+    back_keys: tuple[str, ...] = ()  # what back_material sets; the rest follows `material`
+    mesh_source: Any = None  # the file's `mesh` value, a mesh file's path made absolute
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    camera: Camera
+    light_model: LightModel
+    lights: tuple[Light, ...]
+    objects: tuple[SceneObject, ...]
+    source: str = "<scene>"
+
+    @property
+    def lighting(self) -> Lighting:
+        """The pytree the evaluator is a function of (values as numpy arrays)."""
+        return Lighting(
+            self.light_model,
+            self.lights,
+            tuple(o.material for o in self.objects),
+            tuple(o.back_material for o in self.objects),
+        )
+
+    def with_lighting(self, lighting: Lighting) -> "Scene":
+        """The same scene with the values of `lighting` (as float64 numpy arrays)."""
+        lighting = jax.tree_util.tree_map(lambda x: np.asarray(x, dtype=np.float64), lighting)
+        objects = tuple(
+            dataclasses.replace(o, material=front, back_material=back)
+            for o, front, back in zip(self.objects, lighting.materials, lighting.back_materials)
+        )
+        return dataclasses.replace(self, light_model=lighting.light_model, lights=lighting.lights, objects=objects)
+
+    def light_position(self, index: int) -> int | None:
+        """Where GL_LIGHT`index` is in `lights`, or None."""
+        return next((k for k, light in enumerate(self.lights) if light.index == index), None)
+
+    def light(self, index: int) -> Light:
+        """The light with GL index `index` (GL_LIGHT`index`); a KeyError names the lights there are."""
+        k = self.light_position(index)
+        if k is None:
+            raise KeyError(
+                f"no GL_LIGHT{index} in the scene (lights: {', '.join(str(x.index) for x in self.lights) or 'none'})"
+            )
+        return self.lights[k]
+
+    def object_position(self, name: str) -> int | None:
+        """Where the object named `name`, or at position `name` (digits), is in `objects`, or None."""
+        if name.isdigit():
+            return int(name) if int(name) < len(self.objects) else None
+        return next((k for k, o in enumerate(self.objects) if o.name == name), None)
+
+    def light_slots(self, obj: SceneObject) -> tuple[int, ...]:
+        """Positions in `lights` of the lights enabled while `obj` is drawn."""
+        return tuple(self.light_position(i) for i in obj.lights)
+
+    def with_light_frame(self, index: int, frame: str, reference: Camera | None = None) -> "Scene":
+        """The scene with GL_LIGHT`index` set in `frame` ("eye" or "world"), its position and spot
+        direction re-expressed so that the `reference` camera (default: the scene's) still sees
+        the light where it was: the same light, read in the other frame."""
+        if frame not in FRAMES:
+            raise ValueError(f"frame: must be one of {', '.join(FRAMES)}; got {frame!r}")
+        k = self.light_position(index)
+        light = self.light(index)
+        if light.frame == frame:
+            return self
+        view = (reference or self.camera).view_matrix()
+        model = np.asarray(light.model_matrix)
+        change = np.linalg.inv(model) @ (np.linalg.inv(view) if frame == "world" else view) @ model
+        moved = dataclasses.replace(
+            light,
+            frame=frame,
+            position=change @ np.asarray(light.position),
+            spot_direction=change[:3, :3] @ np.asarray(light.spot_direction),
+        )
+        return dataclasses.replace(self, lights=(*self.lights[:k], moved, *self.lights[k + 1 :]))

@@ -1,0 +1,148 @@
+"""The lighting state: what glLightModel, glLightfv and glMaterialfv set, as `equinox.Module`
+pytrees. The scene model builds them and the evaluator is a function of them; this module
+imports neither."""
+
+from typing import Literal
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jaxtyping import Array, Float
+
+Frame = Literal["eye", "world"]
+SpecularModel = Literal["blinn", "phong"]
+
+
+def _check_shapes(module: eqx.Module, shapes: dict[str, tuple[int, ...]]) -> None:
+    """Raise a ValueError naming the first field whose array does not have its shape."""
+    for name, shape in shapes.items():
+        got = np.shape(getattr(module, name))
+        if got != shape:
+            raise ValueError(f"{type(module).__name__}.{name}: must have shape {shape}; got {got}")
+
+
+class LightModel(eqx.Module):
+    """glLightModel: GL_LIGHT_MODEL_AMBIENT (a_cs), LOCAL_VIEWER and TWO_SIDE, and which
+    specular term to use: GL's half vector ("blinn") or the lecture's mirror vector ("phong")."""
+
+    ambient: Float[Array, "4"]
+    local_viewer: bool = eqx.field(static=True)
+    two_side: bool = eqx.field(static=True)
+    specular: SpecularModel = eqx.field(static=True)
+
+    def __check_init__(self):
+        _check_shapes(self, {"ambient": (4,)})
+
+
+class Light(eqx.Module):
+    """The state glLightfv sets on one light, as the scene file gives it.
+
+    `position` and `spot_direction` are in the light's own frame: `model_matrix` (a lamp carried
+    by an object) and then, for `frame = "world"`, the viewing matrix take them to eye space, as
+    the modelview current when GL_POSITION and GL_SPOT_DIRECTION are set does.
+
+    What kind of light it is stays fixed once it is made: `directional` when w = 0 (GL does not
+    attenuate it), `spot` when the cutoff is not 180 (GL spotlights directional lights too, with
+    L = P^, as Mesa does).
+    """
+
+    position: Float[Array, "4"]
+    ambient: Float[Array, "4"]
+    diffuse: Float[Array, "4"]
+    specular: Float[Array, "4"]
+    spot_direction: Float[Array, "3"]
+    spot_cutoff: Float[Array, ""]
+    spot_exponent: Float[Array, ""]
+    constant_attenuation: Float[Array, ""]
+    linear_attenuation: Float[Array, ""]
+    quadratic_attenuation: Float[Array, ""]
+    model_matrix: Float[Array, "4 4"]
+    index: int = eqx.field(static=True)
+    frame: Frame = eqx.field(static=True)
+    enabled: bool = eqx.field(static=True)
+    directional: bool = eqx.field(static=True)
+    spot: bool = eqx.field(static=True)
+
+    def __check_init__(self):
+        scalar = ()
+        _check_shapes(
+            self,
+            {
+                "position": (4,),
+                "ambient": (4,),
+                "diffuse": (4,),
+                "specular": (4,),
+                "spot_direction": (3,),
+                "spot_cutoff": scalar,
+                "spot_exponent": scalar,
+                "constant_attenuation": scalar,
+                "linear_attenuation": scalar,
+                "quadratic_attenuation": scalar,
+                "model_matrix": (4, 4),
+            },
+        )
+
+    @property
+    def kind(self) -> str:
+        """ "directional", "point", "spot" or "directional spot"."""
+        words = (["directional"] if self.directional else []) + (["spot"] if self.spot else [])
+        return " ".join(words) or "point"
+
+    def in_eye_space(self, view: Float[Array, "4 4"]) -> "Light":
+        """The same light with its position and spot direction in eye space:
+        P_eye = M·P and s_eye = M₃ₓ₃·s, M = (view if frame is "world" else I) · model_matrix."""
+        m = self.model_matrix
+        if self.frame == "world":
+            m = jnp.asarray(view, dtype=m.dtype) @ m
+        return eqx.tree_at(
+            lambda light: (light.position, light.spot_direction, light.model_matrix),
+            self,
+            (m @ self.position, m[:3, :3] @ self.spot_direction, jnp.eye(4, dtype=m.dtype)),
+        )
+
+
+class Material(eqx.Module):
+    """GL_AMBIENT, GL_DIFFUSE, GL_SPECULAR, GL_EMISSION (RGBA) and GL_SHININESS of one face.
+
+    The lit colour's alpha is the diffuse alpha (OpenGL 2.1, section 2.14.1).
+    """
+
+    ambient: Float[Array, "4"]
+    diffuse: Float[Array, "4"]
+    specular: Float[Array, "4"]
+    emission: Float[Array, "4"]
+    shininess: Float[Array, ""]
+
+    def __check_init__(self):
+        _check_shapes(self, {"ambient": (4,), "diffuse": (4,), "specular": (4,), "emission": (4,), "shininess": ()})
+
+
+class Lighting(eqx.Module):
+    """Everything a lighting fit can change, as one pytree: the light model, the lights in file
+    order, and each object's front (GL_FRONT) and back (GL_BACK) material in file order."""
+
+    light_model: LightModel
+    lights: tuple[Light, ...]
+    materials: tuple[Material, ...]
+    back_materials: tuple[Material, ...]
+
+    def __check_init__(self):
+        if len(self.materials) != len(self.back_materials):
+            raise ValueError(
+                f"Lighting: {len(self.materials)} materials but {len(self.back_materials)} back materials; "
+                "give one of each per object"
+            )
+
+
+def to_jax(tree):
+    """A copy of `tree` with every array leaf a JAX array: floats in the default float dtype
+    (float32, or float64 under jax_enable_x64), integers as int32."""
+
+    def convert(x):
+        x = np.asarray(x)
+        if np.issubdtype(x.dtype, np.floating):
+            return jnp.asarray(x, dtype=jnp.result_type(float))
+        return jnp.asarray(x, dtype=jnp.int32 if np.issubdtype(x.dtype, np.integer) else x.dtype)
+
+    return jax.tree_util.tree_map(convert, tree)

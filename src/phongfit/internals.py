@@ -1,0 +1,22 @@
+"""phongfit's internals that its tests, benchmarks and tools reach into, in one place. Not a
+stable API: names here change with the code. Everything a user needs is in `phongfit`."""
+
+from . import _lighting as lighting  # noqa: F401 (the evaluator module, whose thresholds a test may change)
+from ._cache import LRUCache as LRUCache
+from ._cli import FLAGS as FLAGS, main as main
+from ._explain import GOOD_REDUCTION as GOOD_REDUCTION, candidate_groups as candidate_groups
+from ._fit import load_target as load_target
+from ._fit._compile import PROGRAMS as PROGRAMS
+from ._fit._options import solver_of as solver_of
+from ._fit._problem import make_setup as make_setup
+from ._fit._solve import best_index as best_index, compiled_solver as compiled_solver
+from ._fit._solvers import STATIONARY as STATIONARY, stationary as stationary
+from ._gradcheck import DEFAULT_STEP as DEFAULT_STEP, finite_difference_steps as finite_difference_steps
+from ._image import vertex_points as vertex_points
+from ._io import atomic_write_text as atomic_write_text
+from ._lighting import LOOP_MIN_POINTS as LOOP_MIN_POINTS, shade_objects as shade_objects
+from ._params import flatten as flatten, resolve as resolve
+from ._scene import with_camera as with_camera
+from ._sensitivity import default_free as default_free
+from ._transforms import Interval as Interval, NonNegative as NonNegative, Scaled as Scaled, UnitVector as UnitVector
+from ._visibility import trace as trace
