@@ -1,6 +1,5 @@
 """OpenGL 2.1 fixed-function lighting computed by Mesa (OSMesa, llvmpipe): the reference that
-phongfit's evaluator and images are checked against (see ../../shared/GL_LIGHTING.md, "Using Mesa
-as the reference").
+phongfit's evaluator and images are checked against (see docs/lighting.md, "Against Mesa").
 
     AVAILABLE, REASON          whether OSMesa + PyOpenGL work here (tests skip with REASON)
     gl_shade_vertices(scene)   per object (front, back) RGBA per vertex, read back in feedback mode
