@@ -5,6 +5,8 @@
   scene-file paths, lists indexed by position).
 - OUT_DIR/problems/: each fitting problem in fitting/ rendered at its true values: NAME.exr,
   NAME.png, and NAME_noisy.png (Gaussian noise of σ = 0.01, seed 0, before 8-bit rounding).
+  A view that names a target file of its own is left out: foreign/'s Mitsuba render is
+  make_foreign.py's.
 
 Run: python data_synthetic/make_targets.py [OUT_DIR] [--force]   (OUT_DIR: data_synthetic/)
 """
@@ -50,10 +52,14 @@ def problem_targets(out: pathlib.Path, force: bool) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for path in sorted((HERE.parent / "fitting").glob("*.toml")):
         problem = phongfit.load_problem(path)
+        rendered = [k for k, (_, target) in enumerate(problem.views) if target is None]  # the rest: files
+        if not rendered:
+            continue
         for suffix, kw in ((".exr", {}), (".png", {}), ("_noisy.png", {"noise": NOISE, "seed": 0})):
-            for k, image in enumerate(problem.targets(**kw)):
+            images = problem.targets(**kw)
+            for k in rendered:
                 view = f"_view{k}" if len(problem.views) > 1 else ""
-                phongfit.write_image(out / f"{problem.name}{view}{suffix}", image, force=force)
+                phongfit.write_image(out / f"{problem.name}{view}{suffix}", images[k], force=force)
         print(f"wrote {out / problem.name}.exr, .png and _noisy.png")
 
 

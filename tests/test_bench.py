@@ -57,3 +57,11 @@ def test_quick_bench_writes_its_json(quick, capsys):
 def test_bench_refuses_to_replace_json(quick, capsys):
     assert main(["bench", "--quick", "--json", str(quick)]) == 2
     assert "exists" in capsys.readouterr().err
+
+
+def test_the_fit_row_measures_the_default_fit_beside_one_start_and_scipy():
+    row = _bench.fitting(64)
+    assert row["default_starts"] > 1 and row["default_s"] > 0 and row["run_s"] > 0
+    assert row["default_vs_single"] == row["default_s"] / row["run_s"]
+    assert row["default_error"] < 1e-3 and row["error"] < 1e-3
+    assert "vs_scipy" in row or row["scipy"].startswith("skipped")

@@ -20,6 +20,9 @@ from phongfit import internals, load_problem
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PROBLEMS = sorted((ROOT / "fitting").glob("*.toml"))
+# those whose targets are rendered from their truth: a problem with a target file of its own (a
+# foreign render, fitting/mitsuba_lambert_sphere.toml) has no noise-free target its model matches
+SYNTHESISED = [p for p in PROBLEMS if load_problem(p).synthesised]
 # over ~20 s on their own: the spot's searches between solves, and three views of the trackball
 SLOW_PROBLEMS = ("spot_direction_cutoff_exponent", "light_frame_trackball")
 
@@ -100,7 +103,7 @@ def test_bad_free_paths_say_what_is_valid(path, message):
 
 @pytest.mark.parametrize(
     "problem_file",
-    [pytest.param(p, id=p.stem, marks=pytest.mark.slow if p.stem in SLOW_PROBLEMS else ()) for p in PROBLEMS],
+    [pytest.param(p, id=p.stem, marks=pytest.mark.slow if p.stem in SLOW_PROBLEMS else ()) for p in SYNTHESISED],
 )
 def test_fitting_problem_noise_free_float_target_meets_its_expected_outcome(problem_file):
     problem = load_problem(problem_file)
@@ -113,20 +116,43 @@ def test_fitting_problem_noise_free_float_target_meets_its_expected_outcome(prob
             assert np.all(np.isinf(result.stderr[path]))
 
 
+def test_a_foreign_target_is_fitted_from_its_file_with_honest_standard_errors():
+    """Mitsuba's sphere (data_synthetic/make_foreign.py): solve() fits the shipped file, as it is
+    whatever noise is asked for, and lands near the light's true position, if not to 1e-3: the
+    tessellated, Gouraud-shaded sphere and the pixel centres are not Mitsuba's image. Its residuals
+    are correlated, not noise: the report says so, and the widened errors cover the truth."""
+    problem = load_problem(ROOT / "fitting" / "mitsuba_lambert_sphere.toml")
+    ((scene, target),) = problem.views
+    assert not problem.synthesised and target.is_file()
+    assert problem.targets(eight_bit=True, noise=0.01) == [target]
+    assert phongfit.read_image(target).shape == (scene.camera.height, scene.camera.width, 4)
+    result = problem.solve()
+    truth = problem.truth["lights.0.position"]
+    error = np.linalg.norm(result.values["lights.0.position"] - truth) / np.linalg.norm(truth)
+    z = np.abs(result.values["lights.0.position"] - truth) / result.stderr["lights.0.position"]
+    print(f"\n{problem.name}: {result.values['lights.0.position']} vs {truth}, relative error {error:.2e}, z {z}")
+    assert result.converged and error < 0.01, result.report()
+    assert np.all(z <= 3) and "model mismatch: residuals correlated" in result.report(), result.report()
+    assert not problem.check(result)  # a foreign problem's outcome: the truth within 3 standard errors
+
+
 def test_standard_errors_cover_the_truth_on_noisy_8bit_targets():
     problem = load_problem(ROOT / "fitting" / "highlight_shininess_specular.toml")
-    seeds, covered, total = range(40), 0, 0
+    seeds, covered, total, widened = range(40), 0, 0, []
     for seed in seeds:
         result = problem.solve(eight_bit=True, noise=0.01, seed=seed)
+        widened.append(result.mismatch.widened)
+        assert "model mismatch" not in result.report()
         for path in problem.free:
             z = np.abs(result.values[path] - problem.truth[path]) / result.stderr[path]
             covered += int(np.sum(z <= 3))
             total += z.size
     print(
         f"\n{COUNTED}noisy 8-bit targets: truth within 3 standard errors for {covered} of {total} values "
-        f"over {len(seeds)} seeds"
+        f"over {len(seeds)} seeds; the residuals' correlation widened them by at most {max(widened):.3g}x"
     )
     assert covered >= 0.95 * total
+    assert max(widened) <= 2.0  # an in-model target's errors stay within 2x of the independent-noise model's
 
 
 @pytest.mark.parametrize("solver", ["gauss-newton", "bfgs"])
@@ -283,10 +309,11 @@ def test_multi_start_finds_a_light_a_single_bad_start_misses():
         }
     )
     single = phongfit.fit(far_side, target, list(problem.free), starts=1)
-    multi = phongfit.fit(far_side, target, list(problem.free), starts=8)
+    multi = phongfit.fit(far_side, target, list(problem.free), starts=8, history=True)
     print(f"\nsingle start: cost {single.cost:.3g}; 8 starts: cost {multi.cost:.3g}")
     assert multi.cost < 1e-6 and not problem.check(multi)
     assert multi.cost <= single.cost
+    assert 0 < len(multi.history) <= multi.num_steps  # the winning start's steps, one cost each
 
 
 @pytest.mark.parametrize("solver", ["lm", "bfgs"])

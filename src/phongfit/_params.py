@@ -264,13 +264,17 @@ def parametrize(scene: Scene, free: Sequence[str]) -> tuple[dict[str, Array], Re
 
 
 def flatten(parameters: Sequence[Parameter]) -> tuple[Callable, Callable, int]:
-    """(encode, decode, n): params dict ↔ the solver's flat vector of unknowns."""
+    """(encode, decode, n): params dict ↔ the solver's flat vector of unknowns; `decode(z, hold)`
+    holds the unknowns `hold` marks at their bounds (`AbstractTransform.decode_holding`)."""
     offsets = np.cumsum([0] + [p.transform.size for p in parameters])
 
     def encode(params) -> np.ndarray:
         return np.concatenate([p.transform.encode(np.asarray(params[p.path])) for p in parameters])
 
-    def decode(z):
-        return {p.path: p.transform.decode(z[a:b]) for p, a, b in zip(parameters, offsets[:-1], offsets[1:])}
+    def decode(z, hold=None):
+        pieces = zip(parameters, offsets[:-1], offsets[1:])
+        if hold is None:
+            return {p.path: p.transform.decode(z[a:b]) for p, a, b in pieces}
+        return {p.path: p.transform.decode_holding(z[a:b], hold[a:b]) for p, a, b in pieces}
 
     return encode, decode, int(offsets[-1])

@@ -9,9 +9,11 @@ import numpy as np
 
 def plain(value):
     """`value` with every numpy array and scalar made a Python list or number, NaN and infinite
-    floats None, dicts, lists and tuples converted item by item."""
+    floats None, dicts, lists, tuples and dataclasses (as dicts) converted item by item."""
     if isinstance(value, dict):
         return {str(k): plain(v) for k, v in value.items()}
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return fields(value, None)
     if isinstance(value, (list, tuple)):
         return [plain(v) for v in value]
     if isinstance(value, np.ndarray):

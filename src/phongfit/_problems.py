@@ -32,9 +32,15 @@ class FittingProblem:
     views: tuple[tuple[Scene, pathlib.Path | None], ...]
     options: dict[str, Any]
 
+    @property
+    def synthesised(self) -> bool:
+        """Whether every view's target is rendered from `truth` (no view names a target file):
+        only such a problem has a noise-free target its own model matches exactly."""
+        return all(target is None for _, target in self.views)
+
     def targets(self, eight_bit: bool = False, noise: float = 0.0, seed: int = 0) -> list[np.ndarray]:
-        """Each view's target: its file, or its render at the true values, with Gaussian noise of
-        standard deviation `noise` and 8-bit rounding if asked."""
+        """Each view's target: its file (as it is: no noise, no rounding), or its render at the
+        true values, with Gaussian noise of standard deviation `noise` and 8-bit rounding if asked."""
         rng = np.random.default_rng(seed)
         out = []
         for scene, target in self.views:
@@ -55,7 +61,9 @@ class FittingProblem:
         return fit([s for s, _ in self.views], targets, list(self.free), **{**self.options, **kw})
 
     def check(self, result: FitResult, rtol: float = 1e-3) -> list[str]:
-        """What the result gets wrong against the expected outcome (empty: all met)."""
+        """What the result gets wrong against the expected outcome (empty: all met): each value
+        within `rtol` of the truth, or, where a view's target is a file (another renderer's), within
+        3 of the fit's standard errors."""
         failures = []
         for path in self.free:
             if path in self.entangled:
@@ -74,6 +82,11 @@ class FittingProblem:
                     )
                 continue
             truth, value = np.asarray(self.truth[path]), result.values[path]
+            if not self.synthesised:  # a target another renderer made: judged by the errors the fit reports
+                z = float(np.max(np.abs(value - truth) / result.stderr[path]))
+                if not z <= 3:
+                    failures.append(f"{path}: fitted {value} vs true {truth}: {z:.3g} standard errors away (> 3)")
+                continue
             error = np.max(np.abs(value - truth)) / max(np.max(np.abs(truth)), 1e-12)
             if error > rtol:
                 failures.append(f"{path}: fitted {value} vs true {truth} (relative error {error:.2e} > {rtol:g})")

@@ -27,6 +27,25 @@ class AbstractTransform(eqx.Module):
     @abc.abstractmethod
     def encode(self, value) -> Float[np.ndarray, " n"]: ...
 
+    def inverse(self, value) -> Float[np.ndarray, " n"]:
+        """decode's exact inverse, where encode moves a start (a colour at 0) inside."""
+        return self.encode(value)
+
+    bounds = None  # (low, high) of each unknown's value, for the transforms with bounds
+    width = 1.0  # a value's natural unit at its bound
+
+    def decode_holding(self, z: Float[Array, " n"], hold: Float[Array, " n"]) -> Float[Array, "..."]:
+        """decode(z), except the unknowns `hold` marks: at −1 the low bound, at +1 the high,
+        plus width·z. A fit holds a value at its bound with z = 0, where this is the bound
+        exactly and its derivative the one-sided derivative there (what the KKT test and the
+        confidence limit read)."""
+        value = self.decode(z)
+        if self.bounds is None:
+            return value
+        low, high = self.bounds
+        held = jnp.where(hold < 0, low, high) + self.width * z
+        return jnp.where(hold != 0, held, value.reshape(-1)).reshape(value.shape)
+
 
 class _Elementwise(AbstractTransform):
     """A value of `shape`, one unknown per component, in units of `scale`."""
@@ -54,13 +73,25 @@ class NonNegative(_Elementwise):
     from a few c up, so colours keep their meaning as a solver moves them, and near zero a
     hyperbola whose slope decays as c²/z², not exponentially as a softplus's does, so a long
     step below zero (BFGS's line search takes them) can still come back. A start at 0 is moved
-    to scale·5e-3, where the slope is a fifth."""
+    to scale·5e-3, where the slope is a fifth. The bound itself is reached by holding the value
+    there (`decode_holding`)."""
+
+    @property
+    def bounds(self):
+        return (0.0, np.inf)
+
+    @property
+    def width(self):
+        return self.scale
 
     def decode(self, z):
         return (self.scale * (z + jnp.sqrt(z * z + 4 * _CORNER**2)) / 2).reshape(self.shape)
 
     def encode(self, value):
-        v = np.maximum(np.ravel(np.asarray(value, dtype=np.float64)) / self.scale, 5e-3)
+        return self.inverse(np.maximum(np.ravel(np.asarray(value, dtype=np.float64)), 5e-3 * self.scale))
+
+    def inverse(self, value):
+        v = np.ravel(np.asarray(value, dtype=np.float64)) / self.scale
         return v - _CORNER**2 / v
 
 
@@ -68,13 +99,22 @@ class Interval(AbstractTransform):
     """value = low + (high − low)·sigmoid(z), inside the open interval (shininess, exponent,
     cutoff); a start on a bound is moved 1e-4 of the width inside. `stepwise` marks a value
     the image depends on only in steps (a spot cutoff: a vertex is in the cone or not), whose
-    derivative is zero wherever it exists: fits search it instead of following a gradient."""
+    derivative is zero wherever it exists: fits search it instead of following a gradient. The
+    bounds themselves are reached by holding the value there (`decode_holding`)."""
 
     low: float = eqx.field(static=True)
     high: float = eqx.field(static=True)
     stepwise: bool = eqx.field(static=True, default=False)
 
     size = 1
+
+    @property
+    def bounds(self):
+        return (self.low, self.high)
+
+    @property
+    def width(self):
+        return self.high - self.low
 
     def decode(self, z):
         return (self.low + (self.high - self.low) * jax.nn.sigmoid(z)).reshape(())

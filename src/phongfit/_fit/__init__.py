@@ -1,7 +1,9 @@
 """Fitting: free lighting values recovered from target images by second-order least squares
-(optimistix), with multi-start over light positions, standard errors from the Gauss–Newton
-covariance and a plain-words account of what the images cannot determine."""
+(optimistix), with multi-start over light positions, values on GL's bounds held there,
+standard errors from the Gauss–Newton covariance (cluster-robust where the residuals are
+correlated) and a plain-words account of what the images cannot determine."""
 
+import dataclasses
 import time
 from collections.abc import Sequence
 
@@ -12,15 +14,17 @@ import numpy as np
 from .._errors import ArgumentError
 from .._params import parametrize
 from .._scene import Scene, load_scene
+from ._bounds import ROUNDS, next_hold
 from ._choices import FRAMES as FRAMES, fit_choice, is_choice, with_choices as with_choices
 from ._devices import shard_pixels, sharding, stacked
 from ._evaluation import evaluate, evaluate_batch, finish, own_rows, unpadded
 from ._options import LOSSES as LOSSES, FitOptions as FitOptions, Solver, solver_of
 from ._problem import QUANTUM as QUANTUM, load_target as load_target, make_setup
 from ._result import FitResult as FitResult
-from ._search import TRUST_REGION, Trials, search, searched_paths
+from ._search import EXPLORE_STEPS, TRUST_REGION, Trials, coarse, search, searched_paths
 from ._solve import best_index, compiled_solver, pick, recording
 from ._solvers import SOLVERS as SOLVERS, solver_name
+from ._uncertainty import covariance, identifiability
 
 
 def _listed(value) -> list:
@@ -102,22 +106,33 @@ def fit(
 
 
 def _solve(setup, optimiser, options: FitOptions, devices, name: str, searched: bool) -> FitResult:
-    """One fit's compiled multi-start solve, the searches of what its gradient does not see, and
-    the result."""
-    problem = setup.problem if devices is None else shard_pixels(setup.problem, devices)
+    """One fit: its starts explored on a coarse grid of the pixels and the best solved on all of
+    them (or every start solved, between the searches of what the gradient does not see, when
+    there are any), the values near a bound held there and solved again, and the result."""
+    place = (lambda p: p) if devices is None else (lambda p: shard_pixels(p, devices))
+    problem = place(setup.problem)
     z_starts = jnp.asarray(setup.z_starts, dtype=jnp.result_type(float))
     with recording(options.verbose) as (session, recorder):
         t0 = time.perf_counter()
+        explore = len(z_starts) > 1 and not searched
+        if explore:
+            explorer, explored = compiled_solver(
+                place(coarse(setup.problem)), z_starts, optimiser, EXPLORE_STEPS, False
+            )
+        starts = z_starts[:1] if explore else z_starts
         compiled, dynamic = compiled_solver(
-            problem, z_starts, optimiser, options.max_steps, options.verbose or options.history
+            problem, starts, optimiser, options.max_steps, options.verbose or options.history
         )
         compile_time = time.perf_counter() - t0
         t0 = time.perf_counter()
 
         def solve(dynamic_and_starts):
-            return compiled(dynamic_and_starts, session)
+            return jax.block_until_ready(compiled(dynamic_and_starts, session))
 
-        (zs, costs, results, steps), at_best = jax.block_until_ready(solve(dynamic))
+        if explore:
+            (zs, costs, _, _), _ = explorer(explored, session)
+            dynamic = (dynamic[0], zs[best_index(costs)][None])
+        (zs, costs, results, steps), at_best = solve(dynamic)
         intervals = {}
         if searched:
             trials = Trials()
@@ -132,21 +147,52 @@ def _solve(setup, optimiser, options: FitOptions, devices, name: str, searched: 
         elif devices is not None:  # the solve's residuals were padded for the devices
             rows = own_rows(setup.problem, problem)
             at_best = tuple(np.asarray(x)[rows] for x in at_best)
+        best = int(best_index(costs))
+        z, solved = zs[best], pick((costs, results, steps), best)
+        evaluation = evaluate(setup.problem, z, z_starts[0], at_best)
+        hold = np.zeros(len(z))
+        for _ in range(ROUNDS):
+            new_hold, z_next = next_hold(setup.problem.parameters, hold, *_host(setup, hold, z, evaluation))
+            if np.array_equal(new_hold, hold) and np.array_equal(z_next, np.asarray(z)):
+                break
+            hold = new_hold
+            held = _holding(dynamic[0], hold)
+            starts = jnp.broadcast_to(jnp.asarray(z_next, z.dtype), (len(dynamic[1]), len(z)))
+            (zs, costs, results, steps), _ = solve((held, starts))
+            z, solved = zs[0], pick((costs, results, steps), 0)
+            evaluation = evaluate(_holding(setup.problem, hold), z, z_starts[0], None)
         run_time = time.perf_counter() - t0
-    best = int(best_index(costs))
-    evaluation = evaluate(setup.problem, zs[best], z_starts[0], at_best)
+    cost, result, num_steps = solved
     return finish(
         setup,
-        float(costs[best]),
-        pick(results, best),
-        int(steps[best]),
+        float(cost),
+        result,
+        int(num_steps),
         evaluation,
         intervals,
         name,
         compile_time,
         run_time,
         list(recorder.costs),
+        hold,
     )
+
+
+def _holding(problem, hold: np.ndarray):
+    """`problem` with the unknowns `hold` marks held at their bounds, and not moving."""
+    put = lambda x, like: jax.device_put(jnp.asarray(x, like.dtype), like.sharding)
+    return dataclasses.replace(problem, hold=put(hold, problem.hold), moving=put(hold == 0, problem.moving))
+
+
+def _host(setup, hold: np.ndarray, z, evaluation) -> tuple:
+    """(z, r, J, D, the flat values, the unknowns' covariance) at a solution, in float64 on the host."""
+    as64 = lambda x: np.asarray(x, dtype=np.float64)
+    values = np.concatenate([np.ravel(as64(evaluation.values[p.path])) for p in setup.problem.parameters])
+    r, J = as64(evaluation.residual), as64(evaluation.jacobian)
+    cov = covariance(setup.problem, r, J, setup.eight_bit, hold)[0]
+    owners = [p for p in setup.problem.parameters for _ in range(p.transform.size)]
+    cov[identifiability(J.T @ J, owners, setup.scenes[0])[0]] = np.inf  # an undetermined value is not held
+    return as64(z), r, J, as64(evaluation.units), values, cov
 
 
 def fit_many(
@@ -160,8 +206,9 @@ def fit_many(
     devices=None,
     **keywords,
 ) -> list[FitResult]:
-    """Independent fits of the same `free` paths, one per target, solved together in one
-    compiled program (vmap over the fits, and over each fit's starts).
+    """Independent fits of the same `free` paths, one per target, solved together: each step of
+    a fit (the exploration of its starts, its solve, the values held at a bound) is one compiled
+    program for the whole batch (vmap over the fits, and over each fit's starts).
 
     **Arguments:**
 
@@ -208,26 +255,52 @@ def fit_many(
     if devices is not None:
         z_starts = jax.device_put(z_starts, sharding(devices))
     t0 = time.perf_counter()
-    compiled, dynamic = compiled_solver(problems, z_starts, optimiser, options.max_steps, False, batched=True)
+    explore = z_starts.shape[1] > 1
+    if explore:
+        explorers = stacked([coarse(s.problem) for s in setups], devices)[0]
+        explorer, explored = compiled_solver(explorers, z_starts, optimiser, EXPLORE_STEPS, False, batched=True)
+    compiled, dynamic = compiled_solver(problems, z_starts[:, :1], optimiser, options.max_steps, False, batched=True)
     compile_time = time.perf_counter() - t0
     t0 = time.perf_counter()
+    if explore:
+        (zs, costs, _, _), _ = explorer(explored, jnp.int32(0))
+        dynamic = (dynamic[0], jax.device_put(zs[jnp.arange(batch), best_index(costs)][:, None], dynamic[1].sharding))
     (zs, costs, results, steps), at_bests = jax.block_until_ready(compiled(dynamic, jnp.int32(0)))
-    bests = np.asarray(best_index(costs))
-    evaluations = jax.device_get(evaluate_batch(problems, zs[np.arange(batch), bests], z_starts[:, 0], at_bests))
+    evaluations = jax.device_get(evaluate_batch(problems, zs[:, 0], z_starts[:, 0], at_bests))
+    holds = np.zeros((batch, zs.shape[-1]))
+    for _ in range(ROUNDS):
+        moved = [
+            next_hold(setup.problem.parameters, holds[k], *_host(setup, holds[k], zs[k, 0], own))
+            for k, setup in enumerate(setups)
+            for own in [unpadded(evaluations, k, setup.problem, problems)]
+        ]
+        if all(
+            np.array_equal(h, holds[k]) and np.array_equal(z, np.asarray(zs[k, 0])) for k, (h, z) in enumerate(moved)
+        ):
+            break
+        holds[: len(setups)] = [h for h, _ in moved]
+        z_next = np.array(zs[:, 0])
+        z_next[: len(setups)] = [z for _, z in moved]
+        held = _holding(dynamic[0], holds)
+        (zs, costs, results, steps), _ = jax.block_until_ready(
+            compiled((held, jax.device_put(jnp.asarray(z_next, zs.dtype)[:, None], dynamic[1].sharding)), jnp.int32(0))
+        )
+        evaluations = jax.device_get(evaluate_batch(_holding(problems, holds), zs[:, 0], z_starts[:, 0], None))
     costs, steps = jax.device_get((costs, steps))
     run_time = (time.perf_counter() - t0) / len(setups)
     return [
         finish(
             setup,
-            float(costs[k, bests[k]]),
-            pick(results, (k, bests[k])),
-            int(steps[k, bests[k]]),
+            float(costs[k, 0]),
+            pick(results, (k, 0)),
+            int(steps[k, 0]),
             unpadded(evaluations, k, setup.problem, problems),
             {},
             solver_name(optimiser),
             compile_time,
             run_time,
             [],
+            holds[k],
         )
         for k, setup in enumerate(setups)
     ]

@@ -8,6 +8,7 @@ from jaxtyping import Array, Float
 
 from .._lighting import shade_objects
 from .._state import Lighting
+from ._bounds import held_limits
 from ._problem import QUANTUM, Problem, Setup
 from ._result import FitResult
 from ._uncertainty import interval_text, uncertainty, verdict, widened
@@ -101,6 +102,7 @@ def finish(
     compile_time: float,
     run_time: float,
     history: list[float],
+    hold: np.ndarray,
 ) -> FitResult:
     """The FitResult of a solve whose solution's `evaluation` is given: values, standard errors,
     identifiability and image quality."""
@@ -110,19 +112,31 @@ def finish(
     r0 = np.asarray(evaluation.start_residual, dtype=np.float64)
     jacobian = np.asarray(evaluation.jacobian, dtype=np.float64)
     residual = np.asarray(evaluation.residual, dtype=np.float64)
-    converged, message = verdict(outcome, name, residual, jacobian)
+    converged, message = verdict(outcome, name, residual, jacobian * (hold == 0))
     D = np.asarray(evaluation.units, dtype=np.float64)
-    stderr, entangled = uncertainty(problem, residual, jacobian, D, values, setup.eight_bit, setup.scenes[0])
+    stderr, entangled, mismatch, cov = uncertainty(
+        problem, residual, jacobian, D, values, setup.eight_bit, setup.scenes[0], hold
+    )
+    limits = held_limits(problem.parameters, hold, residual, jacobian, cov, stderr)
     intervals = {path: widened(problem, path, interval, stderr) for path, interval in intervals.items()}
+    lighting = evaluation.lighting
     for path, ((low, high), why) in intervals.items():
-        values[path] = np.asarray((low + high) / 2)
-        stderr[path] = np.asarray((high - low) / (2 * np.sqrt(3.0)))
+        p = next(p for p in problem.parameters if p.path == path)
+        if high >= p.transform.high:  # the cone's edge may lie anywhere up to GL's bound: reported there
+            values[path], stderr[path] = np.asarray(p.transform.high), np.asarray(np.nan)
+            limits[path] = np.asarray(low)
+            lighting = p.set(lighting, values[path])
+            how = f"reported at GL's bound {p.transform.high:g}, with its lower limit"
+        else:
+            values[path] = np.asarray((low + high) / 2)
+            stderr[path] = np.asarray((high - low) / (2 * np.sqrt(3.0)))
+            how = "reported as its middle ± a uniform error"
         entangled.append(
             f"{path} changes the image only in steps, as the cone passes a vertex: it lies in "
-            f"{interval_text(low, high)}{why}, reported as its middle ± a uniform error"
+            f"{interval_text(low, high)}{why}, {how}"
         )
     intervals = {path: interval for path, (interval, _) in intervals.items()}
-    fitted_scene = setup.scenes[0].with_lighting(evaluation.lighting)
+    fitted_scene = setup.scenes[0].with_lighting(lighting)
     psnr, ssim, saturated = quality(setup, evaluation, residual, jacobian)
     return FitResult(
         scene=fitted_scene,
@@ -145,6 +159,8 @@ def finish(
         eight_bit=setup.eight_bit,
         history=history,
         intervals=intervals,
+        limits=limits,
+        mismatch=mismatch,
     )
 
 

@@ -83,12 +83,13 @@ class Problem(eqx.Module):
     sources: tuple[Int[Array, " P"], ...]
     weights: tuple[Float[Array, " P"], ...]
     moving: Float[Array, " N"]
+    hold: Float[Array, " N"]
     parameters: tuple[Parameter, ...] = eqx.field(static=True)
     loss: str = eqx.field(static=True)
     loss_scale: float = eqx.field(static=True)
 
     def decode(self, z):
-        return flatten(self.parameters)[1](z)
+        return flatten(self.parameters)[1](z, self.hold)
 
     def renders(self, z):
         return _renders(self, z)
@@ -187,6 +188,7 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
         tuple(jnp.asarray(s, jnp.int32) for s in sources),
         tuple(jnp.ones(len(p), jnp.result_type(float)) for p in pixels),
         jnp.ones(len(encode(start_values)), jnp.result_type(float)),
+        jnp.zeros(len(encode(start_values)), jnp.result_type(float)),
         parameters,
         options.loss,
         options.loss_scale,

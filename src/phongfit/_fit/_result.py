@@ -8,6 +8,7 @@ import numpy as np
 from .._io import _replace_atomically
 from .._plain import fields
 from .._scene import Scene
+from ._uncertainty import Mismatch
 
 
 @dataclasses.dataclass(frozen=True)
@@ -16,7 +17,11 @@ class FitResult:
 
     `values` and `stderr` map each free path to its fitted value and standard error in the scene
     file's units; `cost` is ½Σr² over the fitted pixels (RGB, [0, 1] units); `entangled` lists,
-    in words, what the images could not separate.
+    in words, what the images could not separate. A value the fit holds at a bound of GL's
+    range (a colour at 0, a shininess at 128) has no symmetric error: its `stderr` is NaN and
+    `limits` holds its one-sided 95 % confidence limit (NaN at a path's free components).
+    `mismatch` says how far the residuals are from independent noise, and how much that widened
+    the standard errors.
     """
 
     scene: Scene
@@ -40,12 +45,15 @@ class FitResult:
     history: list[float] = dataclasses.field(default_factory=list)
     hypotheses: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
     intervals: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
+    limits: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    mismatch: Mismatch | None = None
 
     def report(self) -> str:
         """A Ceres-style summary: parameters, then the solve, then what to watch."""
         lines = [f"{'parameter':<44} {'start':>24} {'fitted':>24} {'± stderr':>22}"]
         for path, value in self.values.items():
-            lines.append(f"{path:<44} {_fmt(self.start[path]):>24} {_fmt(value):>24} {_fmt(self.stderr[path]):>22}")
+            error = _fmt_error(self.stderr[path], self.limits.get(path), value)
+            lines.append(f"{path:<44} {_fmt(self.start[path]):>24} {_fmt(value):>24} {error:>22}")
         lines += [
             "",
             (
@@ -70,6 +78,13 @@ class FitResult:
                 "gradient to move them"
             )
         lines += [f"not determined: {e}" for e in self.entangled]
+        if self.mismatch is not None and self.mismatch.words():
+            lines.append(self.mismatch.words())
+        lines += [
+            f"at the bound: {path}{_components(limit)} held at GL's bound, where the cost rises into the valid "
+            "range; ≤ (≥) gives its one-sided 95% upper (lower) confidence limit, not a ± error"
+            for path, limit in self.limits.items()
+        ]
         for path, costs in self.hypotheses.items():
             best, *others = sorted(costs, key=costs.get)
             lines.append(
@@ -115,6 +130,25 @@ class FitResult:
             return _replace_atomically(pathlib.Path(path), force, lambda t: figure.savefig(t, dpi=90, format="png"))
         finally:
             plt.close(figure)
+
+
+def _fmt_error(stderr, limit, value) -> str:
+    """The ± column: standard errors, and at held components their one-sided limit (≤ above a
+    low bound, ≥ below a high one)."""
+    if limit is None:
+        return _fmt(stderr)
+    errors, limits, values = (np.ravel(np.asarray(x, dtype=np.float64)) for x in (stderr, limit, value))
+    cells = [
+        f"{e:.4g}" if np.isnan(b) else f"{'≤' if b >= v else '≥'}{b:.4g}" for e, b, v in zip(errors, limits, values)
+    ]
+    return cells[0] if np.ndim(value) == 0 else "[" + ", ".join(cells) + "]"
+
+
+def _components(limit) -> str:
+    """Which components of a value are held, as indices ("" for a scalar)."""
+    if np.ndim(limit) == 0:
+        return ""
+    return "[" + ", ".join(str(k) for k in np.flatnonzero(~np.isnan(np.ravel(limit)))) + "]"
 
 
 def _fmt(value) -> str:

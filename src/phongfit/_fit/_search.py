@@ -124,6 +124,26 @@ def _costs(problem: Problem, zs):
     return jax.vmap(lambda z: 0.5 * jnp.sum(problem(z) ** 2))(zs)
 
 
+EXPLORED_PIXELS = 512  # per view, at least, in a multi-start fit's exploration
+EXPLORE_STEPS = 8  # its solver steps at most
+
+
+def coarse(problem: Problem, least: int = EXPLORED_PIXELS) -> Problem:
+    """The problem on a grid of every s-th row and column of each view's fitted pixels, s the
+    largest that keeps `least` of them: the multi-start exploration's. Its pixels still show
+    every highlight and shadow larger than s, so its optimum lies in the full problem's basin,
+    and its solves cost about 1/s² as much."""
+    views = []
+    for model, *arrays in zip(problem.models, problem.targets, problem.pixels, problem.sources, problem.weights):
+        pixels = np.asarray(arrays[1])
+        stride = max(1, int(np.sqrt(len(pixels) / least)))
+        y, x = np.divmod(pixels, model.renderer.shape[1])
+        keep = np.flatnonzero((y % stride == 0) & (x % stride == 0))
+        views.append([a[keep] for a in arrays])
+    targets, pixels, sources, weights = map(tuple, zip(*views))
+    return dataclasses.replace(problem, targets=targets, pixels=pixels, sources=sources, weights=weights)
+
+
 @eqx.filter_jit
 def _profiled_costs(problem: Problem, zs):
     """At each z, the Gauss–Newton step of the unknowns `problem.moving` marks, δ = −J⁺r (the

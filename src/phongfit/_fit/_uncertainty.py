@@ -1,6 +1,7 @@
 """How well the images determine the fitted values: standard errors, what they cannot tell
 apart, and whether the solve converged."""
 
+import dataclasses
 from collections.abc import Sequence
 
 import numpy as np
@@ -60,6 +61,58 @@ def interval_text(low: float, high: float) -> str:
     return f"({low:.{digits}g}, {high:.{digits}g}]"
 
 
+def covariance(
+    problem: Problem, r: Float[np.ndarray, " M"], jacobian: Float[np.ndarray, "M N"], eight_bit: bool, hold: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, float, int]:
+    """The unknowns' covariance Σ_z: the larger, unknown by unknown, of the independent-noise
+    model's and the cluster-robust one over image tiles; and by how much the second widened
+    each unknown's standard error, the residuals' correlation length and the tile size.
+
+    Independent noise: σ²(JᵀJ)⁻¹, σ² = Σr²/(m − n). On 8-bit targets the rounding error is not
+    white noise: a region whose pixels all round to the same value has errors that move
+    together, and no number of its pixels averages them out. So the rounding errors e are
+    modelled as fully correlated inside each connected region of equal 8-bit value (per
+    channel) and independent between regions, each of variance q²/12 (q = 1/255); the unknowns
+    move by J⁺e, which adds (q²/12)·Σ_regions (J⁺1_region)(J⁺1_region)ᵀ.
+
+    Cluster-robust (the sandwich): A·(Σ_b sᵦsᵦᵀ)·A, A = (JᵀJ)⁻¹ and sᵦ = Jᵦᵀrᵦ over the residuals
+    of each square tile b of pixels, tiles four times the residuals' correlation length wide (8
+    pixels at least): a target the model did not make (another renderer, a camera) leaves
+    residuals that are not noise but correlated over many pixels, which the first model counts
+    as independent and so claims errors many times too small. (Not where the residuals' RMS is
+    under ROUNDING: float32 renders of the model itself leave that much, correlated as the
+    interpolation that made them.)
+
+    Where the solver stopped short of the optimum (a tolerance met along a weakly determined
+    direction, or float32 rounding in the residuals), the Gauss–Newton step δ = J⁺r that would
+    remain is added too, as δδᵀ: a noise-free fit is then not claimed to be exact. A value held
+    at a bound (`hold`) has its column in J, its one-sided derivative, and so its error as if
+    it were free, for its confidence limit; it takes no step.
+    """
+    owners = [p for p in problem.parameters for _ in range(p.transform.size)]
+    J = jacobian * ~np.array([p.stepwise for p in owners])  # stepwise values' errors are their steps
+    m, n = J.shape
+    inverse = np.linalg.pinv(J.T @ J, rcond=1e-12, hermitian=True)
+    pseudo_inverse = inverse @ J.T  # J⁺ = (JᵀJ)⁺Jᵀ
+    free = J * (hold == 0)
+    step = np.linalg.pinv(free.T @ free, rcond=1e-12, hermitian=True) @ (free.T @ r)
+    independent = float(r @ r) / max(m - n, 1) * inverse
+    if eight_bit:
+        regions = _equal_value_regions(problem)
+        moved = _sums(regions, pseudo_inverse.T)
+        independent = independent + (QUANTUM**2 / 12) * moved.T @ moved
+    if np.sqrt(np.mean(r * r)) <= ROUNDING:  # an exact fit: what is left is float32's rounding, not a mismatch
+        return independent + np.outer(step, step), np.ones(n), 0.0, 0
+    length = correlation_length(problem, r)
+    tile = max(8, int(np.ceil(4 * length)))
+    scores = _sums(_tiles(problem, tile), J * r[:, None])
+    count = len(scores)
+    robust = count / max(count - 1, 1) * inverse @ (scores.T @ scores) @ inverse
+    scale = np.sqrt(np.maximum(np.diag(robust), 0.0) / np.maximum(np.diag(independent), 1e-300))
+    widen = np.maximum(scale, 1.0)
+    return independent * np.outer(widen, widen) + np.outer(step, step), widen, length, tile
+
+
 def uncertainty(
     problem: Problem,
     r: Float[np.ndarray, " M"],
@@ -68,36 +121,14 @@ def uncertainty(
     values: dict[str, np.ndarray],
     eight_bit: bool,
     scene: Scene,
+    hold: np.ndarray,
 ):
-    """Standard errors from σ²(JᵀJ)⁻¹ (σ² = Σr²/(m − n)), mapped to the file's units through the
-    reparameterisation's Jacobian D: Σ = D·Σ_z·Dᵀ.
-
-    On 8-bit targets the rounding error is not white noise: a region whose pixels all round to
-    the same value has errors that move together, and no number of its pixels averages them out.
-    So the rounding errors e are modelled as fully correlated inside each connected region of
-    equal 8-bit value (per channel) and independent between regions, each of variance q²/12
-    (q = 1/255); the unknowns move by J⁺e, which adds (q²/12)·Σ_regions (J⁺1_region)(J⁺1_region)ᵀ.
-
-    Where the solver stopped short of the optimum (a tolerance met along a weakly determined
-    direction, or float32 rounding in the residuals), the Gauss–Newton step δ = J⁺r that would
-    remain is added too, as δδᵀ: a noise-free fit is then not claimed to be exact.
-    """
+    """Standard errors from the unknowns' `covariance` Σ_z, mapped to the file's units through
+    the reparameterisation's Jacobian D: Σ = D·Σ_z·Dᵀ; what the images do not determine; how
+    much the residuals' correlation widened the errors (with its length and tile size); and Σ_z."""
+    cov, widen, length, tile = covariance(problem, r, jacobian, eight_bit, hold)
     owners = [p for p in problem.parameters for _ in range(p.transform.size)]
-    stepwise = np.array([p.stepwise for p in owners])
-    J = jacobian * ~stepwise  # stepwise values' errors are their steps
-    m, n = J.shape
-    JtJ = J.T @ J
-    sigma2 = float(r @ r) / max(m - n, 1)
-    cov = sigma2 * np.linalg.pinv(JtJ, rcond=1e-12, hermitian=True)
-    pseudo_inverse = np.linalg.pinv(J)
-    step = pseudo_inverse @ r
-    cov = cov + np.outer(step, step)
-    if eight_bit:
-        regions = _equal_value_regions(problem)
-        moved = np.zeros((regions.max() + 1, n))
-        np.add.at(moved, regions, pseudo_inverse.T)
-        cov = cov + (QUANTUM**2 / 12) * moved.T @ moved
-    undetermined, entangled = identifiability(JtJ, owners, scene)
+    undetermined, entangled = identifiability(jacobian.T @ jacobian, owners, scene)
     cov[undetermined, :] = cov[:, undetermined] = 0.0
     variance = np.einsum("ij,jk,ik->i", D, cov, D)
     variance[np.abs(D[:, undetermined]).sum(axis=1) > 0] = np.inf
@@ -106,7 +137,83 @@ def uncertainty(
         size = int(np.size(value))
         stderr[path] = np.sqrt(np.maximum(variance[offset : offset + size], 0.0)).reshape(np.shape(value))
         offset += size
-    return stderr, entangled
+    live = np.setdiff1d(np.arange(len(widen)), undetermined)
+    most = float(np.max(widen[live])) if len(live) else 1.0
+    return stderr, entangled, Mismatch(length, tile, most), cov
+
+
+@dataclasses.dataclass(frozen=True)
+class Mismatch:
+    """How far the residuals are from independent noise: their correlation `length` (pixels at
+    which their autocorrelation falls below 1/e), the `tile` the robust errors are clustered in,
+    and the most any standard error was `widened` over the independent-noise model's."""
+
+    length: float
+    tile: int
+    widened: float
+
+    def words(self) -> str:
+        """The report's line, when the residuals' structure widened the errors (by over WIDENED)."""
+        if self.widened <= WIDENED:
+            return ""
+        return (
+            f"model mismatch: residuals correlated over ~{self.length:.2g} pixels, not independent noise; standard "
+            f"errors widened up to {self.widened:.3g}x (cluster-robust over {self.tile}x{self.tile}-pixel tiles)"
+        )
+
+
+WIDENED = 2.0  # in-model targets widen by at most this (the tests check it): beyond it, a mismatch
+ROUNDING = 1e-5  # colour units: 1/400 of an 8-bit step
+
+
+def _residual_images(problem: Problem, r: np.ndarray) -> list[np.ndarray]:
+    """Each view's residuals as an (H, W) image (the channels' mean), NaN at pixels not fitted."""
+    images, offset = [], 0
+    for model, pixels in zip(problem.models, problem.pixels):
+        height, width = model.renderer.shape
+        count = len(pixels)
+        image = np.full(height * width, np.nan)
+        image[np.asarray(pixels)] = r[offset : offset + 3 * count].reshape(count, 3).mean(axis=1)
+        images.append(image.reshape(height, width))
+        offset += 3 * count
+    return images
+
+
+def correlation_length(problem: Problem, r: np.ndarray) -> float:
+    """The lag, in pixels, at which the residual images' autocorrelation (over their fitted
+    pixels, along rows and columns, pooled over views) falls below 1/e: under 1 for independent
+    noise."""
+    images = [i - np.nanmean(i) for i in _residual_images(problem, r)]
+    variance = np.nanmean(np.concatenate([i[np.isfinite(i)] for i in images]) ** 2)
+    if not variance > 0:
+        return 0.0
+    before, longest = 1.0, min(min(i.shape) for i in images) // 2
+    for lag in range(1, longest + 1):
+        products = [a * b for i in images for a, b in ((i[:, :-lag], i[:, lag:]), (i[:-lag], i[lag:]))]
+        now = np.nanmean(np.concatenate([p[np.isfinite(p)] for p in products])) / variance
+        if now < np.exp(-1):  # interpolated between this lag and the one before
+            return float(lag - 1 + (before - np.exp(-1)) / (before - now))
+        before = now
+    return float(longest)
+
+
+def _sums(labels: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """The sum of `rows` (M, N) over each label (M,): (labels.max() + 1, N)."""
+    return np.stack([np.bincount(labels, weights=column, minlength=labels.max() + 1) for column in rows.T], axis=1)
+
+
+def _tiles(problem: Problem, size: int) -> np.ndarray:
+    """For each residual (view, pixel, channel), the label of its square tile of `size` pixels."""
+    labels, first = [], 0
+    for model, pixels in zip(problem.models, problem.pixels):
+        height, width = model.renderer.shape
+        y, x = np.divmod(np.asarray(pixels), width)
+        across = -(-width // size)
+        tile = (y // size) * across + x // size
+        _, tile = np.unique(tile, return_inverse=True)
+        labels.append(np.repeat(tile + first, 3))
+        first += int(tile.max()) + 1 if len(tile) else 0
+    return np.concatenate(labels)
 
 
 def _equal_value_regions(problem: Problem) -> np.ndarray:

@@ -273,7 +273,8 @@ def _compiles(f) -> tuple[object, int]:
 
 
 def fitting(size: int) -> dict:
-    """phongfit.fit (LM, one start) twice, then scipy's least_squares (trf, 2-point) on the same
+    """phongfit.fit (LM, one start) twice, the default fit (its multi-start exploration, then
+    the best start's solve) beside it, then scipy's least_squares (trf, 2-point) on the same
     jitted render_fn's residuals over the covered pixels, from the same start."""
     from .._fit import fit
     from .._params import parametrize
@@ -282,6 +283,8 @@ def fitting(size: int) -> dict:
     first = fit(scene, target, FREE, starts=1)
     second, compiles = _compiles(lambda: fit(scene, target, FREE, starts=1))
     runs = [second.run_time] + [fit(scene, target, FREE, starts=1).run_time for _ in range(2)]
+    default = fit(scene, target, FREE)
+    defaults = [fit(scene, target, FREE).run_time for _ in range(3)]
     row = {
         "size": size,
         "steps": first.num_steps,
@@ -290,7 +293,11 @@ def fitting(size: int) -> dict:
         "second_fit_compile_s": second.compile_time,
         "second_fit_compilations": compiles,
         "error": _error(first.values),
+        "default_starts": default.starts,
+        "default_s": min(defaults),
+        "default_error": _error(default.values),
     }
+    row["default_vs_single"] = row["default_s"] / row["run_s"]
     try:
         import scipy.optimize
     except ImportError as error:

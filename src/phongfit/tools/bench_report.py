@@ -20,6 +20,11 @@ def targets(results: dict) -> list[dict]:
     f = results["fit"]
     if isinstance(f, str):
         return out
+    add(
+        f"default fit ({f['default_starts']} starts) <= 1.5x one start, warm",
+        f"{f['default_vs_single']:.2f}x",
+        f["default_vs_single"] <= 1.5,
+    )
     if "vs_scipy" in f:
         add(f">= 10x scipy 2-point least_squares ({f['size']}²)", f"{f['vs_scipy']:.1f}x", f["vs_scipy"] >= 10)
     add(
@@ -136,6 +141,11 @@ def _fit_lines(f: dict) -> list[str]:
             f"  phongfit.fit: {f['steps']} steps, {f['run_s'] * 1e3:.1f} ms after a {f['compile_s']:.2f} s compile; "
             f"relative error {f['error']:.1e}; a second fit compiled {f['second_fit_compilations']} times "
             f"({f['second_fit_compile_s'] * 1e3:.0f} ms of set-up)"
+        ),
+        (
+            f"  default fit, {f['default_starts']} starts explored on a coarse grid of the pixels: "
+            f"{f['default_s'] * 1e3:.1f} ms ({f['default_vs_single']:.2f}x one start), "
+            f"relative error {f['default_error']:.1e}"
         ),
     ]
     if "vs_scipy" in f:
