@@ -641,15 +641,16 @@ def test_existing_outputs_and_inputs_are_never_replaced(small_fit, tmp_path, cap
     """Without --force an existing output is refused (exit 2, the old file intact); an output
     that is an input is refused even with --force."""
     scene, target = small_fit
-    old = tmp_path / "old.png"
-    old.write_bytes(b"old")
-    for args in (
-        ("render", scene, "-o", old),
-        ("fit", scene, "--target", target, *FIT_ARGS, "-o", old),
-        ("fit", scene, "--target", target, *FIT_ARGS, "--report", old),
-        ("fit", scene, "--target", target, *FIT_ARGS, "--plot", old),
+    for suffix, args in (
+        (".png", ("render", scene, "-o")),
+        (".toml", ("fit", scene, "--target", target, *FIT_ARGS, "-o")),
+        (".json", ("fit", scene, "--target", target, *FIT_ARGS, "--report")),
+        (".png", ("fit", scene, "--target", target, *FIT_ARGS, "--plot")),
+        (".exr", ("fit", scene, "--target", target, *FIT_ARGS, "--render")),
     ):
-        assert "exists; pass --force" in refused(capsys, *args)
+        old = tmp_path / f"old{suffix}"
+        old.write_bytes(b"old")
+        assert "exists; pass --force" in refused(capsys, *args, old)
         assert old.read_bytes() == b"old"
     before = folder_state(scene.parent)
     for args in (

@@ -1,37 +1,24 @@
 """The `phongfit` command: argument parsing and messages only; the work is the API's."""
 
 import argparse
+import os
 import pathlib
+import signal
 import sys
+import threading
 import time
 
+from . import _checks, _writes
 from ._errors import ArgumentError, SceneError
 
 # Python arguments whose flag is not --argument-name
 FLAGS = {"groups": "--group", "scenes": "--scene", "targets": "--target"}
 
 
-def _check_outputs(outputs, inputs, force: bool) -> None:
-    """Refuse, before any work, outputs (the options given) that name one file twice, that are
-    an input, or (without --force) that exist."""
-    outputs = [pathlib.Path(o) for o in outputs if o]
-    resolved = [o.resolve() for o in outputs]
-    twice = [str(o) for o, path in zip(outputs, resolved) if resolved.count(path) > 1]
-    if twice:
-        raise FileExistsError(f"{', '.join(twice)}: name the same file; choose one file each")
-    inputs = {pathlib.Path(p).resolve() for p in inputs if p}
-    for output, path in zip(outputs, resolved):
-        if path in inputs:
-            raise FileExistsError(f"{output}: is an input; choose another output")
-        if output.exists() and not force:
-            raise FileExistsError(f"{output}: exists; pass --force to replace it")
-
-
 def _render_to(scene, source: str, output: pathlib.Path, force: bool) -> None:
     from ._io import write_image
     from ._render import render
 
-    _check_outputs([output], [source], force)
     camera = scene.camera
     print(
         f"rendering {source or 'the built-in ShadedCylinder'}: {camera.width}x{camera.height}, "
@@ -80,15 +67,17 @@ def _command_demo(args) -> None:
 def _command_fit(args) -> int:
     import json
 
-    from ._io import atomic_write_text
+    from ._io import atomic_write_text, write_image
     from ._problems import is_problem_file, load_problem
+    from ._render import render
     from ._scene import load_scene, save_scene
 
     problem = load_problem(args.scene) if is_problem_file(args.scene) else None
-    inputs = [pathlib.Path(args.scene), *map(pathlib.Path, args.extra_scene), *map(pathlib.Path, args.target)]
     if problem is not None:  # its views' scene files and targets are inputs too
-        inputs += [pathlib.Path(p) for scene, target in problem.views for p in (scene.source, target) if p]
-    _check_outputs([args.output, args.report, args.plot], inputs, args.force)
+        views = [
+            (p, kind) for scene, target in problem.views for p, kind in ((scene.source, "scene"), (target, "image"))
+        ]
+        _check_files(args, [(str(p), kind) for p, kind in views if p])
     options = dict(
         solver=args.solver,
         starts=args.starts,
@@ -120,7 +109,7 @@ def _command_fit(args) -> int:
     if problem is not None:
         failures = problem.check(result)
         print("expected outcome: " + ("met" if not failures else "NOT met: " + "; ".join(failures)))
-    outputs = [o for o in (args.output, args.plot, args.report) if o]
+    outputs = [o for o in (args.output, args.plot, args.render, args.report) if o]
     if not result.converged and not args.write_unconverged:
         if outputs:
             print(
@@ -131,14 +120,13 @@ def _command_fit(args) -> int:
         return 1
     if args.output:
         print(f"wrote {save_scene(result.scene, args.output, force=args.force).resolve()}")
-        args.written.append(args.output)
     if args.plot:
         print(f"wrote {result.plot(args.plot, first_target, force=args.force).resolve()}")
-        args.written.append(args.plot)
+    if args.render:
+        print(f"wrote {write_image(args.render, render(result.scene), force=args.force).resolve()}")
     if args.report:
         text = json.dumps(result.to_dict(), indent=2) + "\n"
         print(f"wrote {atomic_write_text(args.report, text, force=args.force).resolve()}")
-        args.written.append(args.report)
     return 1 if not result.converged or failures else 0
 
 
@@ -164,7 +152,6 @@ def _command_sensitivity(args) -> None:
     from ._scene import load_scene
     from ._sensitivity import sensitivity
 
-    _check_outputs([args.output, args.json], [args.scene], args.force)
     result = sensitivity(load_scene(args.scene), args.free or None)
     print(
         f"d(image)/d(value) for {len(result.labels)} components of {args.scene}, forward mode; effect = "
@@ -178,10 +165,8 @@ def _command_sensitivity(args) -> None:
             f"{e['highlight_share']:>19.2f}"
         )
     print(f"wrote {result.plot(args.output, force=args.force).resolve()}")
-    args.written.append(args.output)
     if args.json:
         print(f"wrote {result.write_json(args.json, force=args.force).resolve()}")
-        args.written.append(args.json)
 
 
 def _command_bench(args) -> None:
@@ -231,7 +216,7 @@ def _add_render(commands) -> None:
     render.add_argument("scene", metavar="SCENE", help="scene file, .toml or .json")
     render.add_argument("-o", "--output", required=True, metavar="OUT", help="image to write")
     render.add_argument("--force", action="store_true", help="replace OUT if it exists")
-    render.set_defaults(run=_command_render)
+    render.set_defaults(run=_command_render, inputs={"scene": "scene"}, outputs={"output": "image"})
 
 
 def _add_demo(commands) -> None:
@@ -249,12 +234,10 @@ def _add_demo(commands) -> None:
         help="image to write (default: shaded_cylinder.png)",
     )
     demo.add_argument("--force", action="store_true", help="replace OUT if it exists")
-    demo.set_defaults(run=_command_demo)
+    demo.set_defaults(run=_command_demo, inputs={}, outputs={"output": "image"})
 
 
 def _add_fit(commands) -> None:
-    from ._fit import LOSSES, SOLVERS
-
     fit = commands.add_parser(
         "fit",
         help="fit lights and materials to target images",
@@ -278,22 +261,34 @@ def _add_fit(commands) -> None:
         metavar="PATH",
         help="values to fit, e.g. lights.0.position objects.0.material.shininess",
     )
-    fit.add_argument("--solver", choices=list(SOLVERS), help="default: lm (Levenberg-Marquardt)")
+    # the names, not the choices of phongfit._fit's tables: that import is the heavy one (the API refuses others)
+    fit.add_argument(
+        "--solver", metavar="NAME", help="lm (Levenberg-Marquardt, the default), dogleg, gauss-newton or bfgs"
+    )
     fit.add_argument(
         "--starts", type=_at_least_one, help="multi-start count (default: 8 with a light position free, else 1)"
     )
-    fit.add_argument("--loss", choices=list(LOSSES), help="robust loss for targets with outliers (default: linear)")
+    fit.add_argument(
+        "--loss", metavar="NAME", help="robust loss for targets with outliers: huber or cauchy (default: linear)"
+    )
     fit.add_argument("--max-steps", type=_at_least_one, help="solver step limit (default: 100)")
     fit.add_argument("-o", "--output", metavar="FITTED", help="write the fitted scene (.toml or .json)")
     fit.add_argument("--report", metavar="REPORT.json", help="write the result as JSON")
     fit.add_argument("--plot", metavar="FIT.png", help="write target, fit, residual and cost per step")
+    fit.add_argument(
+        "--render", metavar="FITTED.png", help="write the fitted scene's render (.png, .exr, .tif or .hdr)"
+    )
     fit.add_argument("--force", action="store_true", help="replace outputs that exist")
     fit.add_argument(
         "--write-unconverged",
         action="store_true",
         help="write the outputs even when the solver did not converge (exit status 1 all the same)",
     )
-    fit.set_defaults(run=_command_fit)
+    fit.set_defaults(
+        run=_command_fit,
+        inputs={"scene": "scene", "extra_scene": "scene", "target": "image"},
+        outputs={"output": "scene", "report": "json", "plot": "plot", "render": "image"},
+    )
 
 
 def _add_explain(commands) -> None:
@@ -313,7 +308,7 @@ def _add_explain(commands) -> None:
         help='restrict to a candidate group, e.g. "lights.0 position" (repeatable)',
     )
     explain.add_argument("--json", action="store_true", help="print the explanations as JSON")
-    explain.set_defaults(run=_command_explain)
+    explain.set_defaults(run=_command_explain, inputs={"scene": "scene", "target": "image"}, outputs={})
 
 
 def _add_quiz(commands) -> None:
@@ -324,7 +319,7 @@ def _add_quiz(commands) -> None:
         "normals need M^-T) by inverse solves and the evaluator; exit 1 if an answer is not the expected one.",
     )
     quiz.add_argument("--json", action="store_true", help="print the answers as JSON")
-    quiz.set_defaults(run=_command_quiz)
+    quiz.set_defaults(run=_command_quiz, inputs={}, outputs={})
 
 
 def _add_check_grads(commands) -> None:
@@ -354,7 +349,7 @@ def _add_check_grads(commands) -> None:
         metavar="H",
         help="finite-difference step relative to each value's scale (default: eps^(1/3) = 6.1e-6)",
     )
-    check.set_defaults(run=_command_check_grads)
+    check.set_defaults(run=_command_check_grads, inputs={"scene": "scene"}, outputs={})
 
 
 def _add_sensitivity(commands) -> None:
@@ -378,7 +373,7 @@ def _add_sensitivity(commands) -> None:
     sens.add_argument("-o", "--output", required=True, metavar="GRID.png", help="the grid of derivative images")
     sens.add_argument("--json", metavar="EFFECTS.json", help="write each value's effects as JSON")
     sens.add_argument("--force", action="store_true", help="replace outputs that exist")
-    sens.set_defaults(run=_command_sensitivity)
+    sens.set_defaults(run=_command_sensitivity, inputs={"scene": "scene"}, outputs={"output": "plot", "json": "json"})
 
 
 def _add_bench(commands) -> None:
@@ -393,7 +388,17 @@ def _add_bench(commands) -> None:
     bench.add_argument("--json", metavar="OUT.json", help="also write the measurements as JSON")
     bench.add_argument("--quick", action="store_true", help="a small subset, in seconds")
     bench.add_argument("--force", action="store_true", help="replace OUT.json if it exists")
-    bench.set_defaults(run=_command_bench)
+    bench.set_defaults(run=_command_bench, inputs={}, outputs={"json": "json"})
+
+
+class _Version(argparse.Action):
+    """--version: the installed package's version, looked up only when asked for."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        from importlib.metadata import version
+
+        print(f"phongfit {version('phongfit')}")
+        parser.exit()
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -402,6 +407,7 @@ def _parser() -> argparse.ArgumentParser:
         description="OpenGL's fixed-function lighting, exact and differentiable: render scenes "
         "and fit lights and materials to images.",
     )
+    parser.add_argument("--version", action=_Version, nargs=0, help="print phongfit's version and exit")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in (
         _add_render,
@@ -417,20 +423,78 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def _check_files(args, more_inputs: list[tuple[str, str]] = ()) -> None:
+    """Refuse, before any work, the files the options name (the command's `inputs` and `outputs`,
+    option: kind), and `more_inputs`, as `_checks.check` does."""
+
+    def named(kinds: dict[str, str]) -> list[tuple[str, str]]:
+        values = {option: getattr(args, option) for option in kinds}
+        return [
+            (str(path), kind)
+            for option, kind in kinds.items()
+            for path in (values[option] if isinstance(values[option], list) else [values[option]])
+            if path
+        ]
+
+    _checks.check([*named(args.inputs), *more_inputs], named(args.outputs), getattr(args, "force", False))
+
+
+def _interrupted(command: str, written: list[str]) -> str:
+    done = f"wrote only {', '.join(written)}, each whole" if written else "nothing was written"
+    return f"phongfit{' ' + command if command else ''}: interrupted; {done}"
+
+
+def _exit_on_interrupt(state: dict) -> None:
+    """From now on a Ctrl-C (SIGINT) ends the process at once, exit status 130, from a thread: the
+    main thread may be inside a compiled computation or a callback from one, where an exception
+    cannot unwind safely. Each output is then its old file or its new one, whole (renames are
+    atomic), and the temporary file of a write in progress is removed."""
+    wakeup, woken = os.pipe()
+    os.set_blocking(woken, False)
+    signal.set_wakeup_fd(woken)
+    signal.signal(signal.SIGINT, lambda signum, frame: None)
+
+    def wait() -> None:
+        while os.read(wakeup, 1)[0] != signal.SIGINT:  # the wakeup fd receives each signal's number
+            pass
+        _writes.stop()
+        try:
+            sys.stdout.flush()
+        finally:
+            os.write(2, (_interrupted(state["command"], state["written"]) + "\n").encode())
+            os._exit(130)
+
+    threading.Thread(target=wait, name="phongfit: Ctrl-C", daemon=True).start()
+
+
+def _run(argv: list[str] | None, state: dict) -> int:
     args = _parser().parse_args(argv)
-    args.written = []  # outputs renamed into place so far, each one whole
+    state["command"] = args.command
     try:
+        _check_files(args)
         status = args.run(args)
     except (SceneError, FileExistsError, OSError) as error:
         message = error.with_flag(FLAGS) if isinstance(error, ArgumentError) else error
         print(f"phongfit {args.command}: error: {message}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        done = f"wrote only {', '.join(args.written)}, each whole" if args.written else "nothing was written"
-        print(f"phongfit {args.command}: interrupted; {done}", file=sys.stderr)
-        return 130
     return status or 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`phongfit ARGV`: its exit status. With `argv` None (this process's own command line), a
+    Ctrl-C at any moment ends the process at once with exit status 130 (docs/errors.md)."""
+    state = {"command": "", "written": []}
+    try:
+        if argv is None:
+            _exit_on_interrupt(state)
+        with _writes.recorded() as state["written"]:
+            return _run(argv, state)
+    except KeyboardInterrupt:
+        print(_interrupted(state["command"], state["written"]), file=sys.stderr)
+        return 130
+    finally:
+        if argv is None:  # the work is done: what is left is the interpreter's exit
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 if __name__ == "__main__":

@@ -3,12 +3,12 @@ quietly otherwise), and writes that never leave half a file behind."""
 
 import os
 import pathlib
-import tempfile
 
 import numpy as np
 import OpenImageIO as oiio
 from jaxtyping import Float
 
+from . import _writes
 from ._errors import SceneError
 from ._limits import over
 
@@ -35,14 +35,13 @@ def _replace_atomically(path: pathlib.Path, force: bool, write) -> pathlib.Path:
         raise FileExistsError(f"{path}: exists; pass --force (force=True) to replace it")
     if not path.parent.is_dir():
         raise FileNotFoundError(f"{path}: the folder {path.parent} does not exist")
-    descriptor, temporary = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=path.suffix, dir=path.parent or ".")
-    os.close(descriptor)
+    temporary = _writes.begin(path)
     try:
         write(temporary)
         os.chmod(temporary, _mode_for(path))
-        os.replace(temporary, path)
+        _writes.finish(temporary, path)
     except BaseException:
-        pathlib.Path(temporary).unlink(missing_ok=True)
+        _writes.abandon(temporary)
         raise
     return path
 
@@ -96,17 +95,27 @@ def _mode_for(path: pathlib.Path) -> int:
     return 0o666 & ~umask
 
 
-def read_image(path: str | os.PathLike) -> Float[np.ndarray, "H W C"]:
-    """An image file as float32 (H, W, C): 8-bit files as k/255, float files as stored. Its
-    size is checked against PHONGFIT_MAX_PIXELS before its pixels are read."""
+def open_image(path: str | os.PathLike):
+    """An image file opened by OpenImageIO, its header read (not its pixels) and its size checked
+    against PHONGFIT_MAX_PIXELS; the caller closes it."""
     name = str(path)
     image_input = oiio.ImageInput.open(name)
     if image_input is None:
         raise SceneError(name, "", f"cannot read the image ({_one_line(oiio.geterror()) or 'unknown error'})")
+    spec = image_input.spec()
+    if message := over(spec.width * spec.height, "pixels", "PHONGFIT_MAX_PIXELS"):
+        image_input.close()
+        raise SceneError(name, "", f"{spec.width}x{spec.height} is {message}")
+    return image_input
+
+
+def read_image(path: str | os.PathLike) -> Float[np.ndarray, "H W C"]:
+    """An image file as float32 (H, W, C): 8-bit files as k/255, float files as stored. Its
+    size is checked against PHONGFIT_MAX_PIXELS before its pixels are read."""
+    name = str(path)
+    image_input = open_image(name)
     try:
         spec = image_input.spec()
-        if message := over(spec.width * spec.height, "pixels", "PHONGFIT_MAX_PIXELS"):
-            raise SceneError(name, "", f"{spec.width}x{spec.height} is {message}")
         pixels = image_input.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
         if pixels is None or image_input.has_error:
             raise SceneError(
