@@ -7,6 +7,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Sequence
 
 from . import _checks, _writes
 from ._errors import ArgumentError, SceneError
@@ -74,10 +75,8 @@ def _command_fit(args) -> int:
 
     problem = load_problem(args.scene) if is_problem_file(args.scene) else None
     if problem is not None:  # its views' scene files and targets are inputs too
-        views = [
-            (p, kind) for scene, target in problem.views for p, kind in ((scene.source, "scene"), (target, "image"))
-        ]
-        _check_files(args, [(str(p), kind) for p, kind in views if p])
+        files = [(scene.source, "scene") for scene, _ in problem.views] + [(t, "image") for _, t in problem.views]
+        _check_files(args, [(str(path), kind) for path, kind in files if path])
     options = dict(
         solver=args.solver,
         starts=args.starts,
@@ -423,7 +422,7 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _check_files(args, more_inputs: list[tuple[str, str]] = ()) -> None:
+def _check_files(args, more_inputs: Sequence[tuple[str, str]] = ()) -> None:
     """Refuse, before any work, the files the options name (the command's `inputs` and `outputs`,
     option: kind), and `more_inputs`, as `_checks.check` does."""
 
