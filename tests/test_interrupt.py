@@ -112,7 +112,9 @@ def test_ctrl_c_at_random_moments_exits_130_and_leaves_whole_files(problem, tmp_
     assert status == 0, last
     check_outcome(folder, status, last)
     outcomes = []
-    for trial, delay in enumerate(random.Random(0).uniform(0, 1.1 * length) for _ in range(TRIES)):
+    delays = random.Random(0)
+    for trial in range(TRIES):
+        delay = delays.uniform(0, 1.1 * length)
         folder = tmp_path / str(trial)
         folder.mkdir()
         status, last, _ = run(problem, folder, delay)
