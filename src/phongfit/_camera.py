@@ -9,7 +9,9 @@ from jaxtyping import Float
 @dataclasses.dataclass(frozen=True)
 class Camera:
     """gluLookAt(eye, center, up) then gluPerspective(fovy, aspect, near, far) on a width×height
-    viewport; `aspect` is width / height unless given. Pixels no object covers get `clear_color`."""
+    viewport; `aspect` is width / height unless given. Pixels no object covers get `clear_color`.
+    `exposure` is the camera's gain on the image's RGB, every pixel's (the clear colour's too):
+    images from elsewhere differ from GL's by one."""
 
     eye: Float[np.ndarray, "3"]
     center: Float[np.ndarray, "3"]
@@ -21,6 +23,7 @@ class Camera:
     height: int
     aspect: float
     clear_color: Float[np.ndarray, "4"]
+    exposure: float = 1.0
 
     def view_matrix(self) -> Float[np.ndarray, "4 4"]:
         """gluLookAt: f = (center − eye)^, s = (f × up)^, u = s × f;

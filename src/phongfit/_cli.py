@@ -1,9 +1,11 @@
 """The `phongfit` command: argument parsing and messages only; the work is the API's."""
 
 import argparse
+import contextlib
 import pathlib
 import sys
 import time
+import warnings
 
 from ._errors import ArgumentError, SceneError
 
@@ -25,6 +27,14 @@ def _check_outputs(outputs, inputs, force: bool) -> None:
             raise FileExistsError(f"{output}: is an input; choose another output")
         if output.exists() and not force:
             raise FileExistsError(f"{output}: exists; pass --force to replace it")
+
+
+@contextlib.contextmanager
+def _warning_lines(command: str):
+    """Python's warnings, while inside, as one line each on stderr."""
+    with warnings.catch_warnings():
+        warnings.showwarning = lambda message, *_: print(f"phongfit {command}: warning: {message}", file=sys.stderr)
+        yield
 
 
 def _render_to(scene, source: str, output: pathlib.Path, force: bool) -> None:
@@ -85,10 +95,15 @@ def _command_fit(args) -> int:
     from ._scene import load_scene, save_scene
 
     problem = load_problem(args.scene) if is_problem_file(args.scene) else None
-    inputs = [pathlib.Path(args.scene), *map(pathlib.Path, args.extra_scene), *map(pathlib.Path, args.target)]
+    masks = [m for m in args.mask if m != "alpha"]
+    inputs = [pathlib.Path(p) for p in (args.scene, *args.extra_scene, *args.target, *masks)]
     if problem is not None:  # its views' scene files and targets are inputs too
         inputs += [pathlib.Path(p) for scene, target in problem.views for p in (scene.source, target) if p]
     _check_outputs([args.output, args.report, args.plot], inputs, args.force)
+    if problem is not None and (args.mask or args.target_encoding):
+        flag = "mask" if args.mask else "target_encoding"
+        raise ArgumentError(flag, "", "a fitting problem's targets and how they are read come from its file")
+    _check_targets(args.target, args.mask)
     options = dict(
         solver=args.solver,
         starts=args.starts,
@@ -96,6 +111,7 @@ def _command_fit(args) -> int:
         max_steps=args.max_steps,
         verbose=sys.stdout.isatty(),
         history=bool(args.plot),
+        encoding=args.target_encoding,
     )
     options = {k: v for k, v in options.items() if v is not None}
     if problem is not None:
@@ -113,7 +129,10 @@ def _command_fit(args) -> int:
         import phongfit
 
         print(f"fitting {', '.join(args.free)} to {', '.join(args.target)}", flush=True)
-        result = phongfit.fit([load_scene(s) for s in scenes], list(args.target), args.free, **options)
+        with _warning_lines("fit"):
+            result = phongfit.fit(
+                [load_scene(s) for s in scenes], list(args.target), args.free, mask=args.mask or None, **options
+            )
         first_target = args.target[0]
     print(result.report())
     failures = []
@@ -140,6 +159,27 @@ def _command_fit(args) -> int:
         print(f"wrote {atomic_write_text(args.report, text, force=args.force).resolve()}")
         args.written.append(args.report)
     return 1 if not result.converged or failures else 0
+
+
+def _check_targets(targets: list[str], masks: list[str]) -> None:
+    """Refuse, before any work, a lossy target, and a --mask that is not an image of its target's
+    size (or 'alpha' for a target without one), or not one per target."""
+    from ._io import lossless_header, read_header
+
+    if masks and len(masks) != len(targets):
+        raise ArgumentError(
+            "mask", "", f"{len(masks)} masks for {len(targets)} targets; give one per --target, in order"
+        )
+    for target, mask in zip(targets, masks or [None] * len(targets)):
+        header = lossless_header(target)
+        if mask == "alpha" and header.alpha < 0:
+            raise ArgumentError("mask", "alpha", f"{target} has no alpha channel")
+        if mask not in (None, "alpha"):
+            size = read_header(mask)
+            if (size.width, size.height) != (header.width, header.height):
+                raise SceneError(
+                    mask, "", f"is {size.width}x{size.height}; its target {target} is {header.width}x{header.height}"
+                )
 
 
 def _command_check_grads(args) -> int:
@@ -195,7 +235,8 @@ def _command_explain(args) -> None:
 
     from ._explain import explain, format_explanations
 
-    explanations = explain(args.scene, args.target, groups=args.group or None)
+    with _warning_lines("explain"):
+        explanations = explain(args.scene, args.target, groups=args.group or None, encoding=args.target_encoding)
     if args.json:
         print(json.dumps([e.to_dict() for e in explanations], indent=2))
     else:
@@ -253,7 +294,7 @@ def _add_demo(commands) -> None:
 
 
 def _add_fit(commands) -> None:
-    from ._fit import LOSSES, SOLVERS
+    from ._fit import ENCODINGS, LOSSES, SOLVERS
 
     fit = commands.add_parser(
         "fit",
@@ -284,6 +325,20 @@ def _add_fit(commands) -> None:
     )
     fit.add_argument("--loss", choices=list(LOSSES), help="robust loss for targets with outliers (default: linear)")
     fit.add_argument("--max-steps", type=_at_least_one, help="solver step limit (default: 100)")
+    fit.add_argument(
+        "--target-encoding",
+        choices=list(ENCODINGS),
+        help="linear: compare the targets as they are (GL's and phongfit's files); srgb: decode them through the "
+        "sRGB curve first (a camera's or a physically based renderer's PNG). Default: linear",
+    )
+    fit.add_argument(
+        "--mask",
+        action="append",
+        default=[],
+        metavar="MASK",
+        help="pixels to fit in a --target: an image, non-zero where fitted, of its size, or 'alpha' (its alpha "
+        "channel); one per --target, in order (default: the pixels an object covers)",
+    )
     fit.add_argument("-o", "--output", metavar="FITTED", help="write the fitted scene (.toml or .json)")
     fit.add_argument("--report", metavar="REPORT.json", help="write the result as JSON")
     fit.add_argument("--plot", metavar="FIT.png", help="write target, fit, residual and cost per step")
@@ -311,6 +366,12 @@ def _add_explain(commands) -> None:
         action="append",
         metavar="NAME",
         help='restrict to a candidate group, e.g. "lights.0 position" (repeatable)',
+    )
+    explain.add_argument(
+        "--target-encoding",
+        choices=["linear", "srgb"],
+        default="linear",
+        help="how TARGET holds its colours, as for phongfit fit (default: linear)",
     )
     explain.add_argument("--json", action="store_true", help="print the explanations as JSON")
     explain.set_defaults(run=_command_explain)

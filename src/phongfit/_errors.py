@@ -30,3 +30,7 @@ class ArgumentError(SceneError):
         `--argument-name` by default."""
         flag = flags.get(self.argument, "--" + self.argument.replace("_", "-"))
         return f"{flag}: {self.key}: {self.message}" if self.key else f"{flag}: {self.message}"
+
+
+class TargetEncodingWarning(UserWarning):
+    """A target file whose metadata declares a colour encoding other than the one it is read in."""

@@ -227,6 +227,7 @@ def explain(
     groups: Sequence[str] | None = None,
     mask=None,
     steps: int = 20,
+    encoding: str = "linear",
 ) -> list[Explanation]:
     """Which one group of values, changed alone, explains how `target` differs from `scene`'s
     render: every candidate group (`candidate_groups`, or the names in `groups`) is fitted alone
@@ -257,13 +258,14 @@ def explain(
     - `mask`: an (H, W) boolean array picking the pixels to compare (default: those an object
         covers).
     - `steps`: the Levenberg–Marquardt steps each group takes.
+    - `encoding`: how the target holds its colours, "linear" or "srgb" (see `FitOptions`).
 
     **Returns:**
 
     One `Explanation` per group, best first.
     """
     scene = scene if isinstance(scene, Scene) else load_scene(scene)
-    image, _ = load_target(target, scene)
+    image, _ = load_target(target, scene, encoding)
     available = candidate_groups(scene)
     if groups is not None:
         names = [g.name for g in available]

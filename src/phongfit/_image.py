@@ -41,7 +41,7 @@ class Renderer(eqx.Module):
         # `pixel` is sorted and unique (one first hit per pixel, in raster order): saying so spares
         # JAX's scatter the bookkeeping for repeated indices, which made a JVP 8x the forward pass
         image = (
-            jnp.broadcast_to(self.clear_color, (height * width, 4))
+            jnp.broadcast_to(self.clear(lighting), (height * width, 4))
             .at[self.pixel]
             .set(self.colours(lighting), indices_are_sorted=True, unique_indices=True)
         )
@@ -53,9 +53,13 @@ class Renderer(eqx.Module):
         covered[np.asarray(self.pixel)] = True
         return covered.reshape(self.shape)
 
+    def clear(self, lighting: Lighting) -> Float[Array, "4"]:
+        """The clear colour as the image holds it: times the camera's exposure, as every pixel."""
+        return self.clear_color * lighting.camera.gain()
+
     def colours(self, lighting: Lighting) -> Float[Array, "P 4"]:
         """The colours of the covered pixels (`pixel`) alone: what a fit compares, without
-        the scatter into the whole image."""
+        the scatter into the whole image; GL's clamped colours times the camera's exposure."""
         shaded = shade_objects(lighting, self.view, self.light_slots, self.points)
         table = jnp.concatenate(
             [front for front, _ in shaded] + [back for _, back in shaded] or [jnp.zeros((0, 4), self.clear_color.dtype)]
@@ -63,7 +67,7 @@ class Renderer(eqx.Module):
         # c = Σ_k w_k·table[gather_k], channel by channel: XLA on CPU gathers rows of a computed
         # (N, 4) table element by element, about 8x slower than four gathers from its columns
         channels = [sum(self.weights[:, k] * table[:, c][self.gather[:, k]] for k in range(3)) for c in range(4)]
-        return _safe.clamp_rounding(jnp.stack(channels, axis=-1))
+        return _safe.clamp_rounding(jnp.stack(channels, axis=-1)) * lighting.camera.gain()
 
 
 def vertex_points(scene: Scene) -> list[ShadingPoints]:

@@ -17,15 +17,15 @@ from ._scene import Scene, _keys as keys
 from ._state import Lighting, to_jax
 from ._transforms import AbstractTransform, Interval, NonNegative, Scaled, UnitVector
 
-Kind = Literal["light", "material", "light_model"]
+Kind = Literal["light", "material", "light_model", "camera"]
 
 
 @dataclasses.dataclass(frozen=True)
 class Slot:
     """Where a value lives in the lighting pytree: `getattr(lighting.<field>[index], attr)` (or
-    `lighting.light_model.<attr>`), and the components of that leaf it fills (RGB of an RGBA
-    colour, xyz of a homogeneous position), or all of it. Compared by value, so that two fits of
-    the same structure share one compiled solver."""
+    `lighting.<field>.<attr>` for the light model and the camera), and the components of that
+    leaf it fills (RGB of an RGBA colour, xyz of a homogeneous position), or all of it. Compared
+    by value, so that two fits of the same structure share one compiled solver."""
 
     field: str
     index: int
@@ -33,8 +33,8 @@ class Slot:
     components: tuple[int, int] | None = None
 
     def where(self, lighting: Lighting) -> Array:
-        owner = lighting.light_model if self.field == "light_model" else getattr(lighting, self.field)[self.index]
-        return getattr(owner, self.attr)
+        owner = getattr(lighting, self.field)
+        return getattr(owner[self.index] if isinstance(owner, tuple) else owner, self.attr)
 
     def get(self, lighting: Lighting) -> Array:
         leaf = self.where(lighting)
@@ -51,8 +51,8 @@ _RGB = (0, 3)  # RGB of RGBA, xyz of xyzw
 
 @dataclasses.dataclass(frozen=True)
 class Target:
-    """What a free path names, parsed once: a `kind` of owner ("light", "material" or
-    "light_model"), which one (`index`: the GL light index, or the object's position in the
+    """What a free path names, parsed once: a `kind` of owner ("light", "material", "light_model"
+    or "camera"), which one (`index`: the GL light index, or the object's position in the
     scene; `side`: "material" or "back_material"), and the scene-file `key` (a light's frame is a
     key too, though not a continuous value)."""
 
@@ -119,10 +119,14 @@ def scene_scale(scene: Scene) -> tuple[np.ndarray, float]:
 
 def parse(scene: Scene, path: str) -> Target:
     """The `Target` a dotted path names (`lights.N.KEY`, `objects.NAME.material.KEY`,
-    `objects.NAME.back_material.KEY`, `light_model.ambient`; objects by name or position), or a
-    SceneError saying what is valid."""
+    `objects.NAME.back_material.KEY`, `light_model.ambient`, `camera.exposure`; objects by name or
+    position), or a SceneError saying what is valid."""
     tokens = path.split(".")
-    head = _pick(path, tokens[0], ("lights", "objects", "light_model"))
+    head = _pick(path, tokens[0], ("lights", "objects", "light_model", "camera"))
+    if head == "camera":
+        if tokens[1:] != ["exposure"]:
+            _fail(path, "the camera's free value is camera.exposure")
+        return Target("camera", "exposure")
     if head == "light_model":
         if tokens[1:] != ["ambient"]:
             _fail(path, "the light model's free value is light_model.ambient")
@@ -153,6 +157,8 @@ def resolve(scene: Scene, path: str) -> Parameter:
         return Parameter(
             path, target, (Slot("light_model", 0, "ambient", _RGB),), NonNegative(1.0, (3,)), "light model ambient"
         )
+    if target.kind == "camera":
+        return Parameter(path, target, (Slot("camera", 0, "exposure"),), NonNegative(1.0, ()), "camera exposure")
     if target.kind == "light":
         if target.is_frame:
             _fail(path, "a light's frame is a choice, not a continuous value: fit it with phongfit.fit")

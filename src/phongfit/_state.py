@@ -118,14 +118,30 @@ class Material(eqx.Module):
         _check_shapes(self, {"ambient": (4,), "diffuse": (4,), "specular": (4,), "emission": (4,), "shininess": ()})
 
 
+class CameraResponse(eqx.Module):
+    """What the camera does to GL's colours: `exposure`, a gain ≥ 0 on every pixel's RGB."""
+
+    exposure: Float[Array, ""]
+
+    def __check_init__(self):
+        _check_shapes(self, {"exposure": ()})
+
+    def gain(self) -> Float[Array, "4"]:
+        """The factor on an RGBA colour: (e, e, e, 1)."""
+        e = jnp.asarray(self.exposure)
+        return jnp.stack([e, e, e, jnp.ones_like(e)])
+
+
 class Lighting(eqx.Module):
     """Everything a lighting fit can change, as one pytree: the light model, the lights in file
-    order, and each object's front (GL_FRONT) and back (GL_BACK) material in file order."""
+    order, each object's front (GL_FRONT) and back (GL_BACK) material in file order, and the
+    camera's response to the image GL makes."""
 
     light_model: LightModel
     lights: tuple[Light, ...]
     materials: tuple[Material, ...]
     back_materials: tuple[Material, ...]
+    camera: CameraResponse
 
     def __check_init__(self):
         if len(self.materials) != len(self.back_materials):

@@ -18,7 +18,7 @@ from ._bounds import ROUNDS, next_hold
 from ._choices import FRAMES as FRAMES, fit_choice, is_choice, with_choices as with_choices
 from ._devices import shard_pixels, sharding, stacked
 from ._evaluation import evaluate, evaluate_batch, finish, own_rows, unpadded
-from ._options import LOSSES as LOSSES, FitOptions as FitOptions, Solver, solver_of
+from ._options import ENCODINGS as ENCODINGS, LOSSES as LOSSES, FitOptions as FitOptions, Solver, solver_of
 from ._problem import QUANTUM as QUANTUM, load_target as load_target, make_setup
 from ._result import FitResult as FitResult
 from ._search import EXPLORE_STEPS, TRUST_REGION, Trials, coarse, search, searched_paths
@@ -189,7 +189,7 @@ def _host(setup, hold: np.ndarray, z, evaluation) -> tuple:
     as64 = lambda x: np.asarray(x, dtype=np.float64)
     values = np.concatenate([np.ravel(as64(evaluation.values[p.path])) for p in setup.problem.parameters])
     r, J = as64(evaluation.residual), as64(evaluation.jacobian)
-    cov = covariance(setup.problem, r, J, setup.eight_bit, hold)[0]
+    cov = covariance(setup.problem, r, J, setup.rounding if setup.eight_bit else None, hold)[0]
     owners = [p for p in setup.problem.parameters for _ in range(p.transform.size)]
     cov[identifiability(J.T @ J, owners, setup.scenes[0])[0]] = np.inf  # an undetermined value is not held
     return as64(z), r, J, as64(evaluation.units), values, cov

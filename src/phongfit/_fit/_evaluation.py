@@ -9,7 +9,7 @@ from jaxtyping import Array, Float
 from .._lighting import shade_objects
 from .._state import Lighting
 from ._bounds import held_limits
-from ._problem import QUANTUM, Problem, Setup
+from ._problem import Problem, Setup
 from ._result import FitResult
 from ._uncertainty import interval_text, uncertainty, verdict, widened
 
@@ -115,7 +115,7 @@ def finish(
     converged, message = verdict(outcome, name, residual, jacobian * (hold == 0))
     D = np.asarray(evaluation.units, dtype=np.float64)
     stderr, entangled, mismatch, cov = uncertainty(
-        problem, residual, jacobian, D, values, setup.eight_bit, setup.scenes[0], hold
+        problem, residual, jacobian, D, values, setup.rounding if setup.eight_bit else None, setup.scenes[0], hold
     )
     limits = held_limits(problem.parameters, hold, residual, jacobian, cov, stderr)
     intervals = {path: widened(problem, path, interval, stderr) for path, interval in intervals.items()}
@@ -161,6 +161,7 @@ def finish(
         intervals=intervals,
         limits=limits,
         mismatch=mismatch,
+        encoding=setup.encoding,
     )
 
 
@@ -185,5 +186,5 @@ def quality(setup: Setup, evaluation: Evaluation, residual: np.ndarray, jacobian
     ssim = float(
         structural_similarity(full_target.reshape(shape), full_fit.reshape(shape), data_range=1.0, channel_axis=-1)
     )
-    stuck = int(np.sum((np.abs(residual) > QUANTUM / 2) & ~np.any(jacobian != 0, axis=1)))
+    stuck = int(np.sum((np.abs(residual) > setup.rounding.step / 2) & ~np.any(jacobian != 0, axis=1)))
     return psnr, ssim, {"clamped": int(evaluation.clamped), "stuck": stuck}

@@ -7,6 +7,8 @@ import optimistix as optx
 from .._errors import ArgumentError
 from ._solvers import SOLVERS
 
+ENCODINGS = ("linear", "srgb")
+
 LOSSES = ("linear", "huber", "cauchy")
 
 
@@ -29,6 +31,9 @@ class FitOptions:
     - `seed`: the seed of the spread starts.
     - `verbose`: print a line per solver step.
     - `history`: keep the cost per step (`FitResult.history`).
+    - `encoding`: how the targets hold their colours: "linear" (compared as they are, as GL and
+        phongfit write them) or "srgb" (linear values saved through the sRGB curve, as cameras
+        and physically based renderers save PNGs: decoded before they are compared).
     """
 
     include_background: bool = False
@@ -41,6 +46,7 @@ class FitOptions:
     seed: int = 0
     verbose: bool = False
     history: bool = False
+    encoding: str = "linear"
 
     def __post_init__(self):
         if self.loss not in LOSSES:
@@ -51,6 +57,8 @@ class FitOptions:
             raise ArgumentError("rtol" if not self.rtol >= 0 else "atol", "", "must be >= 0")
         if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) or self.max_steps < 1:
             raise ArgumentError("max_steps", "", f"must be a whole number, at least 1; got {self.max_steps!r}")
+        if self.encoding not in ENCODINGS:
+            raise ArgumentError("encoding", "", f"must be one of {', '.join(ENCODINGS)}; got {self.encoding!r}")
         if self.starts is not None and (not isinstance(self.starts, int) or self.starts < 1):
             raise ArgumentError("starts", "", f"must be a whole number, at least 1, or None; got {self.starts!r}")
 

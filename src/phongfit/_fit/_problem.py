@@ -3,6 +3,7 @@ the problem the solvers see."""
 
 import dataclasses
 import pathlib
+import warnings
 from collections.abc import Sequence
 
 import equinox as eqx
@@ -11,24 +12,59 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from .._errors import ArgumentError, SceneError
-from .._io import read_image
+from .._errors import ArgumentError, SceneError, TargetEncodingWarning
+from .._io import lossless_header, read_image
 from .._params import ImageModel, Parameter, flatten, parametrize, scene_scale
 from .._scene import Scene
-from ._options import FitOptions
+from ._options import ENCODINGS, FitOptions
 
 QUANTUM = 1.0 / 255.0
 
 
-def load_target(target, scene: Scene) -> tuple[np.ndarray, bool]:
-    """(H, W, 3) float target and whether it is 8-bit. A file's faults are a SceneError naming
-    the file; an array's an ArgumentError naming `target`."""
+def decoded(encoded: np.ndarray, encoding: str) -> np.ndarray:
+    """What the model is compared with: the file's values as they are ("linear"), or through
+    the sRGB curve's inverse, c/12.92 up to 0.04045 and ((c + 0.055)/1.055)^2.4 above."""
+    if encoding == "linear":
+        return encoded
+    knee = np.maximum(encoded, 0.04045)
+    return np.where(encoded <= 0.04045, encoded / 12.92, ((knee + 0.055) / 1.055) ** 2.4).astype(encoded.dtype)
+
+
+def decoded_slope(encoded: np.ndarray, encoding: str) -> np.ndarray:
+    """d(decoded)/d(encoded) at `encoded`: how far one step of the file's values moves the
+    compared value."""
+    if encoding == "linear":
+        return np.ones_like(encoded)
+    knee = np.maximum(encoded, 0.04045)
+    return np.where(encoded <= 0.04045, 1 / 12.92, 2.4 / 1.055 * ((knee + 0.055) / 1.055) ** 1.4)
+
+
+def load_target(target, scene: Scene, encoding: str = "linear") -> tuple[np.ndarray, bool]:
+    """(H, W, 3) float target, decoded from `encoding`, and whether it is 8-bit. A file's faults
+    are a SceneError naming the file; an array's an ArgumentError naming `target`."""
+    image, eight_bit = _read_target(target, scene, encoding)
+    return decoded(image[..., :3], encoding), eight_bit
+
+
+def _read_target(target, scene: Scene, encoding: str) -> tuple[np.ndarray, bool]:
+    """(H, W, 3|4) float target as its file or array holds it (alpha kept), and whether it is
+    8-bit. A lossy file is refused; a file whose metadata declares an encoding other than
+    `encoding` is read as `encoding` all the same, with a warning that says so."""
     is_file = isinstance(target, (str, pathlib.Path))
 
     def fail(message: str):
         raise SceneError(str(target), "", message) if is_file else ArgumentError("target", "", message)
 
+    if encoding not in ENCODINGS:
+        raise ArgumentError("encoding", "", f"must be one of {', '.join(ENCODINGS)}; got {encoding!r}")
     if is_file:
+        declared = lossless_header(target).declared
+        if declared is not None and declared != encoding:
+            warnings.warn(
+                f"{target}: its metadata declares {declared} values; read as {encoding}, the target encoding asked for",
+                TargetEncodingWarning,
+                stacklevel=3,
+            )
         image = read_image(target)
     else:
         try:
@@ -49,7 +85,30 @@ def load_target(target, scene: Scene) -> tuple[np.ndarray, bool]:
         fail(f"is {image.shape}; the scene renders ({shape[0]}, {shape[1]}, 3 or 4)")
     if not np.all(np.isfinite(image)):
         fail("has NaN or infinite pixels")
-    return image[..., :3], eight_bit
+    return image, eight_bit
+
+
+def load_mask(mask, target, image: np.ndarray) -> np.ndarray:
+    """The (H·W,) pixels `mask` picks in a view whose target `image` (as read, alpha kept) is
+    `target`: an (H, W) array of booleans, an image file (non-zero in any channel: fitted), or
+    "alpha" (the target's own alpha channel, non-zero: fitted)."""
+    shape = image.shape[:2]
+    if isinstance(mask, str) and mask == "alpha":
+        if image.shape[2] != 4:
+            name = target if isinstance(target, (str, pathlib.Path)) else "the target array"
+            raise ArgumentError("mask", "alpha", f"{name} has no alpha channel")
+        return image[..., 3].reshape(-1) != 0
+    if isinstance(mask, (str, pathlib.Path)):
+        pixels = read_image(mask)
+        if pixels.shape[:2] != shape:
+            raise SceneError(
+                str(mask), "", f"is {pixels.shape[1]}x{pixels.shape[0]}; its target is {shape[1]}x{shape[0]}"
+            )
+        return np.any(pixels != 0, axis=-1).reshape(-1)
+    mask = np.asarray(mask, bool)
+    if mask.size != shape[0] * shape[1]:
+        raise ArgumentError("mask", "", f"is {mask.shape}; its target is ({shape[0]}, {shape[1]})")
+    return mask.reshape(-1)
 
 
 def _robust(loss: str, scale: float):
@@ -125,7 +184,8 @@ def _renders(problem: Problem, z) -> list[Float[Array, "P 3"]]:
     renders = []
     for model, source in zip(problem.models, problem.sources):
         r = model.renderer
-        colours = jnp.concatenate([r.colours(model.with_params(params)), r.clear_color[None]])
+        lighting = model.with_params(params)
+        colours = jnp.concatenate([r.colours(lighting), r.clear(lighting)[None]])
         renders.append(colours[source, :3])
     return renders
 
@@ -150,34 +210,48 @@ def _through_jacobian(f, moving):
 
 
 @dataclasses.dataclass(frozen=True)
+class Rounding:
+    """Where a fit's targets round, which is in the values their files hold: each view's fitted
+    target colours as held (P, 3), before any decoding, and each residual's step of 1/255 there
+    in the compared units, QUANTUM·d(decoded)/d(held), flat in the residuals' order."""
+
+    held: tuple[np.ndarray, ...]
+    step: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True)
 class Setup:
-    """One fit's problem before solving: the residuals, the views they come from, and the start."""
+    """One fit's problem before solving: the residuals, the views they come from, the start, and
+    the targets' rounding (modelled as 8-bit where `eight_bit`)."""
 
     problem: Problem
     scenes: list[Scene]
     start_values: dict[str, np.ndarray]
     z_starts: np.ndarray
     eight_bit: bool
+    rounding: Rounding
+    encoding: str
 
 
 def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], options: FitOptions, models=None) -> Setup:
     """The residuals of `targets` against the renders of `scenes` (their `models`, when the
     visibility has been traced already), and the starting points."""
-    views, images, pixels, sources, eight_bit = [], [], [], [], True
+    views, images, held, pixels, sources, eight_bit = [], [], [], [], [], True
     for k, (s, t, m) in enumerate(zip(scenes, targets, masks)):
         model = models[k] if models is not None else parametrize(s, free)[1].model
-        image, is_8bit = load_target(t, s)
+        image, is_8bit = _read_target(t, s, options.encoding)
         eight_bit &= is_8bit
         covered = np.asarray(model.renderer.pixel)
         row = np.full(s.camera.height * s.camera.width, len(covered))  # the clear colour's row
         row[covered] = np.arange(len(covered))
         keep = np.ones(row.size, bool) if options.include_background else row < len(covered)
         if m is not None:
-            keep &= np.asarray(m, bool).reshape(-1)
+            keep &= load_mask(m, t, image)
         views.append(model)
         pixels.append(np.flatnonzero(keep))
         sources.append(row[keep])
-        images.append(image.reshape(-1, 3)[keep])
+        held.append(image[..., :3].reshape(-1, 3)[keep])
+        images.append(decoded(held[-1], options.encoding))
     parameters = views[0].parameters
     encode = flatten(parameters)[0]
     start_values = {p.path: np.asarray(p.get(views[0].lighting)) for p in parameters}
@@ -197,7 +271,16 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
     if starts is None:
         starts = 16 if any(p.stepwise for p in parameters) else 8 if any(p.is_light_position for p in parameters) else 1
     z_starts = spread_starts(parameters, scenes, encode(start_values), starts, options.seed)
-    return Setup(problem, list(scenes), start_values, z_starts, eight_bit)
+    step = [QUANTUM * decoded_slope(h, options.encoding).ravel() for h in held]
+    return Setup(
+        problem,
+        list(scenes),
+        start_values,
+        z_starts,
+        eight_bit,
+        Rounding(tuple(held), np.concatenate(step)),
+        options.encoding,
+    )
 
 
 def spread_starts(

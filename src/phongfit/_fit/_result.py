@@ -21,7 +21,7 @@ class FitResult:
     range (a colour at 0, a shininess at 128) has no symmetric error: its `stderr` is NaN and
     `limits` holds its one-sided 95 % confidence limit (NaN at a path's free components).
     `mismatch` says how far the residuals are from independent noise, and how much that widened
-    the standard errors.
+    the standard errors. `encoding` is how the targets were read ("linear" or "srgb").
     """
 
     scene: Scene
@@ -47,6 +47,7 @@ class FitResult:
     intervals: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
     limits: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
     mismatch: Mismatch | None = None
+    encoding: str = "linear"
 
     def report(self) -> str:
         """A Ceres-style summary: parameters, then the solve, then what to watch."""
@@ -67,7 +68,8 @@ class FitResult:
                 else "Jacobians (each one linearisation, one JVP per unknown)"
             ),
             f"cost ½Σr²: {self.start_cost:.6g} -> {self.cost:.6g} over {self.residuals} residuals"
-            + (" (8-bit target: errors include the quantisation floor)" if self.eight_bit else ""),
+            + (" (8-bit target: errors include the quantisation floor)" if self.eight_bit else "")
+            + ("; targets decoded from sRGB" if self.encoding == "srgb" else ""),
             f"time: compile {self.compile_time:.2f} s, solve {self.run_time:.3f} s",
             f"fitted render vs target: PSNR {self.psnr:.2f} dB, SSIM {self.ssim:.4f}",
         ]
@@ -109,7 +111,7 @@ class FitResult:
         from ._problem import load_target
 
         fitted = render(self.scene)[..., :3]
-        target = load_target(target, self.scene)[0]
+        target = load_target(target, self.scene, self.encoding)[0]
         residual = (fitted - target).mean(axis=-1)
         limit = max(float(np.abs(residual).max()), 1e-12)
         figure, axes = plt.subplots(1, 4, figsize=(16, 4.2))

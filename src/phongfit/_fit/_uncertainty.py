@@ -2,6 +2,7 @@
 apart, and whether the solve converged."""
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 
 import numpy as np
@@ -10,7 +11,7 @@ from jaxtyping import Float
 
 from .._params import Parameter, scene_scale
 from .._scene import Scene, _keys as keys
-from ._problem import QUANTUM, Problem
+from ._problem import Problem, Rounding
 from ._search import _light_unknowns
 from ._solvers import STATIONARY, least_decrease
 
@@ -62,7 +63,11 @@ def interval_text(low: float, high: float) -> str:
 
 
 def covariance(
-    problem: Problem, r: Float[np.ndarray, " M"], jacobian: Float[np.ndarray, "M N"], eight_bit: bool, hold: np.ndarray
+    problem: Problem,
+    r: Float[np.ndarray, " M"],
+    jacobian: Float[np.ndarray, "M N"],
+    rounding: Rounding | None,
+    hold: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, float, int]:
     """The unknowns' covariance Σ_z: the larger, unknown by unknown, of the independent-noise
     model's and the cluster-robust one over image tiles; and by how much the second widened
@@ -72,8 +77,10 @@ def covariance(
     white noise: a region whose pixels all round to the same value has errors that move
     together, and no number of its pixels averages them out. So the rounding errors e are
     modelled as fully correlated inside each connected region of equal 8-bit value (per
-    channel) and independent between regions, each of variance q²/12 (q = 1/255); the unknowns
-    move by J⁺e, which adds (q²/12)·Σ_regions (J⁺1_region)(J⁺1_region)ᵀ.
+    channel) and independent between regions, each of variance q²/12; the unknowns move by J⁺e,
+    which adds (1/12)·Σ_regions (J⁺q_region)(J⁺q_region)ᵀ. The rounding is in the values the
+    files hold (`rounding`; None: the targets are not 8-bit), so q is the step 1/255 there, in
+    the compared units: 1/255 for linear targets, 1/255·d(decoded)/d(held) for sRGB ones.
 
     Cluster-robust (the sandwich): A·(Σ_b sᵦsᵦᵀ)·A, A = (JᵀJ)⁻¹ and sᵦ = Jᵦᵀrᵦ over the residuals
     of each square tile b of pixels, tiles four times the residuals' correlation length wide (8
@@ -97,10 +104,10 @@ def covariance(
     free = J * (hold == 0)
     step = np.linalg.pinv(free.T @ free, rcond=1e-12, hermitian=True) @ (free.T @ r)
     independent = float(r @ r) / max(m - n, 1) * inverse
-    if eight_bit:
-        regions = _equal_value_regions(problem)
-        moved = _sums(regions, pseudo_inverse.T)
-        independent = independent + (QUANTUM**2 / 12) * moved.T @ moved
+    if rounding is not None:
+        regions = _equal_value_regions(problem, rounding.held)
+        moved = _sums(regions, pseudo_inverse.T * rounding.step[:, None])
+        independent = independent + moved.T @ moved / 12
     if np.sqrt(np.mean(r * r)) <= ROUNDING:  # an exact fit: what is left is float32's rounding, not a mismatch
         return independent + np.outer(step, step), np.ones(n), 0.0, 0
     length = correlation_length(problem, r)
@@ -119,16 +126,16 @@ def uncertainty(
     jacobian: Float[np.ndarray, "M N"],
     D: Float[np.ndarray, "K N"],
     values: dict[str, np.ndarray],
-    eight_bit: bool,
+    rounding: Rounding | None,
     scene: Scene,
     hold: np.ndarray,
 ):
     """Standard errors from the unknowns' `covariance` Σ_z, mapped to the file's units through
     the reparameterisation's Jacobian D: Σ = D·Σ_z·Dᵀ; what the images do not determine; how
     much the residuals' correlation widened the errors (with its length and tile size); and Σ_z."""
-    cov, widen, length, tile = covariance(problem, r, jacobian, eight_bit, hold)
+    cov, widen, length, tile = covariance(problem, r, jacobian, rounding, hold)
     owners = [p for p in problem.parameters for _ in range(p.transform.size)]
-    undetermined, entangled = identifiability(jacobian.T @ jacobian, owners, scene)
+    undetermined, entangled = identifiability(jacobian.T @ jacobian, owners, scene, values)
     cov[undetermined, :] = cov[:, undetermined] = 0.0
     variance = np.einsum("ij,jk,ik->i", D, cov, D)
     variance[np.abs(D[:, undetermined]).sum(axis=1) > 0] = np.inf
@@ -216,13 +223,13 @@ def _tiles(problem: Problem, size: int) -> np.ndarray:
     return np.concatenate(labels)
 
 
-def _equal_value_regions(problem: Problem) -> np.ndarray:
+def _equal_value_regions(problem: Problem, held: Sequence[np.ndarray]) -> np.ndarray:
     """For each residual (view, pixel, channel), a label of its connected region of equal 8-bit
-    target value within that view and channel."""
+    target value (of the `held` values, as the files hold them) within that view and channel."""
     from skimage.measure import label
 
     labels, first = [], 0
-    for model, target, pixels in zip(problem.models, problem.targets, problem.pixels):
+    for model, target, pixels in zip(problem.models, held, problem.pixels):
         height, width = model.renderer.shape
         full = np.full((height * width, 3), -1, np.int64)
         full[np.asarray(pixels)] = np.round(255 * np.asarray(target))
@@ -235,10 +242,16 @@ def _equal_value_regions(problem: Problem) -> np.ndarray:
     return np.concatenate(labels)
 
 
-def identifiability(JtJ: np.ndarray, owners: Sequence[Parameter], scene: Scene) -> tuple[np.ndarray, list[str]]:
+MOVES = 0.05  # an unknown's share of an undetermined combination (unit length) that it moves with
+
+
+def identifiability(
+    JtJ: np.ndarray, owners: Sequence[Parameter], scene: Scene, values: dict | None = None
+) -> tuple[np.ndarray, list[str]]:
     """Unknowns the images do not determine, and why in words: a value with no effect on any
     fitted pixel, or a combination of values whose effects cancel (an eigenvector of the
-    column-normalised JᵀJ whose eigenvalue is under 1e-6 of the largest)."""
+    column-normalised JᵀJ whose eigenvalue is under 1e-6 of the largest); the words give a
+    product's value from the fitted `values` (path → value), when given."""
     norms = np.sqrt(np.diag(JtJ))
     dead = (norms <= 1e-12 * max(norms.max(), 1e-300)) & ~np.array([p.stepwise for p in owners])
     messages = [
@@ -254,13 +267,15 @@ def identifiability(JtJ: np.ndarray, owners: Sequence[Parameter], scene: Scene) 
             if value > 1e-6 * eigenvalues[-1]:
                 break
             involved = live[np.abs(vector) > 0.2]
-            undetermined |= set(involved)
+            # every unknown that moves along the combination is undetermined, though the words name
+            # the main ones: a green and blue light colour on a red object move little with it
+            undetermined |= set(live[np.abs(vector) > MOVES])
             paths = list(dict.fromkeys(owners[i].path for i in involved))
-            messages.append(_entangled_words(paths, [owners[i] for i in involved], scene))
+            messages.append(_entangled_words(paths, [owners[i] for i in involved], scene, values))
     return np.array(sorted(undetermined), dtype=int), list(dict.fromkeys(messages))
 
 
-def _entangled_words(paths: list[str], owners: list[Parameter], scene: Scene) -> str:
+def _entangled_words(paths: list[str], owners: list[Parameter], scene: Scene, values: dict | None) -> str:
     targets = [p.target for p in owners]
     if all(t.kind == "light" and t.key in keys.ATTENUATIONS for t in targets):
         light = scene.light(targets[0].index)
@@ -272,6 +287,15 @@ def _entangled_words(paths: list[str], owners: list[Parameter], scene: Scene) ->
             "there is determined; fix all but one, or move the light closer"
         )
     colours = (*keys.MATERIAL_COLOURS, "ambient_and_diffuse")
+    if any(t.kind == "camera" for t in targets) and all(t.key in colours for t in targets if t.kind != "camera"):
+        product = ""
+        if values is not None:
+            value = functools.reduce(np.multiply, (np.asarray(values[p]) for p in paths))
+            product = f" = {np.array2string(value, precision=4, separator=', ')}"
+        return (
+            f"{' and '.join(paths)} appear only as a product (the camera's exposure multiplies every colour GL "
+            f"makes): their product{product} is determined, not each alone; fix one of them"
+        )
     if (
         all(t.key in colours for t in targets)
         and len({p.group for p in owners}) > 1

@@ -16,6 +16,7 @@ CAMERA_DEFAULTS = {
     "width": 256,
     "height": 256,
     "clear_color": (0.0, 0.0, 0.0, 0.0),
+    "exposure": 1.0,
 }
 CAMERA_KEYS = (
     "eye",
@@ -28,6 +29,7 @@ CAMERA_KEYS = (
     "height",
     "aspect",
     "clear_color",
+    "exposure",
 )  # aspect: width / height
 
 LIGHT_MODEL_DEFAULTS = {"ambient": (0.2, 0.2, 0.2, 1.0), "local_viewer": False, "two_side": False, "specular": "blinn"}

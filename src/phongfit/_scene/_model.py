@@ -8,7 +8,7 @@ import numpy as np
 
 from .._camera import Camera
 from .._meshes import Mesh
-from .._state import Light, Lighting, LightModel, Material
+from .._state import CameraResponse, Light, Lighting, LightModel, Material
 from ._keys import FRAMES
 
 Normalize = bool | Literal["rescale"]
@@ -49,6 +49,7 @@ class Scene:
             self.lights,
             tuple(o.material for o in self.objects),
             tuple(o.back_material for o in self.objects),
+            CameraResponse(np.asarray(self.camera.exposure)),
         )
 
     def with_lighting(self, lighting: Lighting) -> "Scene":
@@ -58,7 +59,13 @@ class Scene:
             dataclasses.replace(o, material=front, back_material=back)
             for o, front, back in zip(self.objects, lighting.materials, lighting.back_materials)
         )
-        return dataclasses.replace(self, light_model=lighting.light_model, lights=lighting.lights, objects=objects)
+        return dataclasses.replace(
+            self,
+            camera=dataclasses.replace(self.camera, exposure=float(lighting.camera.exposure)),
+            light_model=lighting.light_model,
+            lights=lighting.lights,
+            objects=objects,
+        )
 
     def light_position(self, index: int) -> int | None:
         """Where GL_LIGHT`index` is in `lights`, or None."""

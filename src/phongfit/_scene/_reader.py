@@ -166,7 +166,8 @@ class _Reader:
             self.fail("camera.width", f"{width}x{height} is {message}")
         aspect = self.number(t["aspect"], "camera.aspect", low=0.0, open_low=True) if "aspect" in t else width / height
         clear = self.colour(t["clear_color"], "camera.clear_color")
-        return Camera(eye, center, up, fovy, near, far, width, height, aspect, clear)
+        exposure = self.number(t["exposure"], "camera.exposure", low=0.0)
+        return Camera(eye, center, up, fovy, near, far, width, height, aspect, clear, exposure)
 
     def light_model(self, t: dict) -> LightModel:
         t = {**keys.LIGHT_MODEL_DEFAULTS, **t}

@@ -14,7 +14,7 @@ def scene_to_dict(scene: Scene, base: pathlib.Path | None = None) -> dict:
     """The scene as file data; mesh file paths relative to `base` where one is given."""
     c = scene.camera
     data = {
-        "camera": {k: getattr(c, k) for k in keys.CAMERA_KEYS},
+        "camera": {k: getattr(c, k) for k in keys.CAMERA_KEYS if k != "exposure" or c.exposure != 1},
         "light_model": {k: getattr(scene.light_model, k) for k in keys.LIGHT_MODEL_DEFAULTS},
         "lights": [{k: getattr(light, k) for k in keys.LIGHT_KEYS} for light in scene.lights],
         "objects": [],
