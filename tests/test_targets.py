@@ -13,7 +13,6 @@ import OpenImageIO as oiio
 import pytest
 
 import phongfit
-from phongfit._errors import TargetEncodingWarning
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 DEFAULT = pathlib.Path(phongfit.__file__).parent / "scenes" / "shaded_cylinder.toml"
@@ -71,7 +70,9 @@ def test_an_srgb_target_is_fitted_after_decoding_and_its_tag_is_reported_when_re
         z = (decoded.values[path] - np.asarray(value)) / decoded.stderr[path]
         assert np.all(np.abs(z) < 3), (path, decoded.values[path], decoded.stderr[path])
 
-    with pytest.warns(TargetEncodingWarning, match=r"camera\.png: its metadata declares srgb values; read as linear"):
+    with pytest.warns(
+        phongfit.TargetEncodingWarning, match=r"camera\.png: its metadata declares srgb values; read as linear"
+    ):
         as_stored = phongfit.fit(scene, target, free, starts=1)
     z = np.abs(as_stored.values[DIFFUSE] - np.asarray(truth[DIFFUSE])) / as_stored.stderr[DIFFUSE]
     assert np.all(z > 10), z  # the gamma curve, fitted as lighting

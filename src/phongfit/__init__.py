@@ -1,7 +1,11 @@
 """phongfit: OpenGL's fixed-function lighting, exact and differentiable in JAX."""
 
 from ._camera import Camera as Camera
-from ._errors import ArgumentError as ArgumentError, SceneError as SceneError
+from ._errors import (
+    ArgumentError as ArgumentError,
+    SceneError as SceneError,
+    TargetEncodingWarning as TargetEncodingWarning,
+)
 from ._explain import Explanation as Explanation, explain as explain, format_explanations as format_explanations
 from ._fit import FitOptions as FitOptions, FitResult as FitResult, fit as fit, fit_many as fit_many
 from ._gradcheck import GradientCheck as GradientCheck, check_gradients as check_gradients
@@ -22,6 +26,7 @@ from ._scene import (
 )
 from ._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity
 from ._state import (
+    CameraResponse as CameraResponse,
     Light as Light,
     Lighting as Lighting,
     LightModel as LightModel,

@@ -352,6 +352,8 @@ def _add_fit(commands) -> None:
 
 
 def _add_explain(commands) -> None:
+    from ._fit import ENCODINGS
+
     explain = commands.add_parser(
         "explain",
         help="say which one group of lighting values turns SCENE's render into TARGET",
@@ -369,7 +371,7 @@ def _add_explain(commands) -> None:
     )
     explain.add_argument(
         "--target-encoding",
-        choices=["linear", "srgb"],
+        choices=list(ENCODINGS),
         default="linear",
         help="how TARGET holds its colours, as for phongfit fit (default: linear)",
     )

@@ -9,6 +9,12 @@ from ._solvers import SOLVERS
 
 ENCODINGS = ("linear", "srgb")
 
+
+def check_encoding(encoding) -> None:
+    if encoding not in ENCODINGS:
+        raise ArgumentError("encoding", "", f"must be one of {', '.join(ENCODINGS)}; got {encoding!r}")
+
+
 LOSSES = ("linear", "huber", "cauchy")
 
 
@@ -57,8 +63,7 @@ class FitOptions:
             raise ArgumentError("rtol" if not self.rtol >= 0 else "atol", "", "must be >= 0")
         if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) or self.max_steps < 1:
             raise ArgumentError("max_steps", "", f"must be a whole number, at least 1; got {self.max_steps!r}")
-        if self.encoding not in ENCODINGS:
-            raise ArgumentError("encoding", "", f"must be one of {', '.join(ENCODINGS)}; got {self.encoding!r}")
+        check_encoding(self.encoding)
         if self.starts is not None and (not isinstance(self.starts, int) or self.starts < 1):
             raise ArgumentError("starts", "", f"must be a whole number, at least 1, or None; got {self.starts!r}")
 

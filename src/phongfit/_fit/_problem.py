@@ -16,7 +16,7 @@ from .._errors import ArgumentError, SceneError, TargetEncodingWarning
 from .._io import lossless_header, read_image
 from .._params import ImageModel, Parameter, flatten, parametrize, scene_scale
 from .._scene import Scene
-from ._options import ENCODINGS, FitOptions
+from ._options import FitOptions, check_encoding
 
 QUANTUM = 1.0 / 255.0
 
@@ -55,8 +55,7 @@ def _read_target(target, scene: Scene, encoding: str) -> tuple[np.ndarray, bool]
     def fail(message: str):
         raise SceneError(str(target), "", message) if is_file else ArgumentError("target", "", message)
 
-    if encoding not in ENCODINGS:
-        raise ArgumentError("encoding", "", f"must be one of {', '.join(ENCODINGS)}; got {encoding!r}")
+    check_encoding(encoding)
     if is_file:
         declared = lossless_header(target).declared
         if declared is not None and declared != encoding:
