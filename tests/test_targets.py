@@ -6,6 +6,7 @@ import pathlib
 import subprocess
 import sys
 import tomllib
+import warnings
 
 import jax
 import numpy as np
@@ -76,6 +77,28 @@ def test_an_srgb_target_is_fitted_after_decoding_and_its_tag_is_reported_when_re
         as_stored = phongfit.fit(scene, target, free, starts=1)
     z = np.abs(as_stored.values[DIFFUSE] - np.asarray(truth[DIFFUSE])) / as_stored.stderr[DIFFUSE]
     assert np.all(z > 10), z  # the gamma curve, fitted as lighting
+
+
+def test_a_declared_encoding_other_than_the_one_asked_for_is_said(tmp_path):
+    from phongfit import internals
+
+    scene = phongfit.load_scene(cylinder(size=8))
+    image = np.random.default_rng(0).uniform(0, 1, (8, 8, 3)).astype(np.float32)
+    ours = phongfit.write_image(tmp_path / "ours.png", image)
+    tagged = {space: write_png(tmp_path / f"{space}.png", image, space) for space in ("sRGB", "Linear")}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for target, encoding in (
+            (ours, "linear"),
+            (ours, "srgb"),
+            (tagged["sRGB"], "srgb"),
+            (tagged["Linear"], "linear"),
+        ):
+            internals.load_target(target, scene, encoding)
+    with pytest.warns(
+        phongfit.TargetEncodingWarning, match=r"Linear\.png: its metadata declares linear values; read as srgb"
+    ):
+        internals.load_target(tagged["Linear"], scene, "srgb")
 
 
 def test_the_8_bit_rounding_of_an_srgb_target_is_its_encoded_step_decoded():
