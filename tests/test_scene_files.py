@@ -199,3 +199,20 @@ def test_cli_demo_says_where_it_wrote(tmp_path):
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "shaded_cylinder.png").exists()
     assert str((tmp_path / "shaded_cylinder.png").resolve()) in result.stdout
+
+
+def test_cli_render_summary_names_each_lights_kind_and_frame(tmp_path, capsys):
+    from phongfit.internals import main
+
+    scene = {
+        "camera": {"width": 8, "height": 8},
+        "lights": [
+            {"position": [1.0, 2.0, 3.0, 1.0]},
+            {"index": 3, "frame": "world", "position": [0.0, 4.0, 0.0, 1.0], "spot_cutoff": 30.0},
+        ],
+        "objects": [{"mesh": {"primitive": "plane"}}],
+    }
+    path = tmp_path / "two_lights.json"
+    path.write_text(json.dumps(scene))
+    assert main(["render", str(path), "-o", str(tmp_path / "out.png")]) == 0
+    assert "2 light(s) (lights.0: point, eye frame; lights.3: spot, world frame)" in capsys.readouterr().out

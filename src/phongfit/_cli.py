@@ -33,9 +33,10 @@ def _render_to(scene, source: str, output: pathlib.Path, force: bool) -> None:
 
     _check_outputs([output], [source], force)
     camera = scene.camera
+    lights = "; ".join(f"lights.{light.index}: {light.kind}, {light.frame} frame" for light in scene.lights)
     print(
         f"rendering {source or 'the built-in ShadedCylinder'}: {camera.width}x{camera.height}, "
-        f"{len(scene.objects)} object(s), {len(scene.lights)} light(s)",
+        f"{len(scene.objects)} object(s), {len(scene.lights)} light(s)" + (f" ({lights})" if lights else ""),
         flush=True,
     )
     start = time.perf_counter()
