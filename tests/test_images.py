@@ -1,6 +1,8 @@
 """Image formation: pixel-centre rays, Gouraud and flat gathering, facing, clear colour,
 per-pixel lighting, and re-use of the visibility."""
 
+import pathlib
+
 import equinox as eqx
 import jax
 import numpy as np
@@ -153,3 +155,19 @@ def test_prepare_tells_apart_geometries_given_as_large_jax_arrays():
     assert vertices.size > 1000
     assert phongfit.prepare(one) is not phongfit.prepare(other)
     assert not np.array_equal(np.asarray(phongfit.render(one)), np.asarray(phongfit.render(other)))
+
+
+def test_a_spot_on_a_floor_shows_only_where_the_floor_has_vertices():
+    """examples/spot_on_floor.toml: the 15° cone's circle holds none of a 4-vertex floor's
+    corners, so per-vertex (Gouraud) lighting leaves its centre at the ambient term alone; cut
+    into 16 × 16 cells, the vertices inside carry the spot."""
+    import tomllib
+
+    data = tomllib.loads((pathlib.Path(__file__).parents[1] / "examples" / "spot_on_floor.toml").read_text())
+    ambient = 0.1 * 0.8
+    subdivided = phongfit.render(data)
+    assert subdivided[32, 32, 0] > ambient + 0.5 and subdivided[60, 60, 0] == pytest.approx(ambient, abs=1e-6)
+    data["objects"][0]["mesh"].pop("subdivisions")
+    four_vertices = phongfit.render(data)
+    assert len(phongfit.load_scene(data).objects[0].mesh.vertices) == 4
+    assert four_vertices[32, 32, 0] == pytest.approx(ambient, abs=1e-6)

@@ -531,6 +531,15 @@ def test_image_two_sided_back_faces_match_mesa():
 
 
 @pytest.mark.mesa
+def test_image_subdivided_floor_under_a_spot_matches_mesa():
+    """examples/spot_on_floor.toml: a plane of 16 × 16 cells, the spot carried by its vertices."""
+    scene = phongfit.load_scene(
+        os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "examples", "spot_on_floor.toml")
+    )
+    _compare_image(scene, "spot on a subdivided floor", min_pixels=2000)
+
+
+@pytest.mark.mesa
 @pytest.mark.parametrize("seed", IMAGE_SEEDS)
 def test_image_generated_spheres_tori_boxes_match_mesa(seed):
     scene = phongfit.load_scene(scene_gen.image_scene(seed))

@@ -108,6 +108,10 @@ BAD = [
     ({"objects": [{"mesh": "nowhere.ply"}]}, "objects[0].mesh: mesh file"),
     ({"objects": [{"mesh": {"primitive": "teapot"}}]}, "objects[0].mesh.primitive: must be one of"),
     (
+        {"objects": [{"mesh": {"primitive": "plane", "subdivisions": 0}}]},
+        "objects[0].mesh.subdivisions: must be in [1, 1024]; got 0",
+    ),
+    (
         {"objects": [{"mesh": {"primitive": "cylinder", "strip": 4}}]},
         "objects[0].mesh.strip: unknown key; did you mean 'strips'?",
     ),

@@ -39,12 +39,20 @@ def cylinder(strips: int) -> Mesh:
     return Mesh(vertices, normals, faces)
 
 
-def plane(size: tuple[float, float]) -> Mesh:
-    """A rectangle in the z = 0 plane, centred on the origin, facing +z (trimesh has none)."""
-    sx, sy = size[0] / 2.0, size[1] / 2.0
-    vertices = np.array([[-sx, -sy, 0.0], [sx, -sy, 0.0], [sx, sy, 0.0], [-sx, sy, 0.0]])
-    normals = np.tile([0.0, 0.0, 1.0], (4, 1))
-    return Mesh(vertices, normals, np.array([[0, 1, 3], [1, 2, 3]]))
+def plane(size: tuple[float, float], subdivisions: int = 1) -> Mesh:
+    """A rectangle in the z = 0 plane, centred on the origin, facing +z (trimesh has none), each
+    side cut into `subdivisions` equal parts: (s + 1)² vertices on a grid, row by row from
+    (−x, −y), each cell a quad split as `cylinder`'s are. GL lights per vertex, so a light whose
+    effect peaks inside a cell (a spot's cone, a close light) is seen only through vertices."""
+    n = subdivisions
+    x, y = np.meshgrid(
+        np.linspace(-size[0] / 2.0, size[0] / 2.0, n + 1), np.linspace(-size[1] / 2.0, size[1] / 2.0, n + 1)
+    )
+    vertices = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    normals = np.tile([0.0, 0.0, 1.0], (x.size, 1))
+    corner = (np.arange(n)[None, :] + (n + 1) * np.arange(n)[:, None]).ravel()
+    quad = np.stack([corner, corner + 1, corner + n + 2, corner + n + 1], axis=1)
+    return Mesh(vertices, normals, np.concatenate([quad[:, [0, 1, 3]], quad[:, [1, 2, 3]]]))
 
 
 def from_trimesh(mesh: trimesh.Trimesh) -> Mesh:
@@ -76,7 +84,11 @@ PRIMITIVES = {
         lambda p: from_trimesh(trimesh.creation.box(p["extents"])),
         lambda p: (8, 12),
     ),
-    "plane": ({"size": [2.0, 2.0]}, lambda p: plane(p["size"]), lambda p: (4, 2)),
+    "plane": (
+        {"size": [2.0, 2.0], "subdivisions": 1},
+        lambda p: plane(p["size"], p["subdivisions"]),
+        lambda p: ((p["subdivisions"] + 1) ** 2, 2 * p["subdivisions"] ** 2),
+    ),
 }
 
 # mesh files read, by suffix: formats that hold only data (no archives, nothing trimesh would

@@ -97,6 +97,7 @@ _PRIMITIVE_COUNTS = {
     "major_sections": (3, 2**40),
     "minor_sections": (3, 2**40),
     "subdivisions": (0, 20),
+    ("plane", "subdivisions"): (1, 1024),
 }
 
 
@@ -298,7 +299,8 @@ class _Reader:
             for p, default in defaults.items():
                 value = t.get(p, default)
                 if isinstance(default, int):
-                    params[p] = self.integer(value, f"{key}.{p}", *_PRIMITIVE_COUNTS[p])
+                    counts = _PRIMITIVE_COUNTS.get((name, p)) or _PRIMITIVE_COUNTS[p]
+                    params[p] = self.integer(value, f"{key}.{p}", *counts)
                 elif isinstance(default, float):
                     params[p] = self.number(value, f"{key}.{p}", low=0.0, open_low=True)
                 else:
