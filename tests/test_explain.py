@@ -2,6 +2,9 @@
 program for scenes of one structure; and the lecture's quiz, each answer a test."""
 
 import dataclasses
+import json
+import pathlib
+import tempfile
 
 import numpy as np
 import pytest
@@ -149,19 +152,50 @@ def test_pure_noise_has_no_good_explanation():
     explanations = phongfit.explain(scene, _eight_bit(image + rng.normal(0.0, 0.01, image.shape)))
     assert not explanations[0].good
     assert explanations[0].cost_reduction < 0.05
-    assert "no single group explains the difference" in phongfit.format_explanations(explanations)
+    assert "no single group or pair of groups explains the difference" in phongfit.format_explanations(explanations)
 
 
-def test_two_groups_changed_together_are_not_called_one_groups_doing():
-    scene = two_object_scene(np.random.default_rng(3))
-    paths = ["objects.cylinder.material.shininess", "objects.cylinder.material.specular"]
-    params, render_fn = phongfit.parametrize(scene, paths)
-    changed = {paths[0]: 0.4 * params[paths[0]], paths[1]: 0.5 * params[paths[1]]}
-    explanations = phongfit.explain(scene, _eight_bit(render_fn(changed)))
+def small_cylinder(**changes) -> tuple[phongfit.Scene, np.ndarray]:
+    """The ShadedCylinder at 32×32, and an 8-bit render of it with `changes` (a light 0 key or
+    a material key: value)."""
+    import tomllib
+
+    data = tomllib.loads((pathlib.Path(phongfit.__file__).parent / "scenes" / "shaded_cylinder.toml").read_text())
+    data["camera"].update(width=32, height=32)
+    scene = phongfit.load_scene(data)
+    for key, value in changes.items():
+        (data["lights"][0] if key == "position" else data["objects"][0]["material"])[key] = value
+    return scene, _eight_bit(phongfit.render(data))
+
+
+def test_two_groups_changed_together_are_explained_by_the_pair(capsys):
+    from phongfit.internals import main
+
+    scene, target = small_cylinder(position=[40.0, 90.0, 40.0, 1.0], shininess=20.0)
+    explanations = phongfit.explain(scene, target)
+    singles = [e for e in explanations if len(e.groups) == 1]
+    assert not singles[0].good  # no group alone explains it
     best = explanations[0]
-    assert best.group in ("objects.cylinder shininess", "objects.cylinder colours")
-    assert 0.5 < best.cost_reduction < internals.GOOD_REDUCTION and not best.good
-    assert "no single group explains the difference" in phongfit.format_explanations(explanations)
+    assert best.group == "lights.0 position + objects.cylinder shininess" and best.good
+    assert best.groups == ("lights.0 position", "objects.cylinder shininess")
+    assert float(best.values["objects.cylinder.material.shininess"]) == pytest.approx(20.0, rel=0.02)
+    text = phongfit.format_explanations(explanations)
+    assert text.startswith("explained by lights.0 position + objects.cylinder shininess")
+    assert "GL_POSITION" in text and "GL_SHININESS, 20" in text
+    folder = pathlib.Path(tempfile.mkdtemp())
+    phongfit.save_scene(scene, folder / "scene.toml")
+    phongfit.write_image(folder / "target.png", target)
+    assert main(["explain", str(folder / "scene.toml"), str(folder / "target.png"), "--json"]) == 0
+    first = json.loads(capsys.readouterr().out)[0]
+    assert first["groups"] == ["lights.0 position", "objects.cylinder shininess"] and first["good"]
+    assert any("GL_SHININESS" in call for call in first["gl"])
+
+
+def test_a_good_single_group_comes_first_and_no_pairs_are_tried():
+    scene, target = small_cylinder(shininess=20.0)
+    explanations = phongfit.explain(scene, target)
+    assert explanations[0].group == "objects.cylinder shininess" and explanations[0].good
+    assert all(len(e.groups) == 1 for e in explanations)
 
 
 def test_cli_explain_names_the_change_as_gl_calls(tmp_path, capsys):

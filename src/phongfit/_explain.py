@@ -1,6 +1,7 @@
 """Explaining a difference: which one group of lighting values, changed alone, turns a scene's
 render into a target image — every candidate group fitted at once in one compiled program, and
-ranked by the Bayesian information criterion so that a bigger group does not win by its freedom."""
+ranked by the Bayesian information criterion so that a bigger group does not win by its freedom;
+when no group alone explains it, pairs of the groups that explained most, in a second program."""
 
 import dataclasses
 import pathlib
@@ -25,23 +26,30 @@ from ._transforms import NonNegative, UnitVector
 GOOD_REDUCTION = 0.98
 GOOD_EVIDENCE = 10.0
 SMALL = 100
+PAIRED = 3  # pairs tried: each of the groups that removed the most cost alone, this many, with every other
+NEAR_BOUND = 2.0  # a fitted value within this many standard errors of a bound is written as the bound
 
 
 @dataclasses.dataclass(frozen=True)
 class Explanation:
-    """One candidate group fitted alone from the scene's values.
+    """One candidate group (or a pair of them, `groups`) fitted alone from the scene's values.
 
     `values` and `before` map the group's paths to the fitted and the scene's values (a frame
-    as "eye" or "world"); `cost` and `start_cost` are ½Σr² over the fitted residuals
+    as "eye" or "world"), `stderr` to the fitted values' standard errors (see `explain`; none for
+    a frame); `cost` and `start_cost` are ½Σr² over the fitted residuals
     (`residuals` of them) after and before; `cost_reduction` = 1 − cost/start_cost, clipped to
     [0, 1]. `bic` = n·log(2·cost/n) + k·log n for k unknowns; `evidence` = BIC(no change) − bic,
     how strongly the change beats leaving the scene as it is. `good`: the group explains the
-    difference (see `explain`). `gl`: the change as GL calls, one per value that moved.
+    difference (see `explain`). `gl`: the change as GL calls, one per value that moved, each
+    value written as a person would: at a bound when it lies within 2 standard errors of it, else
+    rounded to its standard error's leading digit (at most 4 significant digits).
     """
 
     group: str
+    groups: tuple[str, ...]
     values: dict[str, np.ndarray | str]
     before: dict[str, np.ndarray | str]
+    stderr: dict[str, np.ndarray]
     cost_reduction: float
     cost: float
     start_cost: float
@@ -63,10 +71,24 @@ class _Group:
     name: str
     paths: tuple[str, ...]
     frame: int | None = None  # a frame group: this GL light's frame flipped, with no unknowns
+    parts: tuple[str, ...] = ()  # a pair's two groups
 
     @property
     def frame_path(self) -> str:
         return f"lights.{self.frame}.frame"
+
+
+def _pairs(ranked: Sequence[_Group], first: int, order: Sequence[_Group]) -> list[_Group]:
+    """The pairs of the `ranked` groups with at least one of the `first` in them that can change
+    together (not two frames: a pair holds one), each named and laid out in `order`."""
+    pairs = []
+    for i, one in enumerate(ranked[:first]):
+        for other in ranked[i + 1 :]:
+            if one.frame is None or other.frame is None:
+                a, b = sorted((one, other), key=order.index)
+                frame = b.frame if a.frame is None else a.frame
+                pairs.append(_Group(f"{a.name} + {b.name}", a.paths + b.paths, frame, (a.name, b.name)))
+    return pairs
 
 
 def candidate_groups(scene: Scene) -> list[_Group]:
@@ -158,6 +180,24 @@ class _Candidates(eqx.Module):
         render = self.model(params).reshape(-1, 4)[self.pixels, :3]
         return (self.weights * (render - self.target)).ravel()
 
+    def variances(self, z0, selection, delta, cost, J):
+        """The variance of each decoded value component (all paths, in order, flattened) at δ:
+        s²·diag(D·(JᵀJ)⁻¹·Dᵀ), J = ∂r/∂δ (the solver's last), D = ∂values/∂δ, s² = max(2·cost/n, q²/12) as
+        `explain`'s BIC takes it. Each unknown is first scaled to move its values by one unit
+        (D's column norms), and JᵀJ's eigenvalues are floored there at 1e-6 of the largest: a
+        value the image hardly sees (a shininess whose lobe is gone, a colour near 0, where its
+        transform flattens) has a large variance, as it should, not one shrunk by the flat
+        transform or infinite."""
+        decode = flatten(self.model.parameters)[1]
+        D = jax.jacfwd(lambda d: jnp.concatenate([jnp.ravel(v) for v in decode(z0 + selection @ d).values()]))(delta)
+        unit = 1 / jnp.maximum(jnp.linalg.norm(D, axis=0), 1e-30)
+        J, D = J * unit, D * unit
+        w, V = jnp.linalg.eigh(J.T @ J)
+        inverse = (V / jnp.maximum(w, 1e-6 * jnp.max(w) + 1e-30)) @ V.T
+        n = jnp.maximum(jnp.sum(self.weights), 1.0)
+        s2 = jnp.maximum(2 * cost / n, QUANTUM**2 / 12)
+        return s2 * jnp.sum((D @ inverse) * D, axis=1)
+
 
 def levenberg_marquardt(residuals, delta0: Float[Array, " K"], steps: int):
     """`steps` Levenberg–Marquardt iterations on ½|r(δ)|² from δ0, with Marquardt's scaling:
@@ -166,14 +206,14 @@ def levenberg_marquardt(residuals, delta0: Float[Array, " K"], steps: int):
     its δ stays 0. A fixed count, not optimistix's while loop: under vmap every group runs the
     same steps anyway, and a scan of plain linearisations compiles and runs several times faster
     than the general solver (one linearisation and one residual per step). Returns δ, the cost,
-    and the cost after each step."""
+    the cost after each step, and the last step's Jacobian ∂r/∂δ (at the δ it started from)."""
 
     def cost(delta):
         r = residuals(delta)
         return 0.5 * jnp.sum(r * r)
 
     def step(state, _):
-        delta, damping, current = state
+        delta, damping, current, _ = state
         r, jvp = jax.linearize(residuals, delta)
         J = jax.vmap(jvp, out_axes=1)(jnp.eye(delta.size, dtype=delta.dtype))
         H, g = J.T @ J, J.T @ r
@@ -185,19 +225,27 @@ def levenberg_marquardt(residuals, delta0: Float[Array, " K"], steps: int):
             jnp.where(better, trial, delta),
             jnp.where(better, damping / 3, damping * 4),
             jnp.where(better, new, current),
+            J,
         )
         return state, state[2]
 
-    start = (delta0, jnp.asarray(1e-3, delta0.dtype), cost(delta0))
-    (delta, _, final), history = jax.lax.scan(step, start, None, length=steps)
-    return delta, final, history
+    r0 = residuals(delta0)
+    start = (
+        delta0,
+        jnp.asarray(1e-3, delta0.dtype),
+        0.5 * jnp.sum(r0 * r0),
+        jnp.zeros((r0.size, delta0.size), r0.dtype),
+    )
+    (delta, _, final, J), history = jax.lax.scan(step, start, None, length=steps)
+    return delta, final, history, J
 
 
 def _compiled(candidates: _Candidates, steps: int):
     """The program solving all groups, compiled once per structure (scene layout, groups,
     shapes): scenes that differ only in values re-use it. Returns each group's unknowns, cost,
-    whether it converged (cost still falling by under 1e-5 relative over the last 4 steps), and
-    the cost at the scene's values."""
+    whether it converged (cost still falling by under 1e-5 relative over the last 4 steps),
+    each value component's variance (`_Candidates.variances`), and the cost at the scene's
+    values."""
     dynamic, key = structure(candidates)
     static = key[0]
 
@@ -207,8 +255,10 @@ def _compiled(candidates: _Candidates, steps: int):
 
             def solve(z0, selection, uses):
                 residuals = lambda delta: c.residuals(z0, selection, uses, delta)
-                delta, cost, history = levenberg_marquardt(residuals, jnp.zeros(selection.shape[1], z0.dtype), steps)
-                return z0 + selection @ delta, cost, history[-5] - history[-1] <= 1e-5 * history[-1] + 1e-12
+                delta0 = jnp.zeros(selection.shape[1], z0.dtype)
+                delta, cost, history, J = levenberg_marquardt(residuals, delta0, steps)
+                converged = history[-5] - history[-1] <= 1e-5 * history[-1] + 1e-12
+                return z0 + selection @ delta, cost, converged, c.variances(z0, selection, delta, cost, J)
 
             z0, selection, uses = c.batches[0][0][0], c.batches[0][1][0], c.batches[0][2][0]
             r0 = c.residuals(z0, selection, jnp.zeros_like(uses), jnp.zeros_like(selection[0]))
@@ -247,7 +297,15 @@ def explain(
     the two cases measured, one group's own change under 1% after the fixed number of steps) and
     its evidence over no change, BIC₀ − BIC, is at least 10 (Kass and Raftery's "very strong";
     on pure noise a k-unknown group removes only about k/n of the cost, so its evidence is about
-    −k·log n). When the first is not good, no group explains the difference.
+    −k·log n). When the first is not good, no group alone explains the difference, and pairs
+    are tried next: each of the `PAIRED` groups that removed the most cost alone with every other
+    group (when two values changed, one of them mostly explains a good part alone), fitted
+    together in a second compiled program (one per structure, as the first) and ranked with the
+    single groups by the same BIC. When no pair is good either, nothing found explains it.
+
+    A fitted value's standard error is the linearised one, s·√diag(D·(JᵀJ)⁻¹·Dᵀ) with
+    s² = σ̂² as above (so at least the 8-bit rounding's), J the residuals' and D the values'
+    derivatives by the group's unknowns.
 
     **Arguments:**
 
@@ -260,7 +318,7 @@ def explain(
 
     **Returns:**
 
-    One `Explanation` per group, best first.
+    One `Explanation` per group (and per pair, when pairs were tried), best first.
     """
     scene = scene if isinstance(scene, Scene) else load_scene(scene)
     image, _ = load_target(target, scene)
@@ -276,39 +334,54 @@ def explain(
     if not available:
         raise ArgumentError("groups", "", "name at least one group")
 
-    layout = _Layout.of(scene, available)
+    singles = _solved(scene, _Layout.of(scene, available, available), image, mask, steps)
+    if singles[0].good or len(available) < 2:
+        return singles
+    ranked = sorted(singles, key=lambda e: -e.cost_reduction)
+    paired = _pairs([next(g for g in available if g.name == e.group) for e in ranked], PAIRED, available)
+    pairs = _solved(scene, _Layout.of(scene, paired, available), image, mask, steps) if paired else []
+    return sorted([*singles, *pairs], key=lambda e: e.bic)
+
+
+def _solved(scene: Scene, layout: "_Layout", image: np.ndarray, mask, steps: int) -> list[Explanation]:
+    """The layout's groups solved in one compiled program, as `Explanation`s, best first."""
     candidates = _candidates(scene, layout, image, mask)
     compiled, dynamic = _compiled(candidates, steps)
-    zs, costs, converged, start_cost = jax.block_until_ready(compiled(dynamic))
+    zs, costs, converged, variances, start_cost = jax.block_until_ready(compiled(dynamic))
     m = int(np.sum(np.asarray(candidates.weights)))
-    return _explanations(
-        scene, layout, np.asarray(zs), np.asarray(costs, np.float64), np.asarray(converged), float(start_cost), m
-    )
+    solved = (np.asarray(zs), np.asarray(costs, np.float64), np.asarray(converged), np.asarray(variances, np.float64))
+    return _explanations(scene, layout, *solved, float(start_cost), m)
 
 
 @dataclasses.dataclass(frozen=True)
 class _Layout:
-    """The union of the groups' unknowns: its parameters, each path's offset into z, the scene's
-    values, the frame groups' starts, and the groups (small ones first) with their sizes."""
+    """The union of the unknowns of all candidate groups: its parameters, each path's offset into
+    z and into the flattened values, the scene's values, the frame groups' starts (by light), and
+    the groups solved (small ones first) with their sizes. Pairs take the union of all the
+    candidates, not of their own groups, so that every choice of pairs has one structure."""
 
     groups: list[_Group]
     sizes: list[int]
     parameters: tuple[Parameter, ...]
     offsets: dict[str, int]
+    components: dict[str, int]
     before: dict[str, np.ndarray]
-    frames: dict[str, dict[str, np.ndarray]]
+    frames: dict[int, dict[str, np.ndarray]]
 
     @classmethod
-    def of(cls, scene: Scene, groups: list[_Group]) -> "_Layout":
-        frames = {g.name: _frame_start(scene, g.frame) for g in groups if g.frame is not None}
-        union = list(dict.fromkeys([*(p for g in groups for p in g.paths), *(p for v in frames.values() for p in v)]))
+    def of(cls, scene: Scene, groups: list[_Group], candidates: list[_Group]) -> "_Layout":
+        frames = {g.frame: _frame_start(scene, g.frame) for g in candidates if g.frame is not None}
+        union = [*(p for g in candidates for p in g.paths), *(p for v in frames.values() for p in v)]
+        union = list(dict.fromkeys(union))
         parameters = tuple(_canonical(resolve(scene, path)) for path in union)
         before = {p.path: _unit(p, np.asarray(p.get(scene.lighting), np.float64)) for p in parameters}
         offsets = dict(zip(union, np.cumsum([0] + [p.transform.size for p in parameters]).tolist()))
+        components = dict(zip(union, np.cumsum([0] + [np.size(before[path]) for path in union]).tolist()))
         size = {p.path: p.transform.size for p in parameters}
         sizes = [sum(size[path] for path in g.paths) for g in groups]
         order = sorted(range(len(groups)), key=lambda i: (sizes[i] > SMALL, i))
-        return cls([groups[i] for i in order], [sizes[i] for i in order], parameters, offsets, before, frames)
+        groups, sizes = [groups[i] for i in order], [sizes[i] for i in order]
+        return cls(groups, sizes, parameters, offsets, components, before, frames)
 
     def parameter(self, path: str) -> Parameter:
         return self.parameters[list(self.offsets).index(path)]
@@ -316,6 +389,14 @@ class _Layout:
     def decoded(self, path: str, z) -> np.ndarray:
         p, start = self.parameter(path), self.offsets[path]
         return np.asarray(p.transform.decode(jnp.asarray(z[start : start + p.transform.size])), np.float64)
+
+    def stderr(self, path: str, variances) -> np.ndarray:
+        start, shape = self.components[path], np.shape(self.before[path])
+        return np.sqrt(np.maximum(variances[start : start + int(np.prod(shape))], 0.0)).reshape(shape)
+
+    def bounds(self, path: str) -> tuple[float, float] | None:
+        """The value's (low, high) bounds in GL, or None (positions, directions)."""
+        return self.parameter(path).transform.bounds
 
 
 def _candidates(scene: Scene, layout: _Layout, image: np.ndarray, mask) -> _Candidates:
@@ -357,7 +438,7 @@ def _batch(layout: _Layout, groups: list[_Group], z0: np.ndarray, n: int, width:
             for i in range(layout.parameter(path).transform.size):
                 selections[row, layout.offsets[path] + i, column] = 1.0
                 column += 1
-        frame = layout.frames.get(g.name, {})
+        frame = layout.frames[g.frame] if g.frame is not None else {}
         for path, value in frame.items():
             p = layout.parameter(path)
             starts[row, layout.offsets[path] : layout.offsets[path] + p.transform.size] = p.transform.encode(value)
@@ -365,25 +446,32 @@ def _batch(layout: _Layout, groups: list[_Group], z0: np.ndarray, n: int, width:
     return jnp.asarray(starts, dtype), jnp.asarray(selections, dtype), jnp.asarray(uses)
 
 
-def _explanations(scene: Scene, layout: _Layout, zs, costs, converged, start_cost: float, m: int) -> list[Explanation]:
+def _explanations(
+    scene: Scene, layout: _Layout, zs, costs, converged, variances, start_cost: float, m: int
+) -> list[Explanation]:
     """Each group's `Explanation` from its solve, best first by BIC (see `explain`)."""
     floor = QUANTUM**2 / 12
     information = lambda cost, k: m * np.log(max(2 * cost / max(m, 1), floor)) + k * np.log(max(m, 1))  # noqa: E731
     bic0 = information(start_cost, 0)
     explanations = []
-    for g, z, cost, ok, k in zip(layout.groups, zs, costs, converged, layout.sizes):
+    for g, z, cost, ok, variance, k in zip(layout.groups, zs, costs, converged, variances, layout.sizes):
+        values, was = {}, {}
         if g.frame is not None:
             frame = scene.light(g.frame).frame
-            values, was = {g.frame_path: FRAMES[1 - FRAMES.index(frame)]}, {g.frame_path: frame}
-        else:  # only the group's own values: decoding all of them for every group was a fifth of a call
-            values, was = {p: layout.decoded(p, z) for p in g.paths}, {p: layout.before[p] for p in g.paths}
+            values[g.frame_path], was[g.frame_path] = FRAMES[1 - FRAMES.index(frame)], frame
+        # only the group's own values: decoding all of them for every group was a fifth of a call
+        values |= {p: layout.decoded(p, z) for p in g.paths}
+        was |= {p: layout.before[p] for p in g.paths}
+        stderr = {p: layout.stderr(p, variance) for p in g.paths}
         reduction = float(np.clip(1 - cost / start_cost, 0.0, 1.0)) if start_cost > 0 else 0.0
         bic = information(float(cost), k)
         explanations.append(
             Explanation(
                 group=g.name,
+                groups=g.parts or (g.name,),
                 values=values,
                 before=was,
+                stderr=stderr,
                 cost_reduction=reduction,
                 cost=float(cost),
                 start_cost=start_cost,
@@ -393,7 +481,11 @@ def _explanations(scene: Scene, layout: _Layout, zs, costs, converged, start_cos
                 evidence=bic0 - bic,
                 good=bool(reduction >= GOOD_REDUCTION and bic0 - bic >= GOOD_EVIDENCE),
                 converged=bool(ok),
-                gl=tuple(gl_calls(scene, values, was)),
+                gl=tuple(
+                    gl_calls(
+                        scene, values | {p: _written(values[p], stderr[p], layout.bounds(p)) for p in g.paths}, was
+                    )
+                ),
             )
         )
     return sorted(explanations, key=lambda e: e.bic)
@@ -410,6 +502,20 @@ def _moved(value: np.ndarray, was: np.ndarray) -> bool:
     return float(np.max(np.abs(value - was))) > 0.02 * max(float(np.max(np.abs(was))), 0.25)
 
 
+def _written(value, stderr, bounds: tuple[float, float] | None) -> np.ndarray:
+    """The value as a person writes it: the bound where it lies within `NEAR_BOUND` standard
+    errors of one, else rounded to its standard error's leading digit (never past its own)."""
+    v, s = np.asarray(value, np.float64), np.asarray(stderr, np.float64)
+    known = np.isfinite(s) & (s > 0)
+    digits = -np.floor(np.log10(np.where(known, s, 1.0)))
+    digits = np.where(v != 0, np.maximum(digits, -np.floor(np.log10(np.abs(np.where(v != 0, v, 1.0))))), digits)
+    out = np.where(known, [np.round(x, int(d)) for x, d in zip(v.ravel(), digits.ravel())], v.ravel()).reshape(v.shape)
+    if bounds is None:
+        return out
+    nearer = np.where(v - bounds[0] <= bounds[1] - v, bounds[0], bounds[1])
+    return np.where(np.abs(v - nearer) <= NEAR_BOUND * np.where(np.isnan(s), 0.0, s), nearer, out)
+
+
 def _numbers(values) -> str:
     values = np.atleast_1d(np.asarray(values, np.float64))
     text = ", ".join(f"{v:.4g}" for v in values)
@@ -417,8 +523,8 @@ def _numbers(values) -> str:
 
 
 def gl_calls(scene: Scene, values: dict, before: dict) -> list[str]:
-    """The GL calls that make the change, each with the scene's value as a comment; values that
-    did not move are left out."""
+    """The GL calls that make the change to `values`, each with the scene's value as a comment;
+    values that did not move are left out."""
     calls = []
     for path, value in values.items():
         target, was = parse(scene, path), before[path]
@@ -482,7 +588,7 @@ def format_explanations(explanations: Sequence[Explanation], runners_up: int = 3
         lines += [f"    {call}" for call in best.gl] or ["    (no value moved by more than its noise)"]
     else:
         lines.append(
-            f"no single group explains the difference: the best, {best.group}, removes "
+            f"no single group or pair of groups explains the difference: the best, {best.group}, removes "
             f"{100 * best.cost_reduction:.1f}% of it (cost {best.start_cost:.4g} -> {best.cost:.4g}; "
             f"ΔBIC over no change {best.evidence:.1f}); a good explanation removes ≥ {100 * GOOD_REDUCTION:.0f}% "
             f"with ΔBIC ≥ {GOOD_EVIDENCE:g}"
