@@ -4,6 +4,7 @@ program for scenes of one structure; and the lecture's quiz, each answer a test.
 import dataclasses
 import json
 import pathlib
+import re
 import tempfile
 
 import numpy as np
@@ -261,3 +262,64 @@ def test_quiz_normals_need_the_inverse_transpose_for_non_uniform_scale_and_shear
     assert a.ok
     assert errors["non-uniform scale diag(2, 0.5, 1)"] > 20 / 255 and errors["shear x += 0.8·y"] > 20 / 255
     assert errors["rotation 30° about z"] < 1e-5 and errors["uniform scale 2 (GL_NORMALIZE)"] < 1e-5
+
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_quiz_on_a_scene_without_lights_says_so_as_each_answer(tmp_path, capsys):
+    from phongfit.internals import main
+
+    path = tmp_path / "dark.json"
+    path.write_text(json.dumps({"camera": {"width": 8, "height": 8}, "objects": [{"mesh": {"primitive": "sphere"}}]}))
+    assert main(["quiz", "--scene", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "how would you change dark to make the highlight broader?" in out
+    assert out.count("not asked of this scene: it has no light.") == 6  # Q1's four, Q2, Q3
+    assert main(["quiz", "--scene", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_quiz_on_a_scene_without_a_specular_says_so_and_asks_the_rest():
+    from phongfit.tools import quiz as _quiz
+
+    scene = phongfit.load_scene(ROOT / "fitting" / "scenes" / "lamp_over_floor.toml")
+    answers = _quiz.question_highlight(scene)
+    assert [a.answer[0] for a in answers] == [
+        "not asked of this scene: it has no specular highlight (no object with a non-zero GL_SPECULAR under a "
+        "light with one)."
+    ] * 4
+    assert all(a.ok and not a.expected for a in answers)
+    normals = _quiz.question_normals(scene)
+    assert set(normals.numbers["errors"]) == set(_quiz.NORMAL_TRANSFORMS)
+
+
+@pytest.mark.slow
+def test_quiz_broader_highlight_on_the_students_own_sphere():
+    from phongfit.tools import quiz as _quiz
+
+    scene = phongfit.load_scene(ROOT / "fitting" / "scenes" / "shiny_sphere.toml")
+    answers = {a.question.split("(")[1].split(")")[0]: a for a in _quiz.question_highlight(scene)}
+    a = answers["broader"]
+    assert a.question.startswith("Q1 (broader): how would you change shiny_sphere")
+    assert a.ok and a.numbers["group"] == "objects.sphere shininess"
+
+
+def _stable(line: str) -> str:
+    """An output line with the solver's cost and BIC numbers (float noise) left out."""
+    return re.sub(r"(cost |-> |ΔBIC = |BIC \+)[-0-9.e+]+", r"\1#", line.rstrip())
+
+
+def test_the_docs_quiz_excerpt_is_the_commands_output(highlight_answers):
+    """docs/explain.md's excerpt of `phongfit quiz`: each of its Q1 and Q3 lines is a line of
+    the output (Q2's, a slow solve, is tested in test_quiz_light_is_in_the_eye_frame)."""
+    from phongfit.tools import quiz as _quiz
+
+    page = (ROOT / "docs" / "explain.md").read_text()
+    excerpt = page.split("Excerpt:\n\n```text\n")[1].split("```")[0].splitlines()
+    output = _quiz.format_answers([*highlight_answers.values(), _quiz.question_normals()]).splitlines()
+    q2 = excerpt.index(next(line for line in excerpt if line.startswith("Q2")))
+    q3 = excerpt.index(next(line for line in excerpt if line.startswith("Q3")))
+    wanted = [*excerpt[:q2], *excerpt[q3:]]
+    assert any("GL_SHININESS, 128)" in line for line in wanted)
+    assert any("GL_SPECULAR, {0, 0, 0, 1})" in line for line in wanted)
+    assert [line for line in wanted if _stable(line) not in map(_stable, output)] == []

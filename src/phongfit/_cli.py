@@ -209,7 +209,7 @@ def _command_quiz(args) -> int:
 
     from .tools.quiz import format_answers, quiz
 
-    answers = quiz()
+    answers = quiz(args.scene)
     print(json.dumps([a.to_dict() for a in answers], indent=2) if args.json else format_answers(answers))
     return 0 if all(a.ok for a in answers) else 1
 
@@ -320,10 +320,13 @@ def _add_explain(commands) -> None:
 def _add_quiz(commands) -> None:
     quiz = commands.add_parser(
         "quiz",
-        help="answer the lecture's quiz on the ShadedCylinder by computation",
+        help="answer the lecture's quiz on the ShadedCylinder (or --scene) by computation",
         description="Answer the lecture's questions (what changes the highlight; which frame the light is in; when "
-        "normals need M^-T) by inverse solves and the evaluator; exit 1 if an answer is not the expected one.",
+        "normals need M^-T) by inverse solves and the evaluator, on the ShadedCylinder or on --scene; exit 1 if an "
+        "answer is not the expected one. A question the scene lacks something for (a light, a specular highlight) "
+        "says so as its answer.",
     )
+    quiz.add_argument("--scene", metavar="SCENE", help="ask the questions of this scene file (.toml or .json)")
     quiz.add_argument("--json", action="store_true", help="print the answers as JSON")
     quiz.set_defaults(run=_command_quiz)
 

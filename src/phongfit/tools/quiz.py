@@ -1,14 +1,15 @@
-"""The lecture's quiz on the ShadedCylinder, answered by computation: inverse solves for what
-changes the highlight and which frame the light is in, and the evaluator's lighting error when
-normals are transformed by M instead of M^-T."""
+"""The lecture's quiz on the ShadedCylinder (or on a scene of the student's own), answered by
+computation: inverse solves for what changes the highlight and which frame the light is in, and
+the evaluator's lighting error when normals are transformed by M instead of M^-T."""
 
 import dataclasses
+import pathlib
 
 import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from .._explain import Explanation, explain, format_explanations, levenberg_marquardt
+from .._explain import Explanation, candidate_groups, explain, format_explanations, levenberg_marquardt
 from .._fit import FRAMES, QUANTUM, with_choices
 from .._geometry import eye_normals, eye_positions, normalized
 from .._image import prepare
@@ -16,24 +17,19 @@ from .._lighting import ShadingPoints, shade
 from .._params import parametrize
 from .._plain import fields
 from .._render import render
-from .._scene import Scene, default_scene, with_camera
+from .._scene import Scene, default_scene, load_scene, with_camera
 from .._state import to_jax
 
 SIZE = 64
-HIGHLIGHT_GROUPS = (
-    "lights.0 position",
-    "lights.0 colours",
-    "lights.0 attenuation",
-    "objects.cylinder colours",
-    "objects.cylinder shininess",
-)
 TINT = np.array([0.3, 0.5, 1.0])
 
 
 @dataclasses.dataclass(frozen=True)
 class Answer:
     """One question: its text, the answer in GL calls and words, the numbers behind it, and
-    whether the computed answer is the one the model predicts (`expected`, in words)."""
+    whether the computed answer is the one the model predicts (`expected`, in words). A question
+    the scene cannot be asked (it lacks a light, an object or a specular highlight) says so as its
+    answer, with no `expected` and `ok` true."""
 
     question: str
     answer: tuple[str, ...]
@@ -46,13 +42,39 @@ class Answer:
         return fields(self, None)
 
 
-def highlight_scene() -> Scene:
-    """The ShadedCylinder at SIZE² lit per pixel: under GL's per-vertex (Gouraud) lighting the
-    10-strip cylinder's highlight is a few interpolated vertices, and a lower shininess and a
-    brighter specular colour change it almost alike; lit per pixel (the same equation at each
-    pixel's interpolated normal) the band has a shape the two change differently."""
-    scene = with_camera(default_scene(), {"width": SIZE, "height": SIZE})
+def _name(scene: Scene) -> str:
+    return "ShadedCylinder" if scene.source == default_scene().source else pathlib.Path(scene.source).stem
+
+
+def _unasked(question: str, lacks: str) -> Answer:
+    return Answer(question, (f"not asked of this scene: it has {lacks}.",), {"lacks": lacks}, "", True)
+
+
+def highlight_scene(scene: Scene) -> Scene:
+    """The scene at SIZE² lit per pixel: under GL's per-vertex (Gouraud) lighting the 10-strip
+    cylinder's highlight is a few interpolated vertices, and a lower shininess and a brighter
+    specular colour change it almost alike; lit per pixel (the same equation at each pixel's
+    interpolated normal) the band has a shape the two change differently."""
+    scene = with_camera(scene, {"width": SIZE, "height": SIZE})
     return dataclasses.replace(scene, objects=tuple(dataclasses.replace(o, lighting="pixel") for o in scene.objects))
+
+
+def highlight_groups(scene: Scene) -> tuple[str, ...]:
+    """The groups that can change a highlight: the lights' positions, colours and attenuation,
+    the materials' colours and shininess."""
+    kinds = (" position", " colours", " attenuation", " shininess")
+    return tuple(g.name for g in candidate_groups(scene) if g.name.endswith(kinds) and "ambient" not in g.name)
+
+
+def _specular_lacking(scene: Scene) -> str | None:
+    """What the scene lacks for a specular highlight, or None."""
+    if not scene.objects or not scene.lights:
+        return "no object" if not scene.objects else "no light"
+    lit = any(
+        np.any(o.material.specular[:3] > 0) and any(np.any(scene.light(i).specular[:3] > 0) for i in o.lights)
+        for o in scene.objects
+    )
+    return None if lit else "no specular highlight (no object with a non-zero GL_SPECULAR under a light with one)"
 
 
 def dichromatic(image: np.ndarray, covered: np.ndarray):
@@ -144,25 +166,29 @@ EXPECTED = {
 }
 
 
-def question_highlight() -> list[Answer]:
+QUESTIONS = {"broader": "broader", "brighter": "brighter", "colour": "a different colour", "disappear": "disappear"}
+
+
+def question_highlight(scene: Scene | None = None) -> list[Answer]:
     """Q1: how to make the highlight broader, brighter, a different colour, or disappear."""
-    scene = highlight_scene()
+    scene = default_scene() if scene is None else scene
+    asked = {
+        c: f"Q1 ({c}): how would you change {_name(scene)} to make the highlight {q}?" for c, q in QUESTIONS.items()
+    }
+    if lacks := _specular_lacking(scene):
+        return [_unasked(question, lacks) for question in asked.values()]
+    scene = highlight_scene(scene)
     image = render(scene)[..., :3]
     covered = prepare(scene).covered()
+    if not covered.any():
+        return [_unasked(question, "no object in view") for question in asked.values()]
     answers = []
     for change, (target, mask, what) in highlight_targets(image, covered).items():
-        explanations = explain(scene, target, groups=HIGHLIGHT_GROUPS, mask=mask)
+        explanations = explain(scene, target, groups=highlight_groups(scene), mask=mask)
         best = explanations[0]
         answers.append(
             Answer(
-                question=f"Q1 ({change}): how would you change ShadedCylinder to make the highlight "
-                + {
-                    "broader": "broader",
-                    "brighter": "brighter",
-                    "colour": "a different colour",
-                    "disappear": "disappear",
-                }[change]
-                + "?",
+                question=asked[change],
                 answer=(
                     f"target: {what}; solved for the smallest change of the light's and the material's values",
                     *format_explanations(explanations).splitlines(),
@@ -227,26 +253,33 @@ def _frame_cost(models, targets, z0):
     return levenberg_marquardt(residuals, jnp.zeros_like(z0), 30)[1]
 
 
-def _fit_frame(views: list[Scene], targets, frame: str) -> float:
-    """The cost the light's position leaves when fitted to all views with the light in `frame`,
-    starting where view 0 sees the scene's light."""
-    scenes = [with_choices(v, {"lights.0.frame": frame}, reference=views[0].camera) for v in views]
-    models = [parametrize(s, ["lights.0.position"])[1].model for s in scenes]
+def _fit_frame(views: list[Scene], targets, frame: str, index: int) -> float:
+    """The cost GL_LIGHT`index`'s position leaves when fitted to all views with the light in
+    `frame`, starting where view 0 sees the scene's light."""
+    scenes = [with_choices(v, {f"lights.{index}.frame": frame}, reference=views[0].camera) for v in views]
+    models = [parametrize(s, [f"lights.{index}.position"])[1].model for s in scenes]
     p = models[0].parameters[0]
     z0 = jnp.asarray(p.transform.encode(np.asarray(p.get(scenes[0].lighting))), jnp.result_type(float))
     return float(_frame_cost(models, targets, z0))
 
 
-def question_frame() -> Answer:
-    """Q2: does the mouse rotate the light with the scene (world frame) or not (eye frame)?"""
-    views = trackball_views(default_scene())
+def question_frame(scene: Scene | None = None) -> Answer:
+    """Q2: does the mouse rotate the light with the scene (world frame) or not (eye frame)? The
+    scene's first light is asked about."""
+    scene = default_scene() if scene is None else scene
+    question = "Q2: does the mouse rotate the scene and the light together, or just the scene?"
+    if not scene.lights or not scene.objects:
+        return _unasked(question, "no light" if not scene.lights else "no object")
+    light = scene.lights[0]
+    views = trackball_views(scene)
     targets = [jnp.asarray(render(v)[..., :3]) for v in views]
-    costs = {frame: _fit_frame(views, targets, frame) for frame in FRAMES}
+    costs = {frame: _fit_frame(views, targets, frame, light.index) for frame in FRAMES}
     frame = min(costs, key=costs.get)
     other = "world" if frame == "eye" else "eye"
     floor = sum(t.size for t in targets) * QUANTUM**2 / 24  # ½Σr² of 8-bit rounding alone
     ratio = costs[other] / max(costs[frame], floor)
-    position = ", ".join(f"{x:.4g}" for x in default_scene().lights[0].position)
+    position = ", ".join(f"{x:.4g}" for x in light.position)
+    look = ", ".join(f"{x:.4g}" for x in np.concatenate([scene.camera.eye, scene.camera.center, scene.camera.up]))
     if frame == "eye":
         words = (
             "Just the scene: the light stays with the viewer (eye frame), as GL_POSITION is set in init() "
@@ -254,17 +287,18 @@ def question_frame() -> Answer:
         )
         change = (
             "To make the light turn with the scene, set it in display() after the trackball matrix:",
-            "    glLoadIdentity(); gluLookAt(0, 0, 10, 0, 0, 0, 0, 1, 0); glMultMatrixf(trackball);",
-            f"    glLightfv(GL_LIGHT0, GL_POSITION, {{{position}}});  // now in world frame, turned by the mouse",
+            f"    glLoadIdentity(); gluLookAt({look}); glMultMatrixf(trackball);",
+            f"    glLightfv(GL_LIGHT{light.index}, GL_POSITION, {{{position}}});"
+            "  // now in world frame, turned by the mouse",
         )
     else:
         words = "The scene and the light together: GL_POSITION is set after the trackball matrix (world frame)."
         change = (
             "To keep the light with the viewer, set GL_POSITION before it, under the identity modelview:",
-            f"    glLoadIdentity(); glLightfv(GL_LIGHT0, GL_POSITION, {{{position}}});",
+            f"    glLoadIdentity(); glLightfv(GL_LIGHT{light.index}, GL_POSITION, {{{position}}});",
         )
     return Answer(
-        question="Q2: does the mouse rotate the scene and the light together, or just the scene?",
+        question=question,
         answer=(
             words,
             (
@@ -275,8 +309,8 @@ def question_frame() -> Answer:
             *change,
         ),
         numbers={"frame": frame, "costs": costs, "ratio": ratio},
-        expected="eye frame (the lecture's program sets the light in init())",
-        ok=frame == "eye" and ratio > 100,
+        expected=f"{light.frame} frame (the scene's; the lecture's program sets the light in init(): eye)",
+        ok=frame == light.frame and ratio > 100,
     )
 
 
@@ -311,9 +345,12 @@ def normal_error(scene: Scene, M: np.ndarray) -> float:
     return float(np.max(np.abs(right - wrong)[:, :3]))
 
 
-def question_normals() -> Answer:
+def question_normals(scene: Scene | None = None) -> Answer:
     """Q3: which transformations make normals need adjusting (M^-T instead of M)."""
-    scene = default_scene()
+    scene = default_scene() if scene is None else scene
+    question = "Q3: describe two transformations after which the surface normals need adjustment."
+    if not scene.lights or not scene.objects:
+        return _unasked(question, "no light" if not scene.lights else "no object")
     errors = {name: normal_error(scene, M) for name, (M, _) in NORMAL_TRANSFORMS.items()}
     lines = [
         f"{name:<36} lighting error with M instead of M^-T: {error:.4f} ({255 * error:.1f} 8-bit steps)"
@@ -323,7 +360,7 @@ def question_normals() -> Answer:
         (errors[name] > 20 / 255) if large else (errors[name] < 1e-5) for name, (_, large) in NORMAL_TRANSFORMS.items()
     )
     return Answer(
-        question="Q3: describe two transformations after which the surface normals need adjustment.",
+        question=question,
         answer=(
             (
                 "A non-uniform scale and a shear: normals must be transformed by M^-T (the inverse transpose), "
@@ -339,9 +376,11 @@ def question_normals() -> Answer:
     )
 
 
-def quiz() -> list[Answer]:
-    """Every question's answer, in order."""
-    return [*question_highlight(), question_frame(), question_normals()]
+def quiz(scene: Scene | str | pathlib.Path | None = None) -> list[Answer]:
+    """Every question's answer, in order, asked of `scene` (a `Scene` or a scene file; default:
+    the lecture's ShadedCylinder)."""
+    scene = scene if scene is None or isinstance(scene, Scene) else load_scene(scene)
+    return [*question_highlight(scene), question_frame(scene), question_normals(scene)]
 
 
 def format_answers(answers: list[Answer]) -> str:
@@ -352,7 +391,7 @@ def format_answers(answers: list[Answer]) -> str:
                 [
                     a.question,
                     *(f"  {line}" for line in a.answer),
-                    f"  expected: {a.expected}: {'yes' if a.ok else 'NO'}",
+                    *([f"  expected: {a.expected}: {'yes' if a.ok else 'NO'}"] if a.expected else []),
                 ]
             )
         )
