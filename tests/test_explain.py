@@ -79,13 +79,14 @@ def _factor(rng, shape=()):
 
 def hidden_change(scene: phongfit.Scene, group, rng) -> phongfit.Scene:
     """The scene with one value of `group` changed by a visible amount."""
-    if group.frame is not None:
-        frame = scene.light(group.frame).frame
+    if group.frames:
+        (index,) = group.frames
+        frame = scene.light(index).frame
         return dataclasses.replace(
             scene,
             lights=tuple(
                 dataclasses.replace(light, frame="eye" if frame == "world" else "world")
-                if light.index == group.frame
+                if light.index == index
                 else light
                 for light in scene.lights
             ),
@@ -143,7 +144,9 @@ def test_hidden_changes_are_named_first_with_one_compiled_program(hidden):
         )
     print(f"{COUNTED}explain on 20 hidden changes: named first in {sum(named)} of {len(named)}")
     assert sum(named) >= 18
-    assert len(internals.PROGRAMS) == 1  # 20 scenes, one structure, one program
+    # 20 scenes, one structure: one program for the single groups, and one for the pairs where
+    # no single group explained the change
+    assert len(internals.PROGRAMS) == 1 + any(len(e.groups) == 2 for _, explanations in hidden for e in explanations)
 
 
 def test_pure_noise_has_no_good_explanation():

@@ -70,24 +70,18 @@ class Explanation:
 class _Group:
     name: str
     paths: tuple[str, ...]
-    frame: int | None = None  # a frame group: this GL light's frame flipped, with no unknowns
+    frames: tuple[int, ...] = ()  # a frame group: these GL lights' frames flipped, with no unknowns
     parts: tuple[str, ...] = ()  # a pair's two groups
-
-    @property
-    def frame_path(self) -> str:
-        return f"lights.{self.frame}.frame"
 
 
 def _pairs(ranked: Sequence[_Group], first: int, order: Sequence[_Group]) -> list[_Group]:
-    """The pairs of the `ranked` groups with at least one of the `first` in them that can change
-    together (not two frames: a pair holds one), each named and laid out in `order`."""
+    """The pairs of the `ranked` groups with at least one of the `first` in them, each named and
+    laid out in `order`: as many for every ranking, so that pairs have one structure."""
     pairs = []
     for i, one in enumerate(ranked[:first]):
         for other in ranked[i + 1 :]:
-            if one.frame is None or other.frame is None:
-                a, b = sorted((one, other), key=order.index)
-                frame = b.frame if a.frame is None else a.frame
-                pairs.append(_Group(f"{a.name} + {b.name}", a.paths + b.paths, frame, (a.name, b.name)))
+            a, b = sorted((one, other), key=order.index)
+            pairs.append(_Group(f"{a.name} + {b.name}", a.paths + b.paths, a.frames + b.frames, (a.name, b.name)))
     return pairs
 
 
@@ -106,7 +100,7 @@ def candidate_groups(scene: Scene) -> list[_Group]:
         if light.spot:
             groups.append(_Group(f"{at} spot", (f"{at}.spot_direction", f"{at}.spot_exponent")))
         if _frame_start(scene, light.index) is not None:
-            groups.append(_Group(f"{at} frame", (), frame=light.index))
+            groups.append(_Group(f"{at} frame", (), frames=(light.index,)))
     for obj in scene.objects:
         sides = ["material"] + (["back_material"] if scene.light_model.two_side and obj.back_keys else [])
         for side in sides:
@@ -370,7 +364,7 @@ class _Layout:
 
     @classmethod
     def of(cls, scene: Scene, groups: list[_Group], candidates: list[_Group]) -> "_Layout":
-        frames = {g.frame: _frame_start(scene, g.frame) for g in candidates if g.frame is not None}
+        frames = {i: _frame_start(scene, i) for g in candidates for i in g.frames}
         union = [*(p for g in candidates for p in g.paths), *(p for v in frames.values() for p in v)]
         union = list(dict.fromkeys(union))
         parameters = tuple(_canonical(resolve(scene, path)) for path in union)
@@ -438,7 +432,7 @@ def _batch(layout: _Layout, groups: list[_Group], z0: np.ndarray, n: int, width:
             for i in range(layout.parameter(path).transform.size):
                 selections[row, layout.offsets[path] + i, column] = 1.0
                 column += 1
-        frame = layout.frames[g.frame] if g.frame is not None else {}
+        frame = {path: value for i in g.frames for path, value in layout.frames[i].items()}
         for path, value in frame.items():
             p = layout.parameter(path)
             starts[row, layout.offsets[path] : layout.offsets[path] + p.transform.size] = p.transform.encode(value)
@@ -456,9 +450,9 @@ def _explanations(
     explanations = []
     for g, z, cost, ok, variance, k in zip(layout.groups, zs, costs, converged, variances, layout.sizes):
         values, was = {}, {}
-        if g.frame is not None:
-            frame = scene.light(g.frame).frame
-            values[g.frame_path], was[g.frame_path] = FRAMES[1 - FRAMES.index(frame)], frame
+        for i in g.frames:
+            frame = scene.light(i).frame
+            values[f"lights.{i}.frame"], was[f"lights.{i}.frame"] = FRAMES[1 - FRAMES.index(frame)], frame
         # only the group's own values: decoding all of them for every group was a fifth of a call
         values |= {p: layout.decoded(p, z) for p in g.paths}
         was |= {p: layout.before[p] for p in g.paths}
