@@ -2,6 +2,10 @@
 program for scenes of one structure; and the lecture's quiz, each answer a test."""
 
 import dataclasses
+import json
+import pathlib
+import re
+import tempfile
 
 import numpy as np
 import pytest
@@ -75,13 +79,14 @@ def _factor(rng, shape=()):
 
 def hidden_change(scene: phongfit.Scene, group, rng) -> phongfit.Scene:
     """The scene with one value of `group` changed by a visible amount."""
-    if group.frame is not None:
-        frame = scene.light(group.frame).frame
+    if group.frames:
+        (index,) = group.frames
+        frame = scene.light(index).frame
         return dataclasses.replace(
             scene,
             lights=tuple(
                 dataclasses.replace(light, frame="eye" if frame == "world" else "world")
-                if light.index == group.frame
+                if light.index == index
                 else light
                 for light in scene.lights
             ),
@@ -139,7 +144,9 @@ def test_hidden_changes_are_named_first_with_one_compiled_program(hidden):
         )
     print(f"{COUNTED}explain on 20 hidden changes: named first in {sum(named)} of {len(named)}")
     assert sum(named) >= 18
-    assert len(internals.PROGRAMS) == 1  # 20 scenes, one structure, one program
+    # 20 scenes, one structure: one program for the single groups, and one for the pairs where
+    # no single group explained the change
+    assert len(internals.PROGRAMS) == 1 + any(len(e.groups) == 2 for _, explanations in hidden for e in explanations)
 
 
 def test_pure_noise_has_no_good_explanation():
@@ -149,19 +156,50 @@ def test_pure_noise_has_no_good_explanation():
     explanations = phongfit.explain(scene, _eight_bit(image + rng.normal(0.0, 0.01, image.shape)))
     assert not explanations[0].good
     assert explanations[0].cost_reduction < 0.05
-    assert "no single group explains the difference" in phongfit.format_explanations(explanations)
+    assert "no single group or pair of groups explains the difference" in phongfit.format_explanations(explanations)
 
 
-def test_two_groups_changed_together_are_not_called_one_groups_doing():
-    scene = two_object_scene(np.random.default_rng(3))
-    paths = ["objects.cylinder.material.shininess", "objects.cylinder.material.specular"]
-    params, render_fn = phongfit.parametrize(scene, paths)
-    changed = {paths[0]: 0.4 * params[paths[0]], paths[1]: 0.5 * params[paths[1]]}
-    explanations = phongfit.explain(scene, _eight_bit(render_fn(changed)))
+def small_cylinder(**changes) -> tuple[phongfit.Scene, np.ndarray]:
+    """The ShadedCylinder at 32×32, and an 8-bit render of it with `changes` (a light 0 key or
+    a material key: value)."""
+    import tomllib
+
+    data = tomllib.loads((pathlib.Path(phongfit.__file__).parent / "scenes" / "shaded_cylinder.toml").read_text())
+    data["camera"].update(width=32, height=32)
+    scene = phongfit.load_scene(data)
+    for key, value in changes.items():
+        (data["lights"][0] if key == "position" else data["objects"][0]["material"])[key] = value
+    return scene, _eight_bit(phongfit.render(data))
+
+
+def test_two_groups_changed_together_are_explained_by_the_pair(capsys):
+    from phongfit.internals import main
+
+    scene, target = small_cylinder(position=[40.0, 90.0, 40.0, 1.0], shininess=20.0)
+    explanations = phongfit.explain(scene, target)
+    singles = [e for e in explanations if len(e.groups) == 1]
+    assert not singles[0].good  # no group alone explains it
     best = explanations[0]
-    assert best.group in ("objects.cylinder shininess", "objects.cylinder colours")
-    assert 0.5 < best.cost_reduction < internals.GOOD_REDUCTION and not best.good
-    assert "no single group explains the difference" in phongfit.format_explanations(explanations)
+    assert best.group == "lights.0 position + objects.cylinder shininess" and best.good
+    assert best.groups == ("lights.0 position", "objects.cylinder shininess")
+    assert float(best.values["objects.cylinder.material.shininess"]) == pytest.approx(20.0, rel=0.02)
+    text = phongfit.format_explanations(explanations)
+    assert text.startswith("explained by lights.0 position + objects.cylinder shininess")
+    assert "GL_POSITION" in text and "GL_SHININESS, 20" in text
+    folder = pathlib.Path(tempfile.mkdtemp())
+    phongfit.save_scene(scene, folder / "scene.toml")
+    phongfit.write_image(folder / "target.png", target)
+    assert main(["explain", str(folder / "scene.toml"), str(folder / "target.png"), "--json"]) == 0
+    first = json.loads(capsys.readouterr().out)[0]
+    assert first["groups"] == ["lights.0 position", "objects.cylinder shininess"] and first["good"]
+    assert any("GL_SHININESS" in call for call in first["gl"])
+
+
+def test_a_good_single_group_comes_first_and_no_pairs_are_tried():
+    scene, target = small_cylinder(shininess=20.0)
+    explanations = phongfit.explain(scene, target)
+    assert explanations[0].group == "objects.cylinder shininess" and explanations[0].good
+    assert all(len(e.groups) == 1 for e in explanations)
 
 
 def test_cli_explain_names_the_change_as_gl_calls(tmp_path, capsys):
@@ -227,3 +265,64 @@ def test_quiz_normals_need_the_inverse_transpose_for_non_uniform_scale_and_shear
     assert a.ok
     assert errors["non-uniform scale diag(2, 0.5, 1)"] > 20 / 255 and errors["shear x += 0.8·y"] > 20 / 255
     assert errors["rotation 30° about z"] < 1e-5 and errors["uniform scale 2 (GL_NORMALIZE)"] < 1e-5
+
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_quiz_on_a_scene_without_lights_says_so_as_each_answer(tmp_path, capsys):
+    from phongfit.internals import main
+
+    path = tmp_path / "dark.json"
+    path.write_text(json.dumps({"camera": {"width": 8, "height": 8}, "objects": [{"mesh": {"primitive": "sphere"}}]}))
+    assert main(["quiz", "--scene", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "how would you change dark to make the highlight broader?" in out
+    assert out.count("not asked of this scene: it has no light.") == 6  # Q1's four, Q2, Q3
+    assert main(["quiz", "--scene", str(tmp_path / "missing.toml")]) == 2
+
+
+def test_quiz_on_a_scene_without_a_specular_says_so_and_asks_the_rest():
+    from phongfit.tools import quiz as _quiz
+
+    scene = phongfit.load_scene(ROOT / "fitting" / "scenes" / "lamp_over_floor.toml")
+    answers = _quiz.question_highlight(scene)
+    assert [a.answer[0] for a in answers] == [
+        "not asked of this scene: it has no specular highlight (no object with a non-zero GL_SPECULAR under a "
+        "light with one)."
+    ] * 4
+    assert all(a.ok and not a.expected for a in answers)
+    normals = _quiz.question_normals(scene)
+    assert set(normals.numbers["errors"]) == set(_quiz.NORMAL_TRANSFORMS)
+
+
+@pytest.mark.slow
+def test_quiz_broader_highlight_on_the_students_own_sphere():
+    from phongfit.tools import quiz as _quiz
+
+    scene = phongfit.load_scene(ROOT / "fitting" / "scenes" / "shiny_sphere.toml")
+    answers = {a.question.split("(")[1].split(")")[0]: a for a in _quiz.question_highlight(scene)}
+    a = answers["broader"]
+    assert a.question.startswith("Q1 (broader): how would you change shiny_sphere")
+    assert a.ok and a.numbers["group"] == "objects.sphere shininess"
+
+
+def _stable(line: str) -> str:
+    """An output line with the solver's cost and BIC numbers (float noise) left out."""
+    return re.sub(r"(cost |-> |ΔBIC = |BIC \+)[-0-9.e+]+", r"\1#", line.rstrip())
+
+
+def test_the_docs_quiz_excerpt_is_the_commands_output(highlight_answers):
+    """docs/explain.md's excerpt of `phongfit quiz`: each of its Q1 and Q3 lines is a line of
+    the output (Q2's, a slow solve, is tested in test_quiz_light_is_in_the_eye_frame)."""
+    from phongfit.tools import quiz as _quiz
+
+    page = (ROOT / "docs" / "explain.md").read_text()
+    excerpt = page.split("Excerpt:\n\n```text\n")[1].split("```")[0].splitlines()
+    output = _quiz.format_answers([*highlight_answers.values(), _quiz.question_normals()]).splitlines()
+    q2 = excerpt.index(next(line for line in excerpt if line.startswith("Q2")))
+    q3 = excerpt.index(next(line for line in excerpt if line.startswith("Q3")))
+    wanted = [*excerpt[:q2], *excerpt[q3:]]
+    assert any("GL_SHININESS, 128)" in line for line in wanted)
+    assert any("GL_SPECULAR, {0, 0, 0, 1})" in line for line in wanted)
+    assert [line for line in wanted if _stable(line) not in map(_stable, output)] == []

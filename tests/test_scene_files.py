@@ -108,6 +108,10 @@ BAD = [
     ({"objects": [{"mesh": "nowhere.ply"}]}, "objects[0].mesh: mesh file"),
     ({"objects": [{"mesh": {"primitive": "teapot"}}]}, "objects[0].mesh.primitive: must be one of"),
     (
+        {"objects": [{"mesh": {"primitive": "plane", "subdivisions": 0}}]},
+        "objects[0].mesh.subdivisions: must be in [1, 1024]; got 0",
+    ),
+    (
         {"objects": [{"mesh": {"primitive": "cylinder", "strip": 4}}]},
         "objects[0].mesh.strip: unknown key; did you mean 'strips'?",
     ),
@@ -199,3 +203,20 @@ def test_cli_demo_says_where_it_wrote(tmp_path):
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "shaded_cylinder.png").exists()
     assert str((tmp_path / "shaded_cylinder.png").resolve()) in result.stdout
+
+
+def test_cli_render_summary_names_each_lights_kind_and_frame(tmp_path, capsys):
+    from phongfit.internals import main
+
+    scene = {
+        "camera": {"width": 8, "height": 8},
+        "lights": [
+            {"position": [1.0, 2.0, 3.0, 1.0]},
+            {"index": 3, "frame": "world", "position": [0.0, 4.0, 0.0, 1.0], "spot_cutoff": 30.0},
+        ],
+        "objects": [{"mesh": {"primitive": "plane"}}],
+    }
+    path = tmp_path / "two_lights.json"
+    path.write_text(json.dumps(scene))
+    assert main(["render", str(path), "-o", str(tmp_path / "out.png")]) == 0
+    assert "2 light(s) (lights.0: point, eye frame; lights.3: spot, world frame)" in capsys.readouterr().out

@@ -31,9 +31,10 @@ def _render_to(scene, source: str, output: pathlib.Path, force: bool) -> None:
     from ._render import render
 
     camera = scene.camera
+    lights = "; ".join(f"lights.{light.index}: {light.kind}, {light.frame} frame" for light in scene.lights)
     print(
         f"rendering {source or 'the built-in ShadedCylinder'}: {camera.width}x{camera.height}, "
-        f"{len(scene.objects)} object(s), {len(scene.lights)} light(s)",
+        f"{len(scene.objects)} object(s), {len(scene.lights)} light(s)" + (f" ({lights})" if lights else ""),
         flush=True,
     )
     start = time.perf_counter()
@@ -234,7 +235,7 @@ def _command_quiz(args) -> int:
 
     from .tools.quiz import format_answers, quiz
 
-    answers = quiz()
+    answers = quiz(args.scene)
     print(json.dumps([a.to_dict() for a in answers], indent=2) if args.json else format_answers(answers))
     return 0 if all(a.ok for a in answers) else 1
 
@@ -375,12 +376,15 @@ def _add_explain(commands) -> None:
 def _add_quiz(commands) -> None:
     quiz = commands.add_parser(
         "quiz",
-        help="answer the lecture's quiz on the ShadedCylinder by computation",
+        help="answer the lecture's quiz on the ShadedCylinder (or --scene) by computation",
         description="Answer the lecture's questions (what changes the highlight; which frame the light is in; when "
-        "normals need M^-T) by inverse solves and the evaluator; exit 1 if an answer is not the expected one.",
+        "normals need M^-T) by inverse solves and the evaluator, on the ShadedCylinder or on --scene; exit 1 if an "
+        "answer is not the expected one. A question the scene lacks something for (a light, a specular highlight) "
+        "says so as its answer.",
     )
+    quiz.add_argument("--scene", metavar="SCENE", help="ask the questions of this scene file (.toml or .json)")
     quiz.add_argument("--json", action="store_true", help="print the answers as JSON")
-    quiz.set_defaults(run=_command_quiz, inputs={}, outputs={})
+    quiz.set_defaults(run=_command_quiz, inputs={"scene": "scene"}, outputs={})
 
 
 def _add_check_grads(commands) -> None:
