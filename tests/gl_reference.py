@@ -163,7 +163,7 @@ def _set_lighting(scene) -> None:
         else:
             GL.glLoadIdentity()
         GL.glMultMatrixd(_gl_matrix(light.model_matrix))
-        GL.glLightfv(gl_light, GL.GL_POSITION, _fv(light.position))
+        GL.glLightfv(gl_light, GL.GL_POSITION, _fv(light.homogeneous))
         GL.glLightfv(gl_light, GL.GL_SPOT_DIRECTION, _fv(light.spot_direction))
         GL.glLightfv(gl_light, GL.GL_AMBIENT, _fv(light.ambient))
         GL.glLightfv(gl_light, GL.GL_DIFFUSE, _fv(light.diffuse))

@@ -292,7 +292,7 @@ def _eye_light(scene, light):
     m = light.model_matrix
     if light.frame == "world":
         m = scene.camera.view_matrix() @ m
-    return m @ light.position, m[:3, :3] @ light.spot_direction
+    return m @ light.homogeneous, m[:3, :3] @ light.spot_direction
 
 
 def lit_normals(scene, obj) -> tuple[np.ndarray, np.ndarray]:

@@ -1,10 +1,13 @@
 """The evaluator is a pure JAX function of the lighting pytree: jit, grad, vmap and jacfwd go
 through it; float32 by default, float64 under jax_enable_x64; finite at degenerate points."""
 
+import dataclasses
 import os
+import pathlib
 import subprocess
 import sys
 import textwrap
+import tomllib
 
 import equinox as eqx
 import jax
@@ -50,12 +53,12 @@ def test_jacfwd_and_grad_agree_and_are_finite(cylinder):
 
     p0 = light_position(lighting)
     jacobian = jax.jit(jax.jacfwd(image_of))(p0)
-    assert jacobian.shape == (256, 256, 4, 4)
+    assert jacobian.shape == (256, 256, 4, 3)
     assert np.all(np.isfinite(jacobian))
     weights = jax.random.uniform(jax.random.PRNGKey(0), (256, 256, 4))
     grad = jax.grad(lambda p: jnp.sum(weights * image_of(p)))(p0)
     assert np.allclose(grad, jnp.einsum("hwc,hwcp->p", weights, jacobian), rtol=1e-4, atol=1e-7)
-    assert np.abs(grad[:3]).max() > 0
+    assert np.abs(grad).max() > 0
 
 
 X64_SCRIPT = textwrap.dedent(
@@ -71,7 +74,7 @@ X64_SCRIPT = textwrap.dedent(
     # d(sum of the image)/d(each free quantity), autodiff against central differences
     # (leaf, components): a colour's alpha of 1 sits on the clamp's kink, so only RGB vary
     paths = {
-        "position": (lambda t: t.lights[0].position, range(4)),
+        "position": (lambda t: t.lights[0].position, range(3)),
         "shininess": (lambda t: t.materials[0].shininess, range(1)),
         "diffuse": (lambda t: t.materials[0].diffuse, range(3)),
         "light_specular": (lambda t: t.lights[0].specular, range(3)),
@@ -138,10 +141,10 @@ def test_degenerate_points_give_finite_values_and_gradients(case):
 
 def test_with_lighting_puts_new_values_back_into_the_scene(cylinder):
     scene, renderer, lighting = cylinder
-    moved = eqx.tree_at(light_position, lighting, jnp.array([-30.0, 60.0, 40.0, 1.0]))
+    moved = eqx.tree_at(light_position, lighting, jnp.array([-30.0, 60.0, 40.0]))
     updated = scene.with_lighting(moved)
-    assert updated.lights[0].position.tolist() == [-30.0, 60.0, 40.0, 1.0]
-    assert scene.lights[0].position.tolist() == [50.0, 100.0, 30.0, 1.0]
+    assert updated.lights[0].homogeneous.tolist() == [-30.0, 60.0, 40.0, 1.0]
+    assert scene.lights[0].homogeneous.tolist() == [50.0, 100.0, 30.0, 1.0]
     assert np.allclose(phongfit.render(updated), renderer(moved), atol=1e-6)
 
 
@@ -190,3 +193,39 @@ def test_specular_lobes_loop_for_many_points_equals_the_per_light_evaluation(mon
     for a, b in zip(jax.tree_util.tree_leaves(looped), jax.tree_util.tree_leaves(per_light)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-6)
         assert np.all(np.isfinite(np.asarray(a)))
+
+
+def small_cylinder(**light) -> phongfit.Scene:
+    """The ShadedCylinder at 32x32, its light's keys updated by `light`."""
+    data = tomllib.loads(pathlib.Path(phongfit.__file__).with_name("scenes").joinpath("shaded_cylinder.toml").read_text())
+    data["camera"].update(width=32, height=32)
+    data["lights"][0].update(light)
+    return phongfit.load_scene(data)
+
+
+def test_grad_through_the_lighting_pytree_has_no_w_to_move():
+    scene = small_cylinder()
+    renderer, lighting = phongfit.prepare(scene), phongfit.to_jax(scene.lighting)
+    grads = jax.grad(lambda t: jnp.sum(renderer(t)))(lighting)
+    assert grads.lights[0].position.shape == (3,) and np.all(np.isfinite(grads.lights[0].position))
+    assert grads.lights[0].w == 1.0  # static: carried, never a cotangent
+
+
+def test_a_new_w_is_a_new_kind_of_light_rendered_as_loaded():
+    scene = small_cylinder(position=[50.0, 100.0, 30.0, 1.0])
+    renderer, lighting = phongfit.prepare(scene), phongfit.to_jax(scene.lighting)
+    directional = eqx.tree_at(lambda t: t.lights[0], lighting, dataclasses.replace(lighting.lights[0], w=0.0))
+    image = eqx.filter_jit(renderer)(directional)
+    expected = phongfit.render(small_cylinder(position=[50.0, 100.0, 30.0, 0.0]))
+    assert np.all(np.isfinite(image))
+    np.testing.assert_allclose(image, expected, atol=1e-6)
+    assert not np.allclose(image, renderer(lighting), atol=1e-3)
+
+
+def test_a_cutoff_set_in_the_pytree_makes_the_light_a_spot():
+    scene = small_cylinder()
+    renderer, lighting = phongfit.prepare(scene), phongfit.to_jax(scene.lighting)
+    spot = eqx.tree_at(lambda t: t.lights[0].spot_cutoff, lighting, jnp.float32(5.0))
+    image = eqx.filter_jit(renderer)(spot)
+    assert not np.allclose(image, renderer(lighting), atol=1e-3)
+    np.testing.assert_allclose(image, phongfit.render(small_cylinder(spot_cutoff=5.0)), atol=1e-6)

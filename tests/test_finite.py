@@ -145,7 +145,7 @@ def _modules(row, kind, local_viewer, specular):
     directional, spot = kind.startswith("directional"), kind.endswith("spot")
     k0, k1, k2 = get("attenuation")
     light = phongfit.Light(
-        position=jnp.concatenate([get("position"), 0 * one if directional else one]),
+        position=get("position"),
         ambient=jnp.concatenate([get("light_ambient"), one]),
         diffuse=jnp.concatenate([get("light_diffuse"), one]),
         specular=jnp.concatenate([get("light_specular"), one]),
@@ -159,8 +159,7 @@ def _modules(row, kind, local_viewer, specular):
         index=0,
         frame="eye",
         enabled=True,
-        directional=directional,
-        spot=spot,
+        w=0.0 if directional else 1.0,
     )
 
     def material(prefix):

@@ -108,9 +108,8 @@ def _frame_start(scene: Scene, index: int) -> dict[str, np.ndarray] | None:
     )
     same = flipped.with_light_frame(index, light.frame).lights[k]
     at = f"lights.{index}"
-    position = np.asarray(same.position, np.float64)
-    values = {f"{at}.position": position[:3] if light.directional else position[:3] / position[3]}
-    turned = [(values[f"{at}.position"], light.position[:3])] if light.directional else []
+    values = {f"{at}.position": np.asarray(same.position, np.float64)}  # xyz, in the light's own w
+    turned = [(values[f"{at}.position"], light.position)] if light.directional else []
     if light.spot:
         values[f"{at}.spot_direction"] = np.asarray(same.spot_direction, np.float64)
         turned.append((values[f"{at}.spot_direction"], light.spot_direction))
@@ -445,7 +444,7 @@ def _value_call(scene: Scene, target, value, was) -> str:
     if target.kind == "light":
         light, key = scene.light(target.index), target.key
         tail = (
-            [light.position[3]]
+            [light.w]
             if key == "position"
             else []
             if key == "spot_direction" or np.ndim(value) == 0

@@ -74,20 +74,25 @@ def specular_lobes(
     vertex: Vector,
     normal: Vector,
     viewer: Vector,
-) -> list[Float[Array, " N"]]:
-    """`specular_factor` of each light. For many points, in a loop over the lights (lax.map of a
-    lax.switch on the light) that XLA does not fuse into the colour: XLA on CPU writes each
-    channel of the (N, 4) colour in a loop of its own, each of which would evaluate every
-    light's half vector, log and exp again; the loop evaluates them once, into a (lights, N)
-    buffer. (XLA runs a switch's branches on all cores, a scan's body on one.) For few points
-    the loop's own costs (its compilation, a while loop per evaluation, two per VJP) outweigh
-    that."""
-    lobes = [
-        lambda light=light: specular_factor(
-            light_model, normal, _lights.direction(light, vertex), viewer, material.shininess
+) -> list[Float[Array, "2 N"]]:
+    """`specular_factor` and the spot factor (`_lights.spot_factor`) of each light. For many
+    points, in a loop over the lights (lax.map of a lax.switch on the light) that XLA does not
+    fuse into the colour: XLA on CPU writes each channel of the (N, 4) colour in a loop of its
+    own, each of which would evaluate every light's half vector, logs and exps again; the loop
+    evaluates them once, into a (lights, 2, N) buffer. (XLA runs a switch's branches on all
+    cores, a scan's body on one.) For few points the loop's own costs (its compilation, a while
+    loop per evaluation, two per VJP) outweigh that."""
+
+    def lobe(light):
+        direction = _lights.direction(light, vertex)
+        return jnp.stack(
+            [
+                specular_factor(light_model, normal, direction, viewer, material.shininess),
+                _lights.spot_factor(light, direction),
+            ]
         )
-        for light in lights
-    ]
+
+    lobes = [lambda light=light: lobe(light) for light in lights]
     if not lights or jnp.size(vertex[0]) < LOOP_MIN_POINTS:
         return [lobe() for lobe in lobes]
     return list(jax.lax.map(lambda i: jax.lax.switch(i, lobes), jnp.arange(len(lights))))
@@ -100,16 +105,17 @@ def shade_side(
     points: ShadingPoints,
 ) -> Float[Array, "N 4"]:
     """The clamped RGBA colour of one side, for eye-space lights. Vectors and colours are
-    evaluated component by component (see _safe), the specular lobes once per light (see
-    specular_lobes)."""
+    evaluated component by component (see _safe), the specular lobes and spot factors once per
+    light (see specular_lobes)."""
     vertex, normal = _safe.components(points.position), _safe.components(points.normal)
     if light_model.local_viewer:
         viewer = tuple(-c for c in _safe.normalize(vertex))
     else:
         viewer = (0.0, 0.0, 1.0)
     colour = list(material.emission[:3] + material.ambient[:3] * light_model.ambient[:3])
-    for light, specular in zip(lights, specular_lobes(light_model, lights, material, vertex, normal, viewer)):
-        direction, factor = _lights.incident(light, vertex)
+    for light, (specular, spot) in zip(lights, specular_lobes(light_model, lights, material, vertex, normal, viewer)):
+        direction = _lights.direction(light, vertex)
+        factor = _lights.attenuation_factor(light, vertex) * spot
         diffuse = jnp.maximum(_safe.dot(normal, direction), 0.0)
         ambient = material.ambient[:3] * light.ambient[:3]
         diffuse_colour = material.diffuse[:3] * light.diffuse[:3]

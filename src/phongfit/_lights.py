@@ -12,22 +12,21 @@ def direction(light: Light, vertex: _safe.Vector) -> _safe.Vector:
     """L: P^ for a directional light, (P/w − V)^ for a positional one."""
     if light.directional:
         return tuple(
-            jnp.broadcast_to(c, vertex[0].shape) for c in _safe.normalize(_safe.components(light.position[:3]))
+            jnp.broadcast_to(c, vertex[0].shape) for c in _safe.normalize(_safe.components(light.position))
         )
     return _safe.normalize(_to_light(light, vertex))
 
 
-def incident(light: Light, vertex: _safe.Vector) -> tuple[_safe.Vector, Float[Array, " N"]]:
-    """The unit vector L from each vertex towards the light, and the factor att·spot that scales
-    the light's ambient, diffuse and specular terms (on components, see _safe)."""
-    towards = direction(light, vertex)
+def attenuation_factor(light: Light, vertex: _safe.Vector) -> Float[Array, " N"]:
+    """att at each vertex: 1 for a directional light."""
     if light.directional:
-        factor = jnp.ones_like(vertex[0])
-    else:
-        factor = attenuation(light, _safe.length(_to_light(light, vertex)))
-    if light.spot:
-        factor = factor * spot(light, towards)
-    return towards, factor
+        return jnp.ones_like(vertex[0])
+    return attenuation(light, _safe.length(_to_light(light, vertex)))
+
+
+def spot_factor(light: Light, towards: _safe.Vector) -> Float[Array, " N"]:
+    """`spot`, or 1 where the cutoff is 180 (no spot): the cutoff is a value, not a kind."""
+    return jnp.where(light.spot_cutoff == 180, 1.0, spot(light, towards))
 
 
 def attenuation(light: Light, distance: Float[Array, " N"]) -> Float[Array, " N"]:
@@ -49,4 +48,4 @@ def spot(light: Light, towards: _safe.Vector) -> Float[Array, " N"]:
 
 
 def _to_light(light: Light, vertex: _safe.Vector) -> _safe.Vector:
-    return tuple(light.position[k] / light.position[3] - vertex[k] for k in range(3))
+    return tuple(light.position[k] / light.w - vertex[k] for k in range(3))

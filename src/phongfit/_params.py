@@ -24,7 +24,7 @@ Kind = Literal["light", "material", "light_model"]
 class Slot:
     """Where a value lives in the lighting pytree: `getattr(lighting.<field>[index], attr)` (or
     `lighting.light_model.<attr>`), and the components of that leaf it fills (RGB of an RGBA
-    colour, xyz of a homogeneous position), or all of it. Compared by value, so that two fits of
+    colour), or all of it. Compared by value, so that two fits of
     the same structure share one compiled solver."""
 
     field: str
@@ -46,7 +46,7 @@ class Slot:
         return eqx.tree_at(self.where, lighting, new.astype(leaf.dtype))
 
 
-_RGB = (0, 3)  # RGB of RGBA, xyz of xyzw
+_RGB = (0, 3)  # RGB of RGBA
 
 
 @dataclasses.dataclass(frozen=True)
@@ -165,23 +165,20 @@ def _light_parameter(scene: Scene, path: str, target: Target) -> Parameter:
     light = scene.lights[k]
     group = f"GL_LIGHT{light.index}"
     whole, first_three = Slot("lights", k, key), Slot("lights", k, key, _RGB)
-    if key == "position":
+    if key == "position":  # xyz; w, the light's kind, is static
         if light.directional:
-            transform = UnitVector.about(light.position[:3])
-            return Parameter(path, target, (first_three,), transform, f"{group} position")
+            return Parameter(path, target, (whole,), UnitVector.about(light.position), f"{group} position")
         centre, radius = scene_scale(scene)
         # a power of two, so that starts at about the same distance share one compiled solve
-        scale = float(
-            2.0 ** np.ceil(np.log2(max(float(np.linalg.norm(light.position[:3] / light.position[3])), radius)))
-        )
-        return Parameter(path, target, (first_three,), Scaled(scale, (3,)), f"{group} position")
+        scale = float(2.0 ** np.ceil(np.log2(max(float(np.linalg.norm(light.position / light.w)), radius))))
+        return Parameter(path, target, (whole,), Scaled(scale, (3,)), f"{group} position")
     if key in keys.LIGHT_COLOURS:
         return Parameter(path, target, (first_three,), NonNegative(1.0, (3,)), f"{group} colours")
     if key in keys.ATTENUATIONS:
         if light.directional:
             _fail(path, f"GL_LIGHT{light.index} is directional (w = 0): GL does not attenuate it")
         centre, radius = scene_scale(scene)
-        distance = max(float(np.linalg.norm(light.position[:3] / light.position[3] - centre)), radius)
+        distance = max(float(np.linalg.norm(light.position / light.w - centre)), radius)
         scale = float(distance ** -keys.ATTENUATIONS.index(key))
         return Parameter(path, target, (whole,), NonNegative(scale, ()), f"{group} attenuation")
     if not light.spot:

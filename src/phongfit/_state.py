@@ -2,6 +2,7 @@
 pytrees. The scene model builds them and the evaluator is a function of them; this module
 imports neither."""
 
+import dataclasses
 from typing import Literal
 
 import equinox as eqx
@@ -42,12 +43,15 @@ class Light(eqx.Module):
     by an object) and then, for `frame = "world"`, the viewing matrix take them to eye space, as
     the modelview current when GL_POSITION and GL_SPOT_DIRECTION are set does.
 
-    What kind of light it is stays fixed once it is made: `directional` when w = 0 (GL does not
-    attenuate it), `spot` when the cutoff is not 180 (GL spotlights directional lights too, with
-    L = P^, as Mesa does).
+    GL_POSITION is `position` (x, y, z, a value) and `w` (static): w is GL's choice of kind, not a
+    coordinate, so no gradient moves it. w = 0 makes the light `directional` (towards xyz, not
+    attenuated); any other w puts it at the point xyz/w. A new w (`dataclasses.replace`) is a new
+    structure, which `jax.jit` traces again. The light is a spot wherever `spot_cutoff` is not
+    180, as a value: a cutoff set in the pytree takes effect (GL spotlights directional lights
+    too, with L = P^, as Mesa does).
     """
 
-    position: Float[Array, "4"]
+    position: Float[Array, "3"]
     ambient: Float[Array, "4"]
     diffuse: Float[Array, "4"]
     specular: Float[Array, "4"]
@@ -61,15 +65,14 @@ class Light(eqx.Module):
     index: int = eqx.field(static=True)
     frame: Frame = eqx.field(static=True)
     enabled: bool = eqx.field(static=True)
-    directional: bool = eqx.field(static=True)
-    spot: bool = eqx.field(static=True)
+    w: float = eqx.field(static=True, converter=float)
 
     def __check_init__(self):
         scalar = ()
         _check_shapes(
             self,
             {
-                "position": (4,),
+                "position": (3,),
                 "ambient": (4,),
                 "diffuse": (4,),
                 "specular": (4,),
@@ -84,21 +87,40 @@ class Light(eqx.Module):
         )
 
     @property
+    def directional(self) -> bool:
+        """Whether GL_POSITION's w is 0: a light at infinity, in the direction xyz."""
+        return self.w == 0
+
+    @property
+    def spot(self) -> bool:
+        """Whether the cutoff is not 180 (of concrete values: a traced cutoff has no truth value)."""
+        return bool(self.spot_cutoff != 180)
+
+    @property
+    def homogeneous(self) -> np.ndarray:
+        """GL_POSITION as the four numbers glLightfv takes (of concrete values)."""
+        return np.append(np.asarray(self.position, np.float64), self.w)
+
+    @property
     def kind(self) -> str:
         """ "directional", "point", "spot" or "directional spot"."""
         words = (["directional"] if self.directional else []) + (["spot"] if self.spot else [])
         return " ".join(words) or "point"
 
     def in_eye_space(self, view: Float[Array, "4 4"]) -> "Light":
-        """The same light with its position and spot direction in eye space:
-        P_eye = M·P and s_eye = M₃ₓ₃·s, M = (view if frame is "world" else I) · model_matrix."""
+        """The same light with its position and spot direction in eye space: P_eye = M·P and
+        s_eye = M₃ₓ₃·s, M = (view if frame is "world" else I) · model_matrix; a positional light's
+        P_eye as the point it names (w = 1)."""
         m = self.model_matrix
         if self.frame == "world":
             m = jnp.asarray(view, dtype=m.dtype) @ m
-        return eqx.tree_at(
-            lambda light: (light.position, light.spot_direction, light.model_matrix),
+        p = m[:, :3] @ self.position + m[:, 3] * self.w
+        return dataclasses.replace(
             self,
-            (m @ self.position, m[:3, :3] @ self.spot_direction, jnp.eye(4, dtype=m.dtype)),
+            position=p[:3] if self.directional else p[:3] / p[3],
+            spot_direction=m[:3, :3] @ self.spot_direction,
+            model_matrix=jnp.eye(4, dtype=m.dtype),
+            w=self.w if self.directional else 1.0,
         )
 
 

@@ -265,7 +265,7 @@ def _entangled_words(paths: list[str], owners: list[Parameter], scene: Scene) ->
     if all(t.kind == "light" and t.key in keys.ATTENUATIONS for t in targets):
         light = scene.light(targets[0].index)
         centre, radius = scene_scale(scene)
-        distance = np.linalg.norm(light.position[:3] / light.position[3] - centre) if not light.directional else np.inf
+        distance = np.linalg.norm(light.position / light.w - centre) if not light.directional else np.inf
         return (
             f"{' and '.join(paths)} cannot be separated: the light is {distance:.3g} units from objects "
             f"{2 * radius:.3g} across, so 1/(k0 + k1·d + k2·d²) barely changes over them and only its value "

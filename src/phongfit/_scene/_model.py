@@ -96,10 +96,11 @@ class Scene:
         view = (reference or self.camera).view_matrix()
         model = np.asarray(light.model_matrix)
         change = np.linalg.inv(model) @ (np.linalg.inv(view) if frame == "world" else view) @ model
+        p = change @ light.homogeneous
         moved = dataclasses.replace(
             light,
             frame=frame,
-            position=change @ np.asarray(light.position),
+            position=p[:3] if light.directional else p[:3] * (light.w / p[3]),  # w kept: the same kind
             spot_direction=change[:3, :3] @ np.asarray(light.spot_direction),
         )
         return dataclasses.replace(self, lights=(*self.lights[:k], moved, *self.lights[k + 1 :]))

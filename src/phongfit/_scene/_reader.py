@@ -199,7 +199,7 @@ class _Reader:
             return np.float64(self.number(t[name], f"{key}.{name}", low=0.0))
 
         return Light(
-            position=position,
+            position=position[:3],
             **{name: self.colour(t[name], f"{key}.{name}") for name in keys.LIGHT_COLOURS},
             spot_direction=spot_direction,
             spot_cutoff=np.float64(cutoff),
@@ -209,8 +209,7 @@ class _Reader:
             index=index,
             frame=self.choice(t["frame"], f"{key}.frame", keys.FRAMES),
             enabled=self.boolean(t["enabled"], f"{key}.enabled"),
-            directional=bool(position[3] == 0),
-            spot=cutoff != 180.0,
+            w=w,
         )
 
     def object(self, item: Any, key: str, k: int, defined: dict[int, int], enabled: tuple[int, ...]) -> SceneObject:

@@ -246,7 +246,7 @@ def question_frame() -> Answer:
     other = "world" if frame == "eye" else "eye"
     floor = sum(t.size for t in targets) * QUANTUM**2 / 24  # ½Σr² of 8-bit rounding alone
     ratio = costs[other] / max(costs[frame], floor)
-    position = ", ".join(f"{x:.4g}" for x in default_scene().lights[0].position)
+    position = ", ".join(f"{x:.4g}" for x in default_scene().lights[0].homogeneous)
     if frame == "eye":
         words = (
             "Just the scene: the light stays with the viewer (eye frame), as GL_POSITION is set in init() "
