@@ -197,7 +197,9 @@ def test_specular_lobes_loop_for_many_points_equals_the_per_light_evaluation(mon
 
 def small_cylinder(**light) -> phongfit.Scene:
     """The ShadedCylinder at 32x32, its light's keys updated by `light`."""
-    data = tomllib.loads(pathlib.Path(phongfit.__file__).with_name("scenes").joinpath("shaded_cylinder.toml").read_text())
+    data = tomllib.loads(
+        pathlib.Path(phongfit.__file__).with_name("scenes").joinpath("shaded_cylinder.toml").read_text()
+    )
     data["camera"].update(width=32, height=32)
     data["lights"][0].update(light)
     return phongfit.load_scene(data)

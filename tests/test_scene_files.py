@@ -27,7 +27,7 @@ def test_toml_and_json_give_the_same_scene(tmp_path):
 def test_gl_defaults_fill_every_key_left_out():
     scene = phongfit.load_scene({"lights": [{}, {"index": 1}], "objects": [{"mesh": {"primitive": "sphere"}}]})
     light0, light1 = scene.lights
-    assert light0.position.tolist() == [0.0, 0.0, 1.0, 0.0] and light0.kind == "directional"
+    assert light0.homogeneous.tolist() == [0.0, 0.0, 1.0, 0.0] and light0.kind == "directional"
     assert light0.diffuse.tolist() == [1.0, 1.0, 1.0, 1.0] and light1.diffuse.tolist() == [0.0, 0.0, 0.0, 1.0]
     assert light1.specular.tolist() == [0.0, 0.0, 0.0, 1.0] and light0.ambient.tolist() == [0.0, 0.0, 0.0, 1.0]
     assert (float(light0.spot_cutoff), float(light0.spot_exponent)) == (180.0, 0.0)
@@ -199,3 +199,19 @@ def test_cli_demo_says_where_it_wrote(tmp_path):
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "shaded_cylinder.png").exists()
     assert str((tmp_path / "shaded_cylinder.png").resolve()) in result.stdout
+
+
+def test_a_float32_value_is_written_as_its_shortest_decimal(tmp_path):
+    import equinox as eqx
+    import jax.numpy as jnp
+
+    scene = phongfit.default_scene()
+    lighting = phongfit.to_jax(scene.lighting)
+    diffuse = jnp.asarray([0.1, 0.7, 1 / 3, 1.0], jnp.float32)
+    fitted = scene.with_lighting(eqx.tree_at(lambda t: t.materials[0].diffuse, lighting, diffuse))
+    phongfit.save_scene(fitted, tmp_path / "fitted.toml")
+    text = (tmp_path / "fitted.toml").read_text()
+    assert "diffuse = [0.1, 0.7, 0.33333334, 1.0]" in text
+    assert "0.10000000149011612" not in text
+    back = phongfit.load_scene(tmp_path / "fitted.toml").objects[0].material.diffuse
+    assert np.array_equal(np.float32(back), np.asarray(diffuse))

@@ -11,9 +11,7 @@ from ._state import Light
 def direction(light: Light, vertex: _safe.Vector) -> _safe.Vector:
     """L: P^ for a directional light, (P/w − V)^ for a positional one."""
     if light.directional:
-        return tuple(
-            jnp.broadcast_to(c, vertex[0].shape) for c in _safe.normalize(_safe.components(light.position))
-        )
+        return tuple(jnp.broadcast_to(c, vertex[0].shape) for c in _safe.normalize(_safe.components(light.position)))
     return _safe.normalize(_to_light(light, vertex))
 
 

@@ -8,6 +8,7 @@ import numpy as np
 
 from .._camera import Camera
 from .._meshes import Mesh
+from .._plain import widened
 from .._state import Light, Lighting, LightModel, Material
 from ._keys import FRAMES
 
@@ -52,8 +53,9 @@ class Scene:
         )
 
     def with_lighting(self, lighting: Lighting) -> "Scene":
-        """The same scene with the values of `lighting` (as float64 numpy arrays)."""
-        lighting = jax.tree_util.tree_map(lambda x: np.asarray(x, dtype=np.float64), lighting)
+        """The same scene with the values of `lighting` as float64 numpy arrays: a float32 value as
+        its shortest decimal (`_plain.widened`), which a file then holds as it is."""
+        lighting = jax.tree_util.tree_map(lambda x: np.asarray(widened(x), dtype=np.float64), lighting)
         objects = tuple(
             dataclasses.replace(o, material=front, back_material=back)
             for o, front, back in zip(self.objects, lighting.materials, lighting.back_materials)

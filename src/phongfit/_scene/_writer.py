@@ -16,7 +16,10 @@ def scene_to_dict(scene: Scene, base: pathlib.Path | None = None) -> dict:
     data = {
         "camera": {k: getattr(c, k) for k in keys.CAMERA_KEYS},
         "light_model": {k: getattr(scene.light_model, k) for k in keys.LIGHT_MODEL_DEFAULTS},
-        "lights": [{k: light.homogeneous if k == "position" else getattr(light, k) for k in keys.LIGHT_KEYS} for light in scene.lights],
+        "lights": [
+            {k: light.homogeneous if k == "position" else getattr(light, k) for k in keys.LIGHT_KEYS}
+            for light in scene.lights
+        ],
         "objects": [],
     }
     for o in scene.objects:
