@@ -446,3 +446,17 @@ def test_two_fits_in_threads_keep_their_own_history():
         assert len(concurrent_.history) == len(own.history)
         np.testing.assert_allclose(concurrent_.history, own.history, rtol=1e-6)
         assert concurrent_.num_steps == own.num_steps and concurrent_.cost == pytest.approx(own.cost, rel=1e-6)
+
+
+def test_the_demos_errors_cover_what_float32_rounding_moves():
+    """`phongfit demo`'s problem: a float32 render of the model itself, fitted from the scene's
+    own values. What is left is rounding, correlated as a moved light would be; the errors
+    cover the truth."""
+    truth = {"lights.0.position": np.array([40.0, 80.0, 50.0]), "objects.cylinder.material.shininess": 25.0}
+    scene = phongfit.default_scene()
+    _, render_fn = phongfit.parametrize(scene, list(truth))
+    target = np.asarray(render_fn({k: np.asarray(v, np.float32) for k, v in truth.items()}))
+    result = phongfit.fit(scene, target, list(truth), starts=1)
+    z = {path: np.abs(result.values[path] - value) / result.stderr[path] for path, value in truth.items()}
+    print(f"\n|fitted − true| / stderr: {z}")
+    assert result.converged and all(np.all(v <= 3) for v in z.values()), result.report()

@@ -198,7 +198,7 @@ def margins(scene, render_fn, image) -> dict[str, float]:
         vertex, normal = np.asarray(points.position), np.asarray(points.normal)
         for light in (scene.lights[s] for s in scene.light_slots(obj)):
             m = (view if light.frame == "world" else np.eye(4)) @ light.model_matrix
-            p = m @ light.position
+            p = m @ light.homogeneous
             direction = np.broadcast_to(p[:3], vertex.shape) if p[3] == 0 else p[:3] / p[3] - vertex
             direction = direction / np.linalg.norm(direction, axis=1, keepdims=True)
             cosine = np.sum(normal * direction, 1) / np.linalg.norm(normal, axis=1)

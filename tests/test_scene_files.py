@@ -199,6 +199,9 @@ def test_cli_demo_says_where_it_wrote(tmp_path):
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "shaded_cylinder.png").exists()
     assert str((tmp_path / "shaded_cylinder.png").resolve()) in result.stdout
+    table = result.stdout[result.stdout.rindex("recovered ± stderr") :].splitlines()[1:]
+    assert table[0].split()[:2] == ["lights.0.position", "[40.0,"] and "[40, 80, 50] ± [" in table[0]
+    assert table[1].split()[:4] == ["objects.cylinder.material.shininess", "25.0", "25", "±"]
 
 
 def test_a_float32_value_is_written_as_its_shortest_decimal(tmp_path):

@@ -71,10 +71,9 @@ def _command_demo(args) -> None:
     target = render_fn({k: np.asarray(v, np.float32) for k, v in DEMO_TRUTH.items()})
     result = fit(scene, np.asarray(target), list(DEMO_TRUTH), starts=1)
     print(result.report())
-    print(f"\n{'parameter':<44} {'true':>24} {'recovered':>24}")
+    print(f"\n{'parameter':<44} {'true':>24} {'recovered ± stderr':>48}")
     for path, truth in DEMO_TRUTH.items():
-        recovered = result.values[path]
-        print(f"{path:<44} {str(truth):>24} {np.array2string(np.asarray(recovered), precision=4):>24}")
+        print(f"{path:<44} {str(truth):>24} {result.estimate(path):>48}")
 
 
 def _command_fit(args) -> int:

@@ -93,6 +93,11 @@ class FitResult:
             )
         return "\n".join(lines)
 
+    def estimate(self, path: str) -> str:
+        """`path`'s fitted value ± its standard error (or one-sided limit), as the report writes them."""
+        value = self.values[path]
+        return f"{_fmt(value)} ± {_fmt_error(self.stderr[path], self.limits.get(path), value)}"
+
     def to_dict(self) -> dict:
         """The result as JSON data (the fitted scene left out: `phongfit.save_scene` writes it)."""
         return fields(self, [f.name for f in dataclasses.fields(self) if f.name != "scene"])

@@ -83,6 +83,13 @@ def covariance(
     under ROUNDING: float32 renders of the model itself leave that much, correlated as the
     interpolation that made them.)
 
+    An exact fit (residual RMS ρ under ROUNDING: a float render of the model itself) has no
+    noise to average. Its residuals are the rounding of two float32 evaluations of the model,
+    which can round alike at every vertex in just the way a change of a value would (a light's
+    direction, rounded the same way everywhere, is a moved light), so no count of pixels averages
+    them out: each unknown's standard error is then at least Σᵢ|J⁺ₖᵢ|·ρ, what a rounding of ρ at
+    every residual, each of the sign that moves it most, would move it by.
+
     Where the solver stopped short of the optimum (a tolerance met along a weakly determined
     direction, or float32 rounding in the residuals), the Gauss–Newton step δ = J⁺r that would
     remain is added too, as δδᵀ: a noise-free fit is then not claimed to be exact. A value held
@@ -101,8 +108,10 @@ def covariance(
         regions = _equal_value_regions(problem)
         moved = _sums(regions, pseudo_inverse.T)
         independent = independent + (QUANTUM**2 / 12) * moved.T @ moved
-    if np.sqrt(np.mean(r * r)) <= ROUNDING:  # an exact fit: what is left is float32's rounding, not a mismatch
-        return independent + np.outer(step, step), np.ones(n), 0.0, 0
+    rms = np.sqrt(np.mean(r * r))
+    if rms <= ROUNDING:  # an exact fit: what is left is float32's rounding, not a mismatch
+        floor = np.abs(pseudo_inverse) @ np.full(m, rms)
+        return independent + np.outer(step, step) + np.diag(floor**2), np.ones(n), 0.0, 0
     length = correlation_length(problem, r)
     tile = max(8, int(np.ceil(4 * length)))
     scores = _sums(_tiles(problem, tile), J * r[:, None])
