@@ -24,8 +24,8 @@ Kind = Literal["light", "material", "light_model"]
 class Slot:
     """Where a value lives in the lighting pytree: `getattr(lighting.<field>[index], attr)` (or
     `lighting.light_model.<attr>`), and the components of that leaf it fills (RGB of an RGBA
-    colour), or all of it. Compared by value, so that two fits of
-    the same structure share one compiled solver."""
+    colour), or all of it. Compared by value, so that two fits of the same structure share one
+    compiled solver."""
 
     field: str
     index: int

@@ -43,8 +43,8 @@ class Light(eqx.Module):
     by an object) and then, for `frame = "world"`, the viewing matrix take them to eye space, as
     the modelview current when GL_POSITION and GL_SPOT_DIRECTION are set does.
 
-    GL_POSITION is `position` (x, y, z, a value) and `w` (static): w is GL's choice of kind, not a
-    coordinate, so no gradient moves it. w = 0 makes the light `directional` (towards xyz, not
+    GL_POSITION is `position`, its xyz (a value), and `w` (static): w is GL's choice of kind, not
+    a coordinate, so no gradient moves it. w = 0 makes the light `directional` (towards xyz, not
     attenuated); any other w puts it at the point xyz/w. A new w (`dataclasses.replace`) is a new
     structure, which `jax.jit` traces again. The light is a spot wherever `spot_cutoff` is not
     180, as a value: a cutoff set in the pytree takes effect (GL spotlights directional lights
