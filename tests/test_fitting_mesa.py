@@ -193,9 +193,9 @@ def _perturbed(
         if path.endswith(".position"):
             if lattice:
                 light = next(l for l in scene.lights if str(l.index) == path.split(".")[1])
-                assert light.position[3] == 1.0, "a positional light with w = 1 expected"
+                assert light.w == 1.0, "a positional light with w = 1 expected"
                 # on the sphere through the problem's own start, around the direction of `centre`
-                points = _lattice_sphere(value, float(np.linalg.norm(light.position[:3])), position_spread)
+                points = _lattice_sphere(value, float(np.linalg.norm(light.position)), position_spread)
                 out[path] = points[rng.integers(len(points))]
             else:
                 out[path] = value * (1 + rng.uniform(-position_spread, position_spread, value.shape))

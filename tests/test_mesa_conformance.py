@@ -180,7 +180,7 @@ def test_generated_scenes_cover_every_scene_key():
                 seen.add("disabled light")
             if not np.allclose(light.model_matrix, np.eye(4)):
                 seen.add("light model_matrix")
-            if not light.directional and light.position[3] != 1:
+            if not light.directional and light.w != 1:
                 seen.add("positional w != 1")
             if not light.directional and (light.linear_attenuation > 0 or light.quadratic_attenuation > 0):
                 seen.add("attenuation")
@@ -370,15 +370,11 @@ def _nl_nh(scene):
     obj = scene.objects[0]
     eye, n = scene_gen.lit_normals(scene, obj)
     light = scene.lights[0]
-    to = (
-        light.position[:3] / light.position[3] - eye
-        if light.position[3]
-        else np.broadcast_to(light.position[:3], eye.shape)
-    )
+    to = light.position / light.w - eye if light.w else np.broadcast_to(light.position, eye.shape)
     L = to / np.linalg.norm(to, axis=1, keepdims=True)
     h = L + [0.0, 0.0, 1.0]
     h /= np.linalg.norm(h, axis=1, keepdims=True)
-    dist = np.linalg.norm(light.position[:3] / light.position[3] - eye, axis=1) if light.position[3] else None
+    dist = np.linalg.norm(light.position / light.w - eye, axis=1) if light.w else None
     return np.einsum("ij,ij->i", n, L), np.einsum("ij,ij->i", n, h), dist
 
 
