@@ -8,6 +8,7 @@ import numpy as np
 
 from .._camera import Camera
 from .._meshes import Mesh
+from .._plain import widened
 from .._state import CameraResponse, Light, Lighting, LightModel, Material
 from ._keys import FRAMES
 
@@ -53,8 +54,9 @@ class Scene:
         )
 
     def with_lighting(self, lighting: Lighting) -> "Scene":
-        """The same scene with the values of `lighting` (as float64 numpy arrays)."""
-        lighting = jax.tree_util.tree_map(lambda x: np.asarray(x, dtype=np.float64), lighting)
+        """The same scene with the values of `lighting` as float64 numpy arrays: a float32 value as
+        its shortest decimal (`_plain.widened`), which a file then holds as it is."""
+        lighting = jax.tree_util.tree_map(lambda x: np.asarray(widened(x), dtype=np.float64), lighting)
         objects = tuple(
             dataclasses.replace(o, material=front, back_material=back)
             for o, front, back in zip(self.objects, lighting.materials, lighting.back_materials)
@@ -103,10 +105,11 @@ class Scene:
         view = (reference or self.camera).view_matrix()
         model = np.asarray(light.model_matrix)
         change = np.linalg.inv(model) @ (np.linalg.inv(view) if frame == "world" else view) @ model
+        p = change @ light.homogeneous
         moved = dataclasses.replace(
             light,
             frame=frame,
-            position=change @ np.asarray(light.position),
+            position=p[:3] if light.directional else p[:3] * (light.w / p[3]),  # w kept: the same kind
             spot_direction=change[:3, :3] @ np.asarray(light.spot_direction),
         )
         return dataclasses.replace(self, lights=(*self.lights[:k], moved, *self.lights[k + 1 :]))

@@ -278,7 +278,7 @@ def question_frame(scene: Scene | None = None) -> Answer:
     other = "world" if frame == "eye" else "eye"
     floor = sum(t.size for t in targets) * QUANTUM**2 / 24  # ½Σr² of 8-bit rounding alone
     ratio = costs[other] / max(costs[frame], floor)
-    position = ", ".join(f"{x:.4g}" for x in light.position)
+    position = ", ".join(f"{x:.4g}" for x in light.homogeneous)
     look = ", ".join(f"{x:.4g}" for x in np.concatenate([scene.camera.eye, scene.camera.center, scene.camera.up]))
     if frame == "eye":
         words = (
