@@ -1,7 +1,13 @@
+import os
+
 import numpy as np
 import pytest
 
 import phongfit
+
+# The command turns on JAX's persistent compilation cache in the user's cache folder: not in tests
+# (those of the cache give their subprocesses a folder of their own).
+os.environ["PHONGFIT_CACHE_DIR"] = "off"
 
 
 def one_vertex_scene(

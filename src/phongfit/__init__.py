@@ -1,6 +1,7 @@
 """phongfit: OpenGL's fixed-function lighting, exact and differentiable in JAX."""
 
 from ._camera import Camera as Camera
+from ._compilation_cache import enable_compilation_cache as enable_compilation_cache
 from ._errors import ArgumentError as ArgumentError, SceneError as SceneError
 from ._explain import Explanation as Explanation, explain as explain, format_explanations as format_explanations
 from ._fit import FitOptions as FitOptions, FitResult as FitResult, fit as fit, fit_many as fit_many

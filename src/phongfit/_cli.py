@@ -419,6 +419,9 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    from ._compilation_cache import enable_compilation_cache
+
+    enable_compilation_cache()  # $PHONGFIT_CACHE_DIR, or the user's cache folder; off with PHONGFIT_CACHE_DIR=off
     args.written = []  # outputs renamed into place so far, each one whole
     try:
         status = args.run(args)

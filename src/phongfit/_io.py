@@ -6,19 +6,19 @@ import pathlib
 import tempfile
 
 import numpy as np
-import OpenImageIO as oiio
 from jaxtyping import Float
 
 from ._errors import SceneError
 from ._limits import over
 
-# suffix: (OpenImageIO pixel type, channels kept)
+# suffix: (OpenImageIO pixel type, channels kept). OpenImageIO itself is imported by the calls
+# that read and write, so that importing phongfit does not wait for it.
 FORMATS = {
-    ".png": (oiio.UINT8, 4),
-    ".exr": (oiio.FLOAT, 4),
-    ".tif": (oiio.FLOAT, 4),
-    ".tiff": (oiio.FLOAT, 4),
-    ".hdr": (oiio.FLOAT, 3),
+    ".png": ("uint8", 4),
+    ".exr": ("float", 4),
+    ".tif": ("float", 4),
+    ".tiff": ("float", 4),
+    ".hdr": ("float", 3),
 }
 
 
@@ -62,10 +62,12 @@ def write_image(path: str | os.PathLike, image: Float[np.ndarray, "H W C"], forc
         raise SceneError(str(path), "", f"cannot write {suffix or 'a file without a suffix'}; use {', '.join(FORMATS)}")
     pixel_type, channels = FORMATS[suffix]
     image = np.asarray(image, dtype=np.float32)[..., :channels]
-    pixels = to_8bit(image) if pixel_type == oiio.UINT8 else np.ascontiguousarray(image)
+    pixels = to_8bit(image) if pixel_type == "uint8" else np.ascontiguousarray(image)
     height, width, c = pixels.shape
 
     def write(temporary: str) -> None:
+        import OpenImageIO as oiio
+
         output = oiio.ImageOutput.create(temporary)
         if output is None:
             raise OSError(_one_line(oiio.geterror()))
@@ -99,6 +101,8 @@ def _mode_for(path: pathlib.Path) -> int:
 def read_image(path: str | os.PathLike) -> Float[np.ndarray, "H W C"]:
     """An image file as float32 (H, W, C): 8-bit files as k/255, float files as stored. Its
     size is checked against PHONGFIT_MAX_PIXELS before its pixels are read."""
+    import OpenImageIO as oiio
+
     name = str(path)
     image_input = oiio.ImageInput.open(name)
     if image_input is None:
@@ -107,7 +111,7 @@ def read_image(path: str | os.PathLike) -> Float[np.ndarray, "H W C"]:
         spec = image_input.spec()
         if message := over(spec.width * spec.height, "pixels", "PHONGFIT_MAX_PIXELS"):
             raise SceneError(name, "", f"{spec.width}x{spec.height} is {message}")
-        pixels = image_input.read_image(0, 0, 0, spec.nchannels, oiio.FLOAT)
+        pixels = image_input.read_image(0, 0, 0, spec.nchannels, "float")
         if pixels is None or image_input.has_error:
             raise SceneError(
                 name, "", f"cannot read the image ({_one_line(image_input.geterror() or oiio.geterror())})"

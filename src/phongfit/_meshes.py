@@ -4,7 +4,6 @@ import dataclasses
 import pathlib
 
 import numpy as np
-import trimesh
 from jaxtyping import Float, Int
 
 
@@ -47,7 +46,7 @@ def plane(size: tuple[float, float]) -> Mesh:
     return Mesh(vertices, normals, np.array([[0, 1, 3], [1, 2, 3]]))
 
 
-def from_trimesh(mesh: trimesh.Trimesh) -> Mesh:
+def from_trimesh(mesh) -> Mesh:
     """A trimesh mesh, with the normals its file carried, or trimesh's vertex normals."""
     return Mesh(
         np.asarray(mesh.vertices, dtype=np.float64),
@@ -56,24 +55,37 @@ def from_trimesh(mesh: trimesh.Trimesh) -> Mesh:
     )
 
 
+def _trimesh():
+    """trimesh, imported when a mesh needs it: its import (scipy.spatial with it) takes longer
+    than a warm fit of a scene it has no part in."""
+    import trimesh
+
+    return trimesh
+
+
+def vertex_normals(vertices: Float[np.ndarray, "V 3"], faces: Int[np.ndarray, "F 3"]) -> Float[np.ndarray, "V 3"]:
+    """trimesh's vertex normals of a mesh given without normals."""
+    return from_trimesh(_trimesh().Trimesh(vertices, faces, process=False)).normals
+
+
 PRIMITIVES = {
     # name: (defaults, builder, (vertex count, face count) it will make, checked before building)
     "cylinder": ({"strips": 10}, lambda p: cylinder(p["strips"]), lambda p: (2 * p["strips"], 2 * p["strips"])),
     "sphere": (
         {"radius": 1.0, "subdivisions": 3},
-        lambda p: from_trimesh(trimesh.creation.icosphere(p["subdivisions"], p["radius"])),
+        lambda p: from_trimesh(_trimesh().creation.icosphere(p["subdivisions"], p["radius"])),
         lambda p: (10 * 4 ** p["subdivisions"] + 2, 20 * 4 ** p["subdivisions"]),
     ),
     "torus": (
         {"major_radius": 1.0, "minor_radius": 0.3, "major_sections": 32, "minor_sections": 16},
         lambda p: from_trimesh(
-            trimesh.creation.torus(p["major_radius"], p["minor_radius"], p["major_sections"], p["minor_sections"])
+            _trimesh().creation.torus(p["major_radius"], p["minor_radius"], p["major_sections"], p["minor_sections"])
         ),
         lambda p: (p["major_sections"] * p["minor_sections"], 2 * p["major_sections"] * p["minor_sections"]),
     ),
     "box": (
         {"extents": [2.0, 2.0, 2.0]},
-        lambda p: from_trimesh(trimesh.creation.box(p["extents"])),
+        lambda p: from_trimesh(_trimesh().creation.box(p["extents"])),
         lambda p: (8, 12),
     ),
     "plane": ({"size": [2.0, 2.0]}, lambda p: plane(p["size"]), lambda p: (4, 2)),
@@ -86,6 +98,7 @@ MESH_FORMATS = (".obj", ".off", ".ply", ".stl", ".glb", ".gltf")
 
 def load_mesh_file(path: pathlib.Path) -> Mesh:
     """A mesh file through trimesh (one of `MESH_FORMATS`), vertex order kept."""
+    trimesh = _trimesh()
     loaded = trimesh.load(str(path), force="mesh", process=False)
     if not isinstance(loaded, trimesh.Trimesh):
         raise ValueError("holds no triangle mesh")

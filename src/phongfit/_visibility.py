@@ -5,7 +5,8 @@ lighting is fitted, so this is all the rasterisation a fit needs."""
 import dataclasses
 
 import numpy as np
-import trimesh
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
 from jaxtyping import Bool, Float, Int
 
 from ._camera import Camera
@@ -40,9 +41,7 @@ def trace(camera: Camera, meshes: list[tuple[np.ndarray, np.ndarray]]) -> Visibi
     directions = camera.ray_directions().reshape(-1, 3)
     origins = camera.near * directions
     if len(faces):
-        intersector = trimesh.ray.ray_pyembree.RayMeshIntersector(trimesh.Trimesh(vertices, faces, process=False))
-        unit = directions / np.linalg.norm(directions, axis=1, keepdims=True)
-        face = intersector.intersects_first(origins, unit)
+        face = _first_hits(vertices, faces, origins, directions / np.linalg.norm(directions, axis=1, keepdims=True))
     else:
         face = np.full(len(directions), -1)
     pixel = np.flatnonzero(face >= 0)
@@ -62,6 +61,20 @@ def trace(camera: Camera, meshes: list[tuple[np.ndarray, np.ndarray]]) -> Visibi
         point=point[keep],
         clockwise=clockwise[keep],
     )
+
+
+def _first_hits(vertices, faces, origins, unit) -> Int[np.ndarray, " R"]:
+    """The first face each ray hits (−1 for none), by Embree in float32, on the mesh moved to
+    the origin and scaled to a diagonal of 100 as trimesh's embreex wrapper does (for its
+    precision at any scale); embreex directly, since importing trimesh takes longer than a
+    whole warm fit."""
+    used = vertices[faces].reshape(-1, 3)
+    low = vertices.min(axis=0)
+    scale = 100.0 / max(float(np.linalg.norm(np.ptp(used, axis=0))), np.finfo(float).tiny)
+    scene = rtcore_scene.EmbreeScene()
+    TriangleMesh(scene=scene, vertices=((vertices - low) * scale).astype(np.float32), indices=faces.astype(np.int32))
+    origins = (origins.astype(np.float32).astype(np.float64) - low) * scale
+    return scene.run(origins.astype(np.float32), unit.astype(np.float32))
 
 
 def _moller_trumbore(

@@ -4,6 +4,7 @@ stable API: names here change with the code. Everything a user needs is in `phon
 from . import _lighting as lighting  # noqa: F401 (the evaluator module, whose thresholds a test may change)
 from ._cache import LRUCache as LRUCache
 from ._cli import FLAGS as FLAGS, main as main
+from ._compilation_cache import default_folder as default_cache_folder  # noqa: F401 (the command's cache folder)
 from ._explain import GOOD_REDUCTION as GOOD_REDUCTION, candidate_groups as candidate_groups
 from ._fit import load_target as load_target
 from ._fit._compile import PROGRAMS as PROGRAMS

@@ -115,13 +115,24 @@ def _solve(setup, optimiser, options: FitOptions, devices, name: str, searched: 
     with recording(options.verbose) as (session, recorder):
         t0 = time.perf_counter()
         explore = len(z_starts) > 1 and not searched
+        said = lambda what: what if options.verbose else None
         if explore:
             explorer, explored = compiled_solver(
-                place(coarse(setup.problem)), z_starts, optimiser, EXPLORE_STEPS, False
+                place(coarse(setup.problem)),
+                z_starts,
+                optimiser,
+                EXPLORE_STEPS,
+                False,
+                announce=said(f"the exploration of {len(z_starts)} starts"),
             )
         starts = z_starts[:1] if explore else z_starts
         compiled, dynamic = compiled_solver(
-            problem, starts, optimiser, options.max_steps, options.verbose or options.history
+            problem,
+            starts,
+            optimiser,
+            options.max_steps,
+            options.verbose or options.history,
+            announce=said("the solve"),
         )
         compile_time = time.perf_counter() - t0
         t0 = time.perf_counter()

@@ -2,7 +2,9 @@
 structure (its static parts, tree structure, shapes, dtypes and shardings), so that a new
 target or start re-uses what was compiled for the same structure."""
 
-from collections.abc import Hashable
+import threading
+import time
+from collections.abc import Callable, Hashable
 
 import equinox as eqx
 import jax
@@ -11,6 +13,38 @@ from .._cache import LRUCache
 
 KEPT_PROGRAMS = 32  # compiled solves kept; the least recently used is dropped beyond
 PROGRAMS = LRUCache(KEPT_PROGRAMS)
+
+
+class _Lookups(threading.local):
+    """This thread's count of JAX's persistent-cache hits and misses, from its monitoring events."""
+
+    hits = misses = 0
+
+
+_LOOKUPS = _Lookups()
+_EVENTS = {"/jax/compilation_cache/cache_hits": "hits", "/jax/compilation_cache/cache_misses": "misses"}
+
+
+def _count(event: str, **_) -> None:
+    if event in _EVENTS:
+        setattr(_LOOKUPS, _EVENTS[event], getattr(_LOOKUPS, _EVENTS[event]) + 1)
+
+
+jax.monitoring.register_event_listener(_count)
+
+
+def announced(build: Callable[[], object], what: str | None):
+    """`build()`, saying before that it compiles `what` and after how long it took, and whether
+    the program came from the persistent compilation cache (every lookup meanwhile a hit);
+    silently when `what` is None."""
+    if what is None:
+        return build()
+    print(f"compiling {what} (first run for this problem's structure)", flush=True)
+    hits, misses, start = _LOOKUPS.hits, _LOOKUPS.misses, time.perf_counter()
+    program = build()
+    loaded = _LOOKUPS.hits > hits and _LOOKUPS.misses == misses
+    print(f"  {'loaded from the compilation cache' if loaded else 'compiled'} in {time.perf_counter() - start:.2f} s")
+    return program
 
 
 def structure(tree) -> tuple[object, Hashable]:

@@ -12,7 +12,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
-from ._compile import PROGRAMS, structure
+from ._compile import PROGRAMS, announced, structure
 from ._problem import Problem
 from ._solvers import StopWhenStationary, last_accepted
 
@@ -76,13 +76,16 @@ def _reporting(solver, session):
         return solver
 
 
-def compiled_solver(problem: Problem, z_starts, solver, max_steps: int, report: bool, batched: bool = False):
+def compiled_solver(
+    problem: Problem, z_starts, solver, max_steps: int, report: bool, batched: bool = False, announce: str | None = None
+):
     """The whole multi-start solve as one compiled XLA program, compiled once per structure
     (parameters, scene layout, shapes, shardings, the solver and whether it reports its steps):
     a new target or start re-uses it. Called with `(dynamic, session)`, it returns every start's
     solution, cost, outcome and steps, and the residuals and Jacobian at the best start's
     solution (`_at_solution`). `batched`: `problem` and `z_starts` carry a leading axis of
-    independent fits, all solved in the one program."""
+    independent fits, all solved in the one program. `announce`: what to call the program in
+    the lines that say it is compiled, and in how long (none when it is None)."""
     dynamic, key = structure((problem, z_starts))
     static = key[0]
 
@@ -106,7 +109,8 @@ def compiled_solver(problem: Problem, z_starts, solver, max_steps: int, report: 
         program = jax.vmap(solve_starts, in_axes=(0, None)) if batched else solve_starts
         return jax.jit(program).lower(dynamic, jnp.int32(0)).compile()
 
-    return PROGRAMS.get(("solve", key, _solver_key(solver), max_steps, report, batched), build), dynamic
+    key = ("solve", key, _solver_key(solver), max_steps, report, batched)
+    return PROGRAMS.get(key, lambda: announced(build, announce)), dynamic
 
 
 def _solver_key(solver):

@@ -12,12 +12,11 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-import trimesh
 
 from .._camera import Camera
 from .._errors import SceneError
 from .._limits import over
-from .._meshes import MESH_FORMATS, PRIMITIVES, Mesh, from_trimesh, load_mesh_file
+from .._meshes import MESH_FORMATS, PRIMITIVES, Mesh, load_mesh_file, vertex_normals
 from .._state import Light, LightModel, Material
 from . import _keys as keys
 from ._model import Scene, SceneObject
@@ -317,7 +316,7 @@ class _Reader:
                 self.fail(f"{key}.normals", f"has {len(normals)} rows; one per vertex ({len(vertices)}) is needed")
         else:
             self.checked_mesh(Mesh(vertices, vertices, faces), key)  # faces in range before trimesh reads them
-            normals = from_trimesh(trimesh.Trimesh(vertices, faces, process=False)).normals
+            normals = vertex_normals(vertices, faces)
         return self.checked_mesh(Mesh(vertices, normals, faces), key)
 
     def within_caps(self, key: str, vertices: int, faces: int, what: str) -> None:

@@ -1,0 +1,96 @@
+"""A cold fit's start: what `import phongfit` imports, and the persistent compilation cache that
+the command turns on (each run in a fresh process, as a user's would be)."""
+
+import os
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+import phongfit
+from phongfit.internals import default_cache_folder
+
+SRC = pathlib.Path(phongfit.__file__).parents[1]
+CYLINDER = pathlib.Path(phongfit.__file__).parent / "scenes" / "shaded_cylinder.toml"
+FREE = "objects.cylinder.material.shininess"
+
+
+def _run(args: list[str], **env) -> subprocess.CompletedProcess:
+    environment = {**os.environ, "PYTHONPATH": str(SRC), **env}
+    out = subprocess.run([sys.executable, *args], env=environment, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    return out
+
+
+def test_import_leaves_out_what_only_some_calls_use():
+    modules = ("trimesh", "scipy.spatial", "matplotlib", "skimage", "OpenImageIO")
+    out = _run(["-c", f"import sys, phongfit; print([m for m in {modules!r} if m in sys.modules])"])
+    assert out.stdout.strip() == "[]"
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """A 32² ShadedCylinder scene file, and a target rendered with its shininess changed."""
+    folder = tmp_path_factory.mktemp("small")
+    scene = folder / "scene.toml"
+    scene.write_text(CYLINDER.read_text().replace("width = 256", "width = 32").replace("height = 256", "height = 32"))
+    changed = folder / "changed.toml"
+    changed.write_text(scene.read_text().replace("shininess = 10.0", "shininess = 25.0"))
+    target = phongfit.write_image(folder / "target.png", phongfit.render(phongfit.load_scene(changed)))
+    return scene, target
+
+
+def _entries(folder: pathlib.Path) -> list[str]:
+    return sorted(p.name for p in folder.iterdir()) if folder.is_dir() else []
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the user cache folder is $XDG_CACHE_HOME's on Linux")
+def test_the_command_caches_in_the_user_cache_folder_unless_off(small, tmp_path, monkeypatch):
+    scene, target = small
+    fit = ["-m", "phongfit", "fit", str(scene), "--target", str(target), "--free", FREE]
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    _run(fit, PHONGFIT_CACHE_DIR="off")
+    assert not (tmp_path / "phongfit").exists()
+    monkeypatch.delenv("PHONGFIT_CACHE_DIR")  # conftest's "off"
+    _run(fit)
+    assert any(name.startswith("jit_solve_starts-") for name in _entries(tmp_path / "phongfit" / "jax"))
+
+
+def test_a_second_process_loads_what_it_can_from_the_folder(small, tmp_path):
+    """The exploration of the starts is loaded; the solve that prints its steps (verbose) is not,
+    since JAX keeps no program that calls back to Python."""
+    scene, target = small
+    script = (
+        "import sys, phongfit; print(phongfit.enable_compilation_cache()); "
+        "phongfit.fit(sys.argv[1], sys.argv[2], ['lights.0.position'], verbose=True)"
+    )
+    folder = tmp_path / "moved"
+    first = _run(["-c", script, str(scene), str(target)], PHONGFIT_CACHE_DIR=str(folder)).stdout.splitlines()
+    said = "(first run for this problem's structure)"
+    assert first[0] == str(folder)
+    assert first[1] == f"compiling the exploration of 8 starts {said}" and first[3] == f"compiling the solve {said}"
+    assert first[2].startswith("  compiled in ") and first[4].startswith("  compiled in ")
+    assert any(name.startswith("jit_solve_starts-") for name in _entries(folder))
+    second = _run(["-c", script, str(scene), str(target)], PHONGFIT_CACHE_DIR=str(folder)).stdout.splitlines()
+    assert second[2].startswith("  loaded from the compilation cache in ")
+    assert second[4].startswith("  compiled in ")
+
+
+@pytest.mark.parametrize("value", ["off", "0", "", " OFF "])
+def test_the_variable_turns_the_cache_off(monkeypatch, value):
+    monkeypatch.setenv("PHONGFIT_CACHE_DIR", value)
+    assert default_cache_folder() is None
+    assert phongfit.enable_compilation_cache() is None
+
+
+def test_the_variable_moves_the_cache(monkeypatch, tmp_path):
+    monkeypatch.setenv("PHONGFIT_CACHE_DIR", str(tmp_path / "here"))
+    assert default_cache_folder() == tmp_path / "here"
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="the user cache folder is $XDG_CACHE_HOME's on Linux")
+def test_the_default_folder_is_the_user_cache_folder(monkeypatch, tmp_path):
+    monkeypatch.delenv("PHONGFIT_CACHE_DIR")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    assert default_cache_folder() == tmp_path / "phongfit" / "jax"
