@@ -57,9 +57,9 @@ def test_the_command_caches_in_the_user_cache_folder_unless_off(small, tmp_path,
     assert any(name.startswith("jit_solve_starts-") for name in _entries(tmp_path / "phongfit" / "jax"))
 
 
-def test_a_second_process_loads_what_it_can_from_the_folder(small, tmp_path):
-    """The exploration of the starts is loaded; the solve that prints its steps (verbose) is not,
-    since JAX keeps no program that calls back to Python."""
+def test_a_second_process_loads_both_programs_from_the_folder(small, tmp_path):
+    """The exploration of the starts, and the solve that prints its steps (verbose): its steps
+    are kept in the solver's state, not sent to Python, whose callbacks JAX would not cache."""
     scene, target = small
     script = (
         "import sys, phongfit; print(phongfit.enable_compilation_cache()); "
@@ -74,7 +74,8 @@ def test_a_second_process_loads_what_it_can_from_the_folder(small, tmp_path):
     assert any(name.startswith("jit_solve_starts-") for name in _entries(folder))
     second = _run(["-c", script, str(scene), str(target)], PHONGFIT_CACHE_DIR=str(folder)).stdout.splitlines()
     assert second[2].startswith("  loaded from the compilation cache in ")
-    assert second[4].startswith("  compiled in ")
+    assert second[4].startswith("  loaded from the compilation cache in ")
+    assert any(line.startswith("  step ") for line in second[5:])
 
 
 @pytest.mark.parametrize("value", ["off", "0", "", " OFF "])

@@ -14,7 +14,7 @@ from jaxtyping import Array, Float
 
 from ._compile import PROGRAMS, announced, structure
 from ._problem import Problem
-from ._solvers import StopWhenStationary, last_accepted
+from ._solvers import StopWhenStationary, keeping_costs, last_accepted
 
 
 class Recorder:
@@ -60,9 +60,27 @@ def _deliver(session, step, cost) -> None:
         recorder.step(step, cost)
 
 
+def _replay(program):
+    """`program`, whose solver kept each start's cost before each step (`keeping_costs`), sending
+    them to its session's recorder when it returns, as optimistix's verbose hook would have sent
+    them step by step: at step k the least over the starts of the cost then, a start that has
+    stopped (after n steps) counting with its final cost."""
+
+    def run(dynamic, session):
+        (zs, costs, results, steps), at_best, before = program(dynamic, session)
+        before, final, n = np.asarray(before), np.asarray(costs), np.asarray(steps)
+        for k in range(1, int(n.max(initial=0))):
+            _deliver(session, k, np.min(np.where(k < n, before[:, k], final)))
+        return (zs, costs, results, steps), at_best
+
+    return run
+
+
 def _reporting(solver, session):
     """`solver` with optimistix's per-step `verbose` hook sending each step's cost, with the
-    session number, to the host: a round trip per step, so only when the steps are wanted."""
+    session number, to the host: a round trip per step, so only when the steps are wanted, and
+    only for solvers that cannot keep them in their state (`keeping_costs`): JAX's persistent cache
+    keeps no program that calls back to Python."""
 
     def hook(**info) -> None:
         cost = info.get("loss_last_accepted_step", info.get("loss", (None, None)))[1]
@@ -88,29 +106,32 @@ def compiled_solver(
     the lines that say it is compiled, and in how long (none when it is None)."""
     dynamic, key = structure((problem, z_starts))
     static = key[0]
+    keeper = keeping_costs(solver, max_steps) if report and not batched else None
 
     def build():
         def solve(problem, z, session):
-            optimiser = _reporting(solver, session) if report else solver
+            optimiser = keeper if keeper is not None else _reporting(solver, session) if report else solver
             solution = optx.least_squares(problem, optimiser, z, max_steps=max_steps, throw=False)
             r, jacobian = _at_solution(problem, solution)
-            return (solution.value, 0.5 * jnp.sum(r * r), solution.result, solution.stats["num_steps"]), (r, jacobian)
+            solved = (solution.value, 0.5 * jnp.sum(r * r), solution.result, solution.stats["num_steps"])
+            return solved, (r, jacobian), solution.state.costs if keeper else ()
 
         def solve_starts(dynamic, session):
             problem, z_starts = eqx.combine(dynamic, static)
             if len(z_starts) == 1:  # batching the solver's loop would cost a third of its tracing and compiling
-                solved, at_best = solve(problem, z_starts[0], session)
-                solved = jax.tree_util.tree_map(lambda x: x[None], solved)
+                solved, at_best, before = solve(problem, z_starts[0], session)
+                solved, before = jax.tree_util.tree_map(lambda x: x[None], (solved, before))
             else:
-                solved, at_solutions = jax.vmap(lambda z: solve(problem, z, session))(z_starts)
+                solved, at_solutions, before = jax.vmap(lambda z: solve(problem, z, session))(z_starts)
                 at_best = jax.tree_util.tree_map(lambda x: x[best_index(solved[1])], at_solutions)
-            return solved, at_best
+            return (solved, at_best, before) if keeper else (solved, at_best)
 
         program = jax.vmap(solve_starts, in_axes=(0, None)) if batched else solve_starts
         return jax.jit(program).lower(dynamic, jnp.int32(0)).compile()
 
     key = ("solve", key, _solver_key(solver), max_steps, report, batched)
-    return PROGRAMS.get(key, lambda: announced(build, announce)), dynamic
+    program = PROGRAMS.get(key, lambda: announced(build, announce))
+    return (_replay(program) if keeper else program), dynamic
 
 
 def _solver_key(solver):

@@ -8,7 +8,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import lineax as lx
 import optimistix as optx
-from jaxtyping import Array, Bool
+from jaxtyping import Array, Bool, Float
 
 # A solve is stationary when a full Gauss–Newton step δ = J⁺r would lower the cost ½‖r‖² by no
 # more than this fraction of ½σ̂²: δ is then 1/100 of a standard error long (in the metric of
@@ -23,10 +23,12 @@ def least_decrease(cost, residuals: int, unknowns: int):
 
 
 class StationaryState(eqx.Module):
-    """The wrapped solver's state, and whether its last accepted point is stationary."""
+    """The wrapped solver's state, whether its last accepted point is stationary, and (when the
+    solver records them) the cost at the last accepted point before each step."""
 
     inner: Any
     stationary: Bool[Array, ""]
+    costs: Float[Array, " steps"]
 
 
 class StopWhenStationary(optx.AbstractLeastSquaresSolver):
@@ -40,6 +42,7 @@ class StopWhenStationary(optx.AbstractLeastSquaresSolver):
     left in the residuals there is not noise about an optimum that a Gauss–Newton step sees."""
 
     solver: optx.AbstractLeastSquaresSolver
+    record: int = eqx.field(static=True, default=0)  # steps whose costs the state keeps (`keeping_costs`)
 
     @property
     def rtol(self) -> float:
@@ -54,12 +57,17 @@ class StopWhenStationary(optx.AbstractLeastSquaresSolver):
         return self.solver.norm
 
     def init(self, fn, y, args, options, f_struct, aux_struct, tags):
-        return StationaryState(self.solver.init(fn, y, args, options, f_struct, aux_struct, tags), jnp.array(False))
+        inner = self.solver.init(fn, y, args, options, f_struct, aux_struct, tags)
+        return StationaryState(inner, jnp.array(False), jnp.full(self.record, jnp.nan))
 
     def step(self, fn, y, args, options, state, tags):
+        costs = state.costs
+        if self.record:  # the cost optimistix's verbose hook reports at this step: its last accepted point's
+            cost = 0.5 * jnp.sum(state.inner.f_info.residual**2)
+            costs = costs.at[state.inner.num_steps].set(cost, mode="drop")
         # tested here, not in `terminate`, which optimistix also calls (and compiles) before the loop
         y, inner, aux = self.solver.step(fn, y, args, options, state.inner, tags)
-        return y, StationaryState(inner, stationary(inner.f_info)), aux
+        return y, StationaryState(inner, stationary(inner.f_info), costs), aux
 
     def terminate(self, fn, y, args, options, state, tags):
         done, result = self.solver.terminate(fn, y, args, options, state.inner, tags)
@@ -89,6 +97,13 @@ def stationary(f_info: optx.FunctionInfo.ResidualJac):
         basis.append(jnp.where(independent, v / jnp.where(independent, remaining, 1.0), 0.0))
     predicted = 0.5 * sum((q @ r) ** 2 for q in basis)
     return predicted <= least_decrease(0.5 * (r @ r), *J.shape)
+
+
+def keeping_costs(solver, steps: int):
+    """`solver` keeping in its state the cost before each of its first `steps` steps, which a
+    compiled program returns with no call back to Python (so that JAX's persistent cache may keep
+    it); None for a solver that is not `StopWhenStationary`'s."""
+    return StopWhenStationary(solver.solver, steps) if isinstance(solver, StopWhenStationary) else None
 
 
 def _stopping(solver):
