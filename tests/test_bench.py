@@ -2,6 +2,7 @@
 same equation as phongfit's evaluator (so that its ratios compare the same work)."""
 
 import json
+import os
 
 import jax.numpy as jnp
 import numpy as np
@@ -29,9 +30,22 @@ def test_exponent_of_a_power_law():
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
+    """The quick bench's JSON, run with the command's compilation cache in a folder of its own
+    (`bench_cache`), which it must leave empty: its compile times are compilations."""
     out = tmp_path_factory.mktemp("bench") / "bench.json"
-    assert main(["bench", "--quick", "--json", str(out)]) == 0
+    os.environ["PHONGFIT_CACHE_DIR"] = str(tmp_path_factory.mktemp("bench_cache"))
+    try:
+        assert main(["bench", "--quick", "--json", str(out)]) == 0
+    finally:
+        os.environ["PHONGFIT_CACHE_DIR"] = "off"  # conftest's
     return out
+
+
+@pytest.mark.mesa  # the quick bench compares with Mesa's GL where it is installed
+@pytest.mark.slow
+def test_the_bench_compiles_rather_than_loads_from_the_cache(quick, tmp_path_factory):
+    folder = tmp_path_factory.getbasetemp() / "bench_cache0"
+    assert folder.is_dir() and not list(folder.iterdir())
 
 
 @pytest.mark.mesa  # the quick bench compares with Mesa's GL where it is installed

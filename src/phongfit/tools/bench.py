@@ -543,6 +543,11 @@ def main(quick: bool, json_path: str | None, force: bool) -> None:
 
     if json_path and pathlib.Path(json_path).exists() and not force:
         raise FileExistsError(f"{json_path}: exists; pass --force to replace it")
+    from jax.experimental.compilation_cache import compilation_cache
+
+    # the compile times measured here are compilations: not loads from the cache the command turned on
+    jax.config.update("jax_compilation_cache_dir", None)
+    compilation_cache.reset_cache()
     results = run(quick)
     print(report(results))
     if json_path:
