@@ -536,6 +536,9 @@ def _run(argv: list[str] | None, state: dict) -> int:
     state["command"] = args.command
     try:
         _check_files(args)
+        from ._compilation_cache import enable_compilation_cache
+
+        enable_compilation_cache()  # $PHONGFIT_CACHE_DIR, or the user's cache folder; off with PHONGFIT_CACHE_DIR=off
         status = args.run(args)
     except (SceneError, FileExistsError, OSError) as error:
         message = error.with_flag(FLAGS) if isinstance(error, ArgumentError) else error
