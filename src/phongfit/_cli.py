@@ -213,6 +213,40 @@ def _command_quiz(args) -> int:
     return 0 if all(a.ok for a in answers) else 1
 
 
+def _command_lab(args) -> int:
+    import secrets
+    import socket
+    import webbrowser
+
+    import uvicorn
+
+    from ._scene import default_scene, load_scene
+    from .tools.lab.server import make_app
+
+    scene = load_scene(args.scene) if args.scene else default_scene()
+    token = None if args.host in ("127.0.0.1", "localhost", "::1") else secrets.token_urlsafe(24)
+    listener = socket.socket(socket.AF_INET6 if ":" in args.host else socket.AF_INET)
+    try:
+        listener.bind((args.host, args.port))
+    except OSError as error:
+        raise ArgumentError(
+            "port",
+            "",
+            f"cannot listen on {args.host}:{args.port} ({error.strerror}); choose another --port, or 0 for a free one",
+        ) from None
+    port = listener.getsockname()[1]
+    host = f"[{args.host}]" if ":" in args.host else args.host
+    url = f"http://{host}:{port}/" + (f"?token={token}" if token else "")
+    print(url, flush=True)
+    print(f"serving {args.scene or 'the built-in ShadedCylinder'}; Ctrl-C stops", flush=True)
+    if not args.no_browser:
+        webbrowser.open(url)
+    server = uvicorn.Server(uvicorn.Config(make_app(scene, token), log_level="warning"))
+    server.run(sockets=[listener])
+    print("phongfit lab: stopped")
+    return 0
+
+
 def _at_least_one(text: str) -> int:
     if not text.isdigit() or int(text) < 1:
         raise argparse.ArgumentTypeError(f"must be a whole number >= 1; got {text!r}")
@@ -396,6 +430,22 @@ def _add_bench(commands) -> None:
     bench.set_defaults(run=_command_bench)
 
 
+def _add_lab(commands) -> None:
+    lab = commands.add_parser(
+        "lab",
+        help="the lighting lab: every GL value of a scene at hand in a web page",
+        description="Serve a local web page with SCENE (default: the built-in ShadedCylinder) rendered by phongfit: "
+        "a control for every GL value, a trackball, the GL code, sensitivity maps, fits and explain. Prints the "
+        "page's URL first and opens it in the browser. With a --host other than 127.0.0.1 the URL carries a random "
+        "token, and requests without it are refused.",
+    )
+    lab.add_argument("scene", nargs="?", metavar="SCENE", help="scene file, .toml or .json")
+    lab.add_argument("--port", type=int, default=8765, help="port to listen on (default: 8765; 0: a free one)")
+    lab.add_argument("--host", default="127.0.0.1", help="address to listen on (default: 127.0.0.1)")
+    lab.add_argument("--no-browser", action="store_true", help="do not open the page in a browser")
+    lab.set_defaults(run=_command_lab)
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="phongfit",
@@ -412,6 +462,7 @@ def _parser() -> argparse.ArgumentParser:
         _add_check_grads,
         _add_sensitivity,
         _add_bench,
+        _add_lab,
     ):
         add(commands)
     return parser

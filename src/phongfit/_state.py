@@ -139,10 +139,11 @@ def to_jax(tree):
     """A copy of `tree` with every array leaf a JAX array: floats in the default float dtype
     (float32, or float64 under jax_enable_x64), integers as int32."""
 
+    # cast in NumPy and put: jnp.asarray of a NumPy array runs a compiled program per new shape
     def convert(x):
         x = np.asarray(x)
         if np.issubdtype(x.dtype, np.floating):
-            return jnp.asarray(x, dtype=jnp.result_type(float))
-        return jnp.asarray(x, dtype=jnp.int32 if np.issubdtype(x.dtype, np.integer) else x.dtype)
+            return jax.device_put(x.astype(jnp.result_type(float), copy=False))
+        return jax.device_put(x.astype(np.int32, copy=False) if np.issubdtype(x.dtype, np.integer) else x)
 
     return jax.tree_util.tree_map(convert, tree)

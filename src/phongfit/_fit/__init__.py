@@ -121,7 +121,7 @@ def _solve(setup, optimiser, options: FitOptions, devices, name: str, searched: 
             )
         starts = z_starts[:1] if explore else z_starts
         compiled, dynamic = compiled_solver(
-            problem, starts, optimiser, options.max_steps, options.verbose or options.history
+            problem, starts, optimiser, options.max_steps, bool(options.verbose) or options.history
         )
         compile_time = time.perf_counter() - t0
         t0 = time.perf_counter()

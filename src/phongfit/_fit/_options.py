@@ -1,6 +1,7 @@
 """How a fit is solved: the options `fit` and `fit_many` share, and the solver they name."""
 
 import dataclasses
+from collections.abc import Callable
 
 import optimistix as optx
 
@@ -27,7 +28,8 @@ class FitOptions:
         8 by default (the scene's, then positions spread around the scene), 16 with a spot
         cutoff free (a grid over it), else 1.
     - `seed`: the seed of the spread starts.
-    - `verbose`: print a line per solver step.
+    - `verbose`: print a line per solver step; or a function, called with (step, cost) at each
+        step instead (from the thread the fit runs in).
     - `history`: keep the cost per step (`FitResult.history`).
     """
 
@@ -39,7 +41,7 @@ class FitOptions:
     max_steps: int = 100
     starts: int | None = None
     seed: int = 0
-    verbose: bool = False
+    verbose: bool | Callable[[int, float], None] = False
     history: bool = False
 
     def __post_init__(self):

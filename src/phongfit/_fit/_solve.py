@@ -18,19 +18,23 @@ from ._solvers import StopWhenStationary, last_accepted
 
 
 class Recorder:
-    """One fit's cost per solver step, as its compiled solve sends them (and printed, if `echo`)."""
+    """One fit's cost per solver step, as its compiled solve sends them (and printed, if `echo`,
+    or passed to `echo(step, cost)` where it is a function)."""
 
-    def __init__(self, echo: bool):
+    def __init__(self, echo):
         self.echo = echo
         self.costs: list[float] = []
 
     def step(self, step, cost) -> None:
-        if np.max(np.asarray(step)) == 0:  # no accepted step yet: its cost is a placeholder
+        number = int(np.max(np.asarray(step)))
+        if number == 0:  # no accepted step yet: its cost is a placeholder
             return
         best = float(np.min(np.asarray(cost)))
         self.costs.append(best)
-        if self.echo:
-            print(f"  step {int(np.max(np.asarray(step))):4d}  cost {best:.6g}", flush=True)
+        if callable(self.echo):
+            self.echo(number, best)
+        elif self.echo:
+            print(f"  step {number:4d}  cost {best:.6g}", flush=True)
 
 
 # The running fits that asked for their steps, by the session number each passes to its
@@ -41,7 +45,7 @@ _LOCK = threading.Lock()
 
 
 @contextlib.contextmanager
-def recording(echo: bool):
+def recording(echo):
     """A session number for one solve, and the `Recorder` its steps reach while it runs."""
     recorder, session = Recorder(echo), next(_SESSIONS)
     with _LOCK:

@@ -1,0 +1,205 @@
+"""The lab's controls, made from the scene file's own vocabulary (`_scene._keys`): one per GL
+value, named as GL names it, with GL's valid range, and the edit each makes to the scene's file
+data. The page only builds widgets from this description."""
+
+import copy
+
+from ..._scene import Scene, _keys as keys, scene_to_dict
+
+# a slider's span where GL's range is open; a number box beside it takes any value
+COLOUR = {"kind": "colour", "min": 0.0, "max": 1.0}
+ANGLE = {"kind": "number", "min": 0.0, "max": 128.0}
+CUTOFF = {"kind": "number", "min": 0.0, "max": 90.0, "special": 180.0}  # [0, 90] or exactly 180
+NORMALIZE = (False, True, "rescale")
+GL_NORMALIZE = ("off", "GL_NORMALIZE", "GL_RESCALE_NORMAL")
+ATTENUATION_SPAN = {"constant_attenuation": 2.0, "linear_attenuation": 1.0, "quadratic_attenuation": 0.1}
+
+
+def _control(path: str, gl: str, value, geometry: bool = False, free: str | None = None, **widget) -> dict:
+    """`geometry`: the value changes what `prepare` traces (a new Renderer); `free`: the path a
+    fit or the sensitivity names the value by."""
+    return {"path": path, "gl": gl, "value": value, "geometry": geometry, "free": free, **widget}
+
+
+def describe(scene: Scene) -> list[dict]:
+    """The controls of every GL value of `scene`, in groups: the light model, each light, each
+    object. Each control's `path` is where `edit` writes it."""
+    data = scene_to_dict(scene)
+    model = data["light_model"]
+    groups = [
+        {
+            "title": "glLightModel",
+            "controls": [
+                _control(
+                    "light_model.ambient",
+                    "GL_LIGHT_MODEL_AMBIENT",
+                    model["ambient"],
+                    free="light_model.ambient",
+                    **COLOUR,
+                ),
+                _control("light_model.local_viewer", "GL_LIGHT_MODEL_LOCAL_VIEWER", model["local_viewer"], kind="bool"),
+                _control("light_model.two_side", "GL_LIGHT_MODEL_TWO_SIDE", model["two_side"], True, kind="bool"),
+                _control(
+                    "light_model.specular",
+                    "specular term",
+                    model["specular"],
+                    kind="choice",
+                    options=list(keys.SPECULAR_MODELS),
+                    labels=["Blinn (GL's half vector)", "Phong (the lecture's mirror vector)"],
+                ),
+            ],
+        }
+    ]
+    for k, light in enumerate(data["lights"]):
+        groups.append({"title": f"GL_LIGHT{light['index']}", "controls": _light_controls(k, light)})
+    for k, (obj, o) in enumerate(zip(data["objects"], scene.objects)):
+        groups.append({"title": f"object {obj['name']}", "controls": _object_controls(k, obj, o)})
+    return groups
+
+
+def _light_controls(k: int, light: dict) -> list[dict]:
+    at, name = f"lights.{k}", f"lights.{light['index']}"
+    scale = max(10.0, 2 * max(abs(x) for x in light["position"][:3]))
+    controls = [
+        _control(f"{at}.enabled", f"glEnable(GL_LIGHT{light['index']})", light["enabled"], kind="bool"),
+        _control(
+            f"{at}.frame",
+            "set under",
+            light["frame"],
+            kind="choice",
+            options=list(keys.FRAMES),
+            labels=["the identity (eye frame: moves with the viewer)", "gluLookAt (world frame: turns with the scene)"],
+        ),
+        _control(
+            f"{at}.position",
+            "GL_POSITION",
+            light["position"],
+            free=f"{name}.position",
+            kind="vector",
+            min=-scale,
+            max=scale,
+            names="xyzw",
+        ),
+    ]
+    controls += [
+        _control(f"{at}.{c}", keys.GL_LIGHT[c], light[c], free=f"{name}.{c}", **COLOUR) for c in keys.LIGHT_COLOURS
+    ]
+    controls += [
+        _control(
+            f"{at}.{a}",
+            keys.GL_LIGHT[a],
+            light[a],
+            free=f"{name}.{a}",
+            kind="number",
+            min=0.0,
+            max=max(ATTENUATION_SPAN[a], 2 * light[a]),
+        )
+        for a in keys.ATTENUATIONS
+    ]
+    controls += [
+        _control(
+            f"{at}.spot_direction",
+            "GL_SPOT_DIRECTION",
+            light["spot_direction"],
+            free=f"{name}.spot_direction",
+            kind="vector",
+            min=-1.0,
+            max=1.0,
+            names="xyz",
+        ),
+        _control(f"{at}.spot_cutoff", "GL_SPOT_CUTOFF", light["spot_cutoff"], free=f"{name}.spot_cutoff", **CUTOFF),
+        _control(
+            f"{at}.spot_exponent", "GL_SPOT_EXPONENT", light["spot_exponent"], free=f"{name}.spot_exponent", **ANGLE
+        ),
+    ]
+    return controls
+
+
+def _object_controls(k: int, obj: dict, o) -> list[dict]:
+    at = f"objects.{k}"
+    controls = [
+        _control(
+            f"{at}.normalize",
+            "glEnable",
+            GL_NORMALIZE[NORMALIZE.index(obj["normalize"])],
+            True,
+            kind="choice",
+            options=list(GL_NORMALIZE),
+        ),
+        _control(
+            f"{at}.shade_model",
+            "glShadeModel",
+            obj["shade_model"],
+            True,
+            kind="choice",
+            options=list(keys.SHADE_MODELS),
+            labels=["GL_SMOOTH", "GL_FLAT"],
+        ),
+        _control(
+            f"{at}.lighting",
+            "lit",
+            obj["lighting"],
+            True,
+            kind="choice",
+            options=list(keys.LIGHTING_MODES),
+            labels=["per vertex (GL's)", "per pixel"],
+        ),
+    ]
+    if isinstance(obj["mesh"], dict) and "strips" in obj["mesh"]:
+        controls.append(
+            _control(
+                f"{at}.mesh.strips", "drawCylinder strips", obj["mesh"]["strips"], True, kind="integer", min=3, max=64
+            )
+        )
+    for side, material in (("material", o.material), ("back_material", o.back_material)):
+        gl_side = keys.GL_SIDE[side]
+        free = f"objects.{obj['name']}.{side}"
+        values = {n: getattr(material, n).tolist() for n in keys.MATERIAL_VALUES}
+        controls.append(
+            _control(
+                f"{at}.{side}.ambient_and_diffuse", f"{gl_side} GL_AMBIENT_AND_DIFFUSE", values["diffuse"], **COLOUR
+            )
+        )
+        controls += [
+            _control(f"{at}.{side}.{c}", f"{gl_side} {keys.GL_MATERIAL[c]}", values[c], free=f"{free}.{c}", **COLOUR)
+            for c in keys.MATERIAL_COLOURS
+        ]
+        controls.append(
+            _control(
+                f"{at}.{side}.shininess",
+                f"{gl_side} GL_SHININESS",
+                values["shininess"],
+                free=f"{free}.shininess",
+                **ANGLE,
+            )
+        )
+    return controls
+
+
+def paths(scene: Scene) -> dict[str, dict]:
+    """Every control of `scene` by its path."""
+    return {c["path"]: c for group in describe(scene) for c in group["controls"]}
+
+
+def edit(data: dict, path: str, value) -> dict:
+    """A copy of the scene's file data with the value at `path` (a control's) set to `value`, as
+    the file would give it: GL_AMBIENT_AND_DIFFUSE sets both colours, a back material key is
+    added to the object's back_material table, the normalize choice is written as the file's
+    true, false or "rescale"."""
+    data = copy.deepcopy(data)
+    section, *rest = path.split(".")
+    if section == "light_model":
+        data["light_model"][rest[0]] = value
+        return data
+    table = data[section][int(rest[0])]
+    if rest[1] in keys.SIDES:
+        side = table.setdefault(rest[1], {})
+        names = ("ambient", "diffuse") if rest[2] == "ambient_and_diffuse" else (rest[2],)
+        side.update(dict.fromkeys(names, value))
+    elif rest[1] == "mesh":
+        table["mesh"] = {**table["mesh"], rest[2]: value}
+    elif rest[1] == "normalize":
+        table["normalize"] = NORMALIZE[GL_NORMALIZE.index(value)] if value in GL_NORMALIZE else value
+    else:
+        table[rest[1]] = value
+    return data

@@ -1,0 +1,325 @@
+"""The lab's web server: a thin FastAPI layer over phongfit's public API. The page's state lives in
+a `Session` per page load; frames, edits, turns and a fit's progress travel over a websocket
+(`/ws`), the scene's TOML and a target's upload over HTTP."""
+
+import asyncio
+import base64
+import collections
+import importlib.resources
+import pathlib
+import secrets
+import tempfile
+import threading
+from http.cookies import SimpleCookie
+from urllib.parse import parse_qs
+
+import numpy as np
+from fastapi import FastAPI, HTTPException, Request, WebSocket, WebSocketDisconnect
+from fastapi.responses import HTMLResponse, JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
+
+import phongfit
+
+from ..._errors import SceneError
+from ..._fit import load_target
+from ..._io import FORMATS
+from ..._scene import Scene, scene_to_dict
+from ..._scene._writer import to_toml
+from . import code, controls
+from .session import Session, png
+
+MAX_UPLOAD_BYTES = 16 * 2**20
+KEPT_SESSIONS = 16
+COOKIE = "phongfit_lab_token"
+STATIC = importlib.resources.files(__package__) / "static"
+
+
+def make_app(scene: Scene, token: str | None = None) -> FastAPI:
+    """The lab's ASGI app for `scene`. With a `token`, every request must carry it, as the
+    query's `token` or the cookie the page gets with it; the others are refused (403)."""
+    app = FastAPI(title="phongfit lab", docs_url=None, redoc_url=None, openapi_url=None)
+    sessions: collections.OrderedDict[str, Session] = collections.OrderedDict()
+
+    def session_of(sid: str) -> Session:
+        if sid not in sessions:
+            raise HTTPException(404, "no such session; reload the page")
+        sessions.move_to_end(sid)
+        return sessions[sid]
+
+    @app.get("/", response_class=HTMLResponse)
+    def page(request: Request):
+        response = HTMLResponse((STATIC / "index.html").read_text(encoding="utf-8"))
+        if token:
+            response.set_cookie(COOKIE, token, httponly=True, samesite="strict")
+        return response
+
+    @app.post("/api/session")
+    def new_session():
+        sid = secrets.token_urlsafe(16)
+        sessions[sid] = Session(scene)
+        while len(sessions) > KEPT_SESSIONS:
+            sessions.popitem(last=False)
+        return {"session": sid, "controls": controls.describe(scene), "title": scene.source}
+
+    @app.get("/api/session/{sid}/frame.png")
+    def frame(sid: str):
+        session = session_of(sid)
+        with session.lock:
+            return Response(session.png(), media_type="image/png")
+
+    @app.get("/api/session/{sid}/scene.toml")
+    def scene_toml(sid: str):
+        session = session_of(sid)
+        return Response(
+            to_toml(scene_to_dict(session.shown)),
+            media_type="application/toml",
+            headers={"Content-Disposition": 'attachment; filename="lab_scene.toml"'},
+        )
+
+    @app.post("/api/session/{sid}/target")
+    async def upload(sid: str, request: Request, name: str = "target.png"):
+        session = session_of(sid)
+        suffix = pathlib.Path(name).suffix.lower()
+        if suffix not in FORMATS:
+            return _error(f"{name}: a target image ends in {', '.join(FORMATS)}")
+        body = bytearray()
+        async for chunk in request.stream():
+            body += chunk
+            if len(body) > MAX_UPLOAD_BYTES:
+                return _error(f"{name}: over {MAX_UPLOAD_BYTES // 2**20} MiB; a target is at most that", 413)
+        with tempfile.TemporaryDirectory() as folder:
+            path = pathlib.Path(folder) / f"target{suffix}"
+            path.write_bytes(body)
+            try:
+                image, _ = load_target(path, session.shown)
+            except SceneError as error:
+                return _error(str(error).replace(str(path), name))
+        session.target, session.hidden = image, None
+        return Response(png(image), media_type="image/png")
+
+    @app.websocket("/ws")
+    async def socket(websocket: WebSocket, session: str):
+        await websocket.accept()
+        if session not in sessions:
+            await websocket.send_json({"type": "error", "message": "no such session; reload the page"})
+            await websocket.close()
+            return
+        state = sessions[session]
+        loop = asyncio.get_running_loop()
+        outbox: asyncio.Queue = asyncio.Queue()
+
+        def post(message) -> None:  # from any thread
+            loop.call_soon_threadsafe(outbox.put_nowait, message)
+
+        async def sender():
+            while True:
+                message = await outbox.get()
+                if isinstance(message, bytes):
+                    await websocket.send_bytes(message)
+                else:
+                    await websocket.send_json(message)
+
+        sending = asyncio.create_task(sender())
+        try:
+            await outbox.put(await asyncio.to_thread(_locked, state, state.png))
+            while True:
+                message = await websocket.receive_json()
+                await outbox.put(await asyncio.to_thread(_answer, state, message, post))
+        except WebSocketDisconnect:
+            pass
+        finally:
+            sending.cancel()
+
+    app.mount("/static", StaticFiles(directory=str(STATIC)), name="static")
+    return _guarded(app, token) if token else app
+
+
+def _locked(session: Session, work):
+    with session.lock:
+        return work()
+
+
+def _error(message: str, status: int = 400) -> JSONResponse:
+    return JSONResponse({"error": message}, status_code=status)
+
+
+def _image_message(kind: str, image: np.ndarray, **fields) -> dict:
+    return {"type": kind, "png": base64.b64encode(png(image)).decode("ascii"), **fields}
+
+
+def _answer(session: Session, message: dict, post):
+    """What the page's `message` asks of `session`: a frame (bytes) after an edit or a turn, or a
+    JSON message; a refused value's one-line error as {"type": "error"}."""
+    op = message.get("op") if isinstance(message, dict) else None
+    with session.lock:
+        try:
+            if op == "set":
+                session.set(str(message.get("path")), message.get("value"))
+                return session.png()
+            if op == "turn":
+                session.turn(float(message.get("dx", 0)), float(message.get("dy", 0)))
+                return session.png()
+            if op == "reset_view":
+                session.reset_view()
+                return session.png()
+            if op == "code":
+                return {"type": "code", "text": code.gl_program(session.scene, session.rotation)}
+            if op == "sensitivity":
+                return _sensitivity(session, str(message.get("free")))
+            if op == "hidden":
+                return _hidden(session)
+            if op == "fit":
+                return _start_fit(session, message.get("free"), post)
+            if op == "explain":
+                return _explain(session)
+        except SceneError as error:
+            return {"type": "error", "message": str(error)}
+        except KeyError as error:
+            return {"type": "error", "message": f"{error.args[0]}: not a value of this scene"}
+    return {"type": "error", "message": f"unknown request {op!r}"}
+
+
+def _sensitivity(session: Session, free: str) -> dict:
+    """∂(R+G+B)/∂value × its typical scale, as a diverging map (white: no change) over a grey
+    copy of the render."""
+    import matplotlib
+
+    result = phongfit.sensitivity(session.shown, [free])
+    shown = (result.scales[:, None, None] * result.derivatives.sum(-1)).sum(0)
+    limit = max(float(np.abs(shown).max()), 1e-12)
+    heat = matplotlib.colormaps["RdBu_r"](0.5 + 0.5 * shown / limit)
+    grey = result.image[..., :3].mean(-1, keepdims=True)
+    covered = np.abs(shown) > 1e-3 * limit
+    image = np.where(covered[..., None], heat[..., :3], 0.25 + 0.5 * grey)
+    return _image_message("sensitivity", image, free=free, limit=limit, labels=list(result.labels))
+
+
+HIDDEN_CHANGES = ("position", "shininess", "specular", "diffuse")
+
+
+def _hidden(session: Session) -> dict:
+    """A random change of one group of the shown scene's values, kept from the page: only its
+    image is sent. Each change is large enough to see and inside GL's ranges."""
+    rng = np.random.default_rng()
+    scene = session.shown
+    light, obj = scene.lights[0], scene.objects[0]
+    kind = HIDDEN_CHANGES[rng.integers(len(HIDDEN_CHANGES))]
+    if kind == "position":
+        path = f"lights.{light.index}.position"
+        value = np.asarray(light.position[:3]) + rng.uniform(-0.5, 0.5, 3) * np.maximum(np.abs(light.position[:3]), 5)
+    elif kind == "shininess":
+        path = f"objects.{obj.name}.material.shininess"
+        value = np.float64(rng.uniform(5, 60))
+    else:
+        path = f"objects.{obj.name}.material.{kind}"
+        value = np.clip(np.asarray(getattr(obj.material, kind)[:3]) * rng.uniform(0.4, 0.9, 3), 0, 1)
+    _, render = phongfit.parametrize(scene, [path])
+    image = np.asarray(render({path: np.asarray(value, np.float32)}))
+    session.target, session.hidden = image[..., :3], {"path": path, "value": np.asarray(value).tolist()}
+    return _image_message("target", image, hidden=True)
+
+
+class FitRun:
+    """A fit running in its own thread; its steps are posted to the page as they come."""
+
+    def __init__(self, scene: Scene, target: np.ndarray, free: list[str], post):
+        self.post = post
+        self.thread = threading.Thread(target=self.run, args=(scene, target, free), daemon=True)
+        self.thread.start()
+
+    def run(self, scene, target, free):
+        try:
+            result = phongfit.fit(scene, target, free, verbose=self.step)
+        except SceneError as error:
+            self.post({"type": "fit_error", "message": str(error)})
+            return
+        self.post(_fit_message(result, target))
+
+    def step(self, step: int, cost: float) -> None:
+        self.post({"type": "fit_step", "step": step, "cost": cost})
+
+
+def _start_fit(session: Session, free, post) -> dict:
+    if session.target is None:
+        return {"type": "error", "message": "no target: upload an image or press hidden change first"}
+    if session.fit is not None and session.fit.thread.is_alive():
+        return {"type": "error", "message": "a fit is running; wait for it to finish"}
+    if not isinstance(free, list) or not free or not all(isinstance(p, str) for p in free):
+        return {"type": "error", "message": "tick at least one value to fit"}
+    session.fit = FitRun(session.shown, session.target, free, post)
+    return {"type": "fit_started", "free": free}
+
+
+def _fit_message(result, target: np.ndarray) -> dict:
+    """Fitted ± σ per value ("at the bound" with its one-sided limit, "not determined" where the
+    images do not determine it), PSNR, and the residual |target − fit| (×4) as an image."""
+    rows = []
+    for path, value in result.values.items():
+        stderr = np.asarray(result.stderr[path], np.float64)
+        limit = result.limits.get(path)
+        rows.append(
+            {
+                "path": path,
+                "value": np.asarray(value).tolist(),
+                "stderr": np.where(np.isfinite(stderr), stderr, -1).tolist(),
+                "at_bound": limit is not None and bool(np.isfinite(limit).any()),
+                "limit": None if limit is None else np.where(np.isfinite(limit), limit, np.nan).tolist(),
+                "determined": not any(path in e for e in result.entangled),
+            }
+        )
+    fitted = phongfit.render(result.scene)[..., :3]
+    residual = np.clip(4 * np.abs(fitted - target), 0, 1)
+    return _image_message(
+        "fit_done",
+        residual,
+        rows=rows,
+        psnr=result.psnr,
+        converged=result.converged,
+        message=result.message,
+        entangled=result.entangled,
+        report=result.report(),
+    )
+
+
+def _explain(session: Session) -> dict:
+    if session.target is None:
+        return {"type": "error", "message": "no target: upload an image or press hidden change first"}
+    explanations = phongfit.explain(session.shown, session.target)
+    best = explanations[0]
+    answer = {
+        "type": "explain",
+        "good": best.good,
+        "text": phongfit.format_explanations(explanations),
+        "best": {"group": best.group, "gl": list(best.gl)},
+        "runners_up": [{"group": e.group, "gl": list(e.gl), "evidence": e.evidence} for e in explanations[1:4]],
+    }
+    if session.hidden is not None:
+        answer["hidden"] = session.hidden
+    return answer
+
+
+def _guarded(app, token: str):
+    """`app` refusing (403) every HTTP request and websocket without `token` in its query or
+    cookie."""
+
+    async def guarded(scope, receive, send):
+        if scope["type"] in ("http", "websocket") and not _carries(scope, token):
+            if scope["type"] == "websocket":
+                await send({"type": "websocket.close", "code": 1008})
+                return
+            response = JSONResponse({"error": "this lab needs the token its URL carries"}, status_code=403)
+            await response(scope, receive, send)
+            return
+        await app(scope, receive, send)
+
+    return guarded
+
+
+def _carries(scope, token: str) -> bool:
+    given = parse_qs(scope.get("query_string", b"").decode("latin-1")).get("token", [""])[0]
+    cookies = SimpleCookie()
+    for name, value in scope.get("headers", ()):
+        if name == b"cookie":
+            cookies.load(value.decode("latin-1"))
+    kept = cookies[COOKIE].value if COOKIE in cookies else ""
+    return any(secrets.compare_digest(x.encode(), token.encode()) for x in (given, kept) if x)

@@ -1,0 +1,242 @@
+"""The lab's server (phongfit lab) through Starlette's test client: frames are phongfit's
+renders, edits and turns change them, refused values answer with the CLI's one-line error, the
+token is enforced, sessions are apart, uploads are checked."""
+
+import socket
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+import pytest
+from starlette.testclient import TestClient
+from starlette.websockets import WebSocketDisconnect
+
+import phongfit
+from phongfit import internals
+from phongfit.tools.lab import session as lab_session
+from phongfit.tools.lab.server import MAX_UPLOAD_BYTES, make_app
+
+SHININESS = "objects.0.material.shininess"
+
+
+def decode(png: bytes) -> np.ndarray:
+    """A PNG's bytes as uint8 (H, W, 4)."""
+    with tempfile.NamedTemporaryFile(suffix=".png") as f:
+        f.write(png)
+        f.flush()
+        return np.round(phongfit.read_image(f.name) * 255).astype(np.uint8)
+
+
+def eight_bit(scene) -> np.ndarray:
+    return np.round(255 * np.clip(phongfit.render(scene), 0, 1)).astype(np.uint8)
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return phongfit.default_scene()
+
+
+@pytest.fixture(scope="module")
+def client(scene):
+    with TestClient(make_app(scene)) as c:
+        yield c
+
+
+def open_session(client) -> str:
+    answer = client.post("/api/session")
+    assert answer.status_code == 200
+    return answer.json()["session"]
+
+
+def test_page_and_controls(client):
+    page = client.get("/")
+    assert page.status_code == 200 and "lab.js" in page.text
+    assert client.get("/static/lab.js").status_code == 200
+    info = client.post("/api/session").json()
+    controls = {c["path"]: c for g in info["controls"] for c in g["controls"]}
+    # every GL value the issue lists has its control, named as GL names it
+    for path, gl in {
+        "lights.0.position": "GL_POSITION",
+        "lights.0.quadratic_attenuation": "GL_QUADRATIC_ATTENUATION",
+        "lights.0.spot_cutoff": "GL_SPOT_CUTOFF",
+        "lights.0.enabled": "glEnable(GL_LIGHT0)",
+        "light_model.two_side": "GL_LIGHT_MODEL_TWO_SIDE",
+        "objects.0.back_material.emission": "GL_BACK GL_EMISSION",
+        "objects.0.material.ambient_and_diffuse": "GL_FRONT_AND_BACK GL_AMBIENT_AND_DIFFUSE",
+        "objects.0.mesh.strips": "drawCylinder strips",
+        "objects.0.shade_model": "glShadeModel",
+    }.items():
+        assert controls[path]["gl"] == gl
+    assert controls[SHININESS]["value"] == 10.0 and controls[SHININESS]["max"] == 128.0
+    assert controls["lights.0.spot_cutoff"]["special"] == 180.0
+
+
+def test_frame_is_phongfits_render(client, scene):
+    sid = open_session(client)
+    assert np.array_equal(decode(client.get(f"/api/session/{sid}/frame.png").content), eight_bit(scene))
+    with client.websocket_connect(f"/ws?session={sid}") as ws:
+        assert np.array_equal(decode(ws.receive_bytes()), eight_bit(scene))
+
+
+def test_lighting_change_equals_a_render_of_the_edited_scene(client, scene):
+    sid = open_session(client)
+    with client.websocket_connect(f"/ws?session={sid}") as ws:
+        before = decode(ws.receive_bytes())
+        ws.send_json({"op": "set", "path": SHININESS, "value": 40.0})
+        after = decode(ws.receive_bytes())
+        ws.send_json({"op": "set", "path": "objects.0.material.ambient_and_diffuse", "value": [0.2, 0.6, 0.3, 1.0]})
+        green = decode(ws.receive_bytes())
+    data = phongfit.scene_to_dict(scene)
+    data["objects"][0]["material"]["shininess"] = 40.0
+    assert not np.array_equal(before, after)
+    assert np.array_equal(after, eight_bit(phongfit.load_scene(data)))
+    data["objects"][0]["material"].update(ambient=[0.2, 0.6, 0.3, 1.0], diffuse=[0.2, 0.6, 0.3, 1.0])
+    assert np.array_equal(green, eight_bit(phongfit.load_scene(data)))
+
+
+def test_geometry_change_prepares_again(client, scene):
+    sid = open_session(client)
+    with client.websocket_connect(f"/ws?session={sid}") as ws:
+        ws.receive_bytes()
+        ws.send_json({"op": "set", "path": "objects.0.mesh.strips", "value": 5})
+        five = decode(ws.receive_bytes())
+    data = phongfit.scene_to_dict(scene)
+    data["objects"][0]["mesh"]["strips"] = 5
+    assert np.array_equal(five, eight_bit(phongfit.load_scene(data)))
+
+
+def test_bad_value_answers_the_one_line_error_and_the_server_goes_on(client, scene):
+    sid = open_session(client)
+    with client.websocket_connect(f"/ws?session={sid}") as ws:
+        ws.receive_bytes()
+        ws.send_json({"op": "set", "path": "lights.0.spot_cutoff", "value": 100.0})
+        error = ws.receive_json()
+        data = phongfit.scene_to_dict(scene)
+        data["lights"][0]["spot_cutoff"] = 100.0
+        with pytest.raises(phongfit.SceneError) as raised:
+            phongfit.load_scene(data)
+        assert error == {"type": "error", "message": str(raised.value)}
+        assert "\n" not in error["message"] and "spot_cutoff" in error["message"]
+        ws.send_json({"op": "set", "path": "camera.eye", "value": [0, 0, 0]})  # not a control: no path from the page
+        assert ws.receive_json()["message"] == "camera.eye: not a value of this scene"
+        ws.send_json({"op": "set", "path": SHININESS, "value": 10.0})
+        assert np.array_equal(decode(ws.receive_bytes()), eight_bit(scene))
+
+
+def test_trackball_turns_the_scene_world_lights_with_it(client, scene):
+    sid = open_session(client)
+    with client.websocket_connect(f"/ws?session={sid}") as ws:
+        still = decode(ws.receive_bytes())
+        ws.send_json({"op": "turn", "dx": 60, "dy": 0})
+        turned = decode(ws.receive_bytes())
+    assert not np.array_equal(still, turned)
+    R = lab_session.rotation(np.array([0.0, 1.0, 0.0]), np.radians(60 * lab_session.TRACKBALL_DEGREES_PER_PIXEL))
+    assert np.array_equal(turned, eight_bit(lab_session.turned(scene, R)))
+    # modelview = view · R · model: an eye-frame light stays; a world-frame light turns, and the
+    # light's placement is the world one rotated
+    world = scene.with_light_frame(0, "world")
+    shown = lab_session.turned(world, R)
+    assert np.allclose(shown.lights[0].model_matrix, R) and np.allclose(
+        lab_session.turned(scene, R).lights[0].model_matrix, np.eye(4)
+    )
+    assert np.allclose(shown.objects[0].model_matrix, R @ scene.objects[0].model_matrix)
+
+
+def test_sessions_are_apart(client, scene):
+    a, b = open_session(client), open_session(client)
+    with client.websocket_connect(f"/ws?session={a}") as ws:
+        ws.receive_bytes()
+        ws.send_json({"op": "set", "path": SHININESS, "value": 80.0})
+        ws.receive_bytes()
+    assert np.array_equal(decode(client.get(f"/api/session/{b}/frame.png").content), eight_bit(scene))
+    assert not np.array_equal(decode(client.get(f"/api/session/{a}/frame.png").content), eight_bit(scene))
+    assert "shininess = 80.0" in client.get(f"/api/session/{a}/scene.toml").text
+
+
+def test_token_is_enforced(scene):
+    with TestClient(make_app(scene, token="secret")) as c:
+        assert c.get("/").status_code == 403
+        assert c.post("/api/session").status_code == 403
+        assert c.get("/?token=wrong").status_code == 403
+        assert c.get("/?token=secret").status_code == 200  # and sets the cookie the page's requests carry
+        assert c.post("/api/session").status_code == 200
+    with TestClient(make_app(scene, token="secret")) as c:
+        with pytest.raises(WebSocketDisconnect) as refused:
+            with c.websocket_connect("/ws?session=x") as ws:
+                ws.receive_json()
+        assert refused.value.code == 1008
+
+
+def test_code_and_toml_are_the_state(client, scene):
+    sid = open_session(client)
+    with client.websocket_connect(f"/ws?session={sid}") as ws:
+        ws.receive_bytes()
+        ws.send_json({"op": "set", "path": "lights.0.frame", "value": "world"})
+        ws.receive_bytes()
+        ws.send_json({"op": "code"})
+        text = ws.receive_json()["text"]
+    init, display = text.split("void display(void)")
+    assert "glLightModeli(GL_LIGHT_MODEL_TWO_SIDE, GL_TRUE);" in init
+    assert "glLightfv(GL_LIGHT0, GL_POSITION, (GLfloat[]){50, 100, 30, 1});" in display  # after gluLookAt
+    assert "glMaterialf(GL_FRONT_AND_BACK, GL_SHININESS, 10);" in display and "drawCylinder(10);" in display
+    toml = client.get(f"/api/session/{sid}/scene.toml").text
+    assert 'frame = "world"' in toml
+
+
+def test_upload_goes_through_the_fits_checks(client, scene, tmp_path):
+    sid = open_session(client)
+    phongfit.write_image(tmp_path / "small.png", np.zeros((8, 8, 4)))
+    answer = client.post(f"/api/session/{sid}/target?name=small.png", content=(tmp_path / "small.png").read_bytes())
+    assert answer.status_code == 400
+    assert answer.json()["error"] == "small.png: is (8, 8, 4); the scene renders (256, 256, 3 or 4)"
+    assert client.post(f"/api/session/{sid}/target?name=x.txt", content=b"x").status_code == 400
+    big = client.post(f"/api/session/{sid}/target?name=big.png", content=b"\0" * (MAX_UPLOAD_BYTES + 1))
+    assert big.status_code == 413
+    phongfit.write_image(tmp_path / "t.png", phongfit.render(scene))
+    good = client.post(f"/api/session/{sid}/target?name=t.png", content=(tmp_path / "t.png").read_bytes())
+    assert good.status_code == 200 and np.array_equal(decode(good.content)[..., :3], eight_bit(scene)[..., :3])
+
+
+@pytest.mark.slow
+def test_fit_streams_its_steps_and_recovers_the_change(client, scene):
+    sid = open_session(client)
+    with client.websocket_connect(f"/ws?session={sid}") as ws:
+        ws.receive_bytes()
+        data = phongfit.scene_to_dict(scene)
+        data["objects"][0]["material"]["shininess"] = 30.0
+        with tempfile.TemporaryDirectory() as folder:
+            phongfit.write_image(f"{folder}/t.exr", phongfit.render(phongfit.load_scene(data)))
+            with open(f"{folder}/t.exr", "rb") as f:
+                client.post(f"/api/session/{sid}/target?name=t.exr", content=f.read())
+        ws.send_json({"op": "fit", "free": ["objects.cylinder.material.shininess"]})
+        assert ws.receive_json()["type"] == "fit_started"
+        messages = [ws.receive_json()]
+        while messages[-1]["type"] == "fit_step":
+            messages.append(ws.receive_json())
+        done = messages[-1]
+        assert done["type"] == "fit_done" and len(messages) > 1
+        (row,) = done["rows"]
+        assert row["value"] == pytest.approx(30.0, rel=1e-3) and row["stderr"] >= 0
+        assert done["psnr"] > 40
+
+
+def test_command_prints_its_url_and_refuses_a_busy_port(tmp_path):
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    port = taken.getsockname()[1]
+    with pytest.raises(SystemExit):
+        internals.main(["lab", "--help"])
+    done = subprocess.run(
+        [sys.executable, "-m", "phongfit", "lab", "--no-browser", "--port", str(port)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    taken.close()
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        f"phongfit lab: error: --port: cannot listen on 127.0.0.1:{port} (Address already in use); "
+        "choose another --port, or 0 for a free one"
+    ]

@@ -1,0 +1,118 @@
+"""The lab in a real browser: headless Chromium (Debian's chromium and chromium-driver) driven by
+Selenium against the server run by uvicorn. The page shows phongfit's frames, a slider and a drag
+on the image change them, and the browser's console stays free of errors."""
+
+import base64
+import os
+import pathlib
+import shutil
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import phongfit
+
+webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed (the test extra)")
+from selenium.webdriver.chrome.service import Service  # noqa: E402
+from selenium.webdriver.common.action_chains import ActionChains  # noqa: E402
+from selenium.webdriver.common.by import By  # noqa: E402
+from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
+
+pytestmark = pytest.mark.browser
+
+CHROMEDRIVER = "/usr/bin/chromedriver"
+SHOTS = os.environ.get("PHONGFIT_LAB_SCREENSHOTS")  # a folder to keep the page's screenshots in
+
+
+@pytest.fixture(scope="module")
+def server():
+    import uvicorn
+
+    from phongfit.tools.lab.server import make_app
+
+    listener = socket.socket()
+    listener.bind(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+    server = uvicorn.Server(uvicorn.Config(make_app(phongfit.default_scene()), log_level="warning"))
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [listener]}, daemon=True)
+    thread.start()
+    while not server.started:
+        time.sleep(0.05)
+    yield f"http://127.0.0.1:{port}/"
+    server.should_exit = True
+    thread.join(10)
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if not (shutil.which("chromium") and pathlib.Path(CHROMEDRIVER).exists()):
+        pytest.skip("needs Debian's chromium and chromium-driver (apt-get install -y chromium chromium-driver)")
+    options = webdriver.ChromeOptions()
+    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--window-size=1400,1000"):
+        options.add_argument(flag)
+    options.binary_location = shutil.which("chromium")
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
+    yield driver
+    driver.quit()
+
+
+def shown(driver) -> np.ndarray:
+    """The frame the page shows, as uint8 RGBA, read back through a canvas."""
+    data = driver.execute_script(
+        """const img = document.getElementById('frame');
+        const c = document.createElement('canvas'); c.width = img.naturalWidth; c.height = img.naturalHeight;
+        c.getContext('2d').drawImage(img, 0, 0);
+        return c.toDataURL('image/png').split(',')[1];"""
+    )
+    import tempfile
+
+    with tempfile.NamedTemporaryFile(suffix=".png") as f:
+        f.write(base64.b64decode(data))
+        f.flush()
+        return np.round(phongfit.read_image(f.name) * 255).astype(np.int16)
+
+
+def wait_frames(driver, count: int) -> None:
+    WebDriverWait(driver, 60).until(
+        lambda d: d.execute_script("return window.lab && window.lab.frames >= arguments[0] && !window.lab.busy", count)
+    )
+    WebDriverWait(driver, 10).until(lambda d: d.execute_script("return document.getElementById('frame').complete"))
+
+
+def test_the_page_shows_phongfits_frames_and_answers_a_slider_and_a_drag(server, browser):
+    browser.get(server)
+    wait_frames(browser, 1)
+    scene = phongfit.default_scene()
+    expected = np.round(255 * np.clip(phongfit.render(scene), 0, 1)).astype(np.int16)
+    first = shown(browser)
+    assert np.abs(first - expected).max() <= 1
+    if SHOTS:
+        browser.save_screenshot(f"{SHOTS}/lab.png")
+
+    row = browser.find_element(By.CSS_SELECTOR, '[data-path="objects.0.material.shininess"]')
+    number = row.find_element(By.CSS_SELECTOR, "input[type=number]")
+    number.clear()
+    number.send_keys("3\n")  # a broader highlight
+    frames = browser.execute_script("return window.lab.frames")
+    browser.execute_script("arguments[0].dispatchEvent(new Event('change'))", number)
+    wait_frames(browser, frames + 1)
+    data = phongfit.scene_to_dict(scene)
+    data["objects"][0]["material"]["shininess"] = 3.0
+    broader = shown(browser)
+    assert np.abs(broader - np.round(255 * np.clip(phongfit.render(data), 0, 1))).max() <= 1
+    assert np.abs(broader - first).max() > 10
+
+    frames = browser.execute_script("return window.lab.frames")
+    image = browser.find_element(By.ID, "frame")
+    ActionChains(browser).move_to_element(image).click_and_hold().move_by_offset(60, 0).release().perform()
+    wait_frames(browser, frames + 1)
+    turned = shown(browser)
+    assert np.abs(turned - broader).max() > 10
+    if SHOTS:
+        browser.save_screenshot(f"{SHOTS}/lab_turned.png")
+    errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
+    assert errors == []
