@@ -11,6 +11,7 @@ nav:
   - Scene files: scene-format.md
   - Fitting: fitting.md
   - Explain, quiz, sensitivity: explain.md
+  - The lighting lab: lab.md
   - The lighting equation: lighting.md
   - Errors and guarantees: errors.md
   - Performance: performance.md

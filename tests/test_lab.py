@@ -2,6 +2,7 @@
 renders, edits and turns change them, refused values answer with the CLI's one-line error, the
 token is enforced, sessions are apart, uploads are checked."""
 
+import pathlib
 import socket
 import subprocess
 import sys
@@ -240,3 +241,13 @@ def test_command_prints_its_url_and_refuses_a_busy_port(tmp_path):
         f"phongfit lab: error: --port: cannot listen on 127.0.0.1:{port} (Address already in use); "
         "choose another --port, or 0 for a free one"
     ]
+
+
+def test_latency_benchmark_measures_both_changes():
+    script = pathlib.Path(__file__).parents[1] / "benchmarks" / "lab_latency.py"
+    done = subprocess.run([sys.executable, str(script), "--count", "3"], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    rows = {line.split("  ")[0]: line.split() for line in done.stdout.splitlines()[2:]}
+    for name, target in (("lighting change", "50"), ("trackball turn", "150")):
+        numbers = rows[name][2:5]
+        assert all(float(x) > 0 for x in numbers[:2]) and numbers[2] == target

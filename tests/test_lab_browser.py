@@ -116,3 +116,31 @@ def test_the_page_shows_phongfits_frames_and_answers_a_slider_and_a_drag(server,
         browser.save_screenshot(f"{SHOTS}/lab_turned.png")
     errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
     assert errors == []
+
+
+@pytest.mark.slow
+def test_hidden_change_is_named_by_what_changed_and_recovered_by_the_fit(server, browser):
+    browser.get(server)
+    wait_frames(browser, 1)
+    browser.find_element(By.ID, "reset-view").click()
+    wait_frames(browser, 2)
+    browser.find_element(By.ID, "hidden").click()
+    WebDriverWait(browser, 60).until(lambda d: not d.find_element(By.ID, "target").get_attribute("hidden"))
+    browser.find_element(By.ID, "explain").click()
+    WebDriverWait(browser, 300).until(lambda d: "explaining" not in d.find_element(By.ID, "explain-out").text)
+    assert "gl" in browser.find_element(By.ID, "explain-out").text.lower()
+    ticked = browser.execute_script(
+        "return [...document.querySelectorAll('input.free:checked')].map((b) => b.dataset.free)"
+    )
+    assert ticked, browser.find_element(By.ID, "explain-out").text
+    browser.find_element(By.ID, "fit").click()
+    WebDriverWait(browser, 300).until(lambda d: d.execute_script("return window.lab.fitted !== undefined"))
+    fitted = browser.execute_script("return window.lab.fitted")
+    hidden = fitted["hidden"]
+    assert sorted(ticked) == sorted(hidden["values"])
+    for row in fitted["rows"]:
+        assert np.allclose(row["value"], hidden["values"][row["path"]], rtol=0.02, atol=0.01), row
+    assert "step" in browser.find_element(By.ID, "fit-log").text
+    if SHOTS:
+        browser.save_screenshot(f"{SHOTS}/lab_fit.png")
+    assert [e for e in browser.get_log("browser") if e["level"] == "SEVERE"] == []

@@ -23,7 +23,7 @@ import phongfit
 from ..._errors import SceneError
 from ..._fit import load_target
 from ..._io import FORMATS
-from ..._scene import Scene, scene_to_dict
+from ..._scene import Scene, _keys as keys, scene_to_dict
 from ..._scene._writer import to_toml
 from . import code, controls
 from .session import Session, png
@@ -194,46 +194,55 @@ def _sensitivity(session: Session, free: str) -> dict:
     return _image_message("sensitivity", image, free=free, limit=limit, labels=list(result.labels))
 
 
-HIDDEN_CHANGES = ("position", "shininess", "specular", "diffuse")
+HIDDEN_CHANGES = ("position", "colours", "shininess", "ambient")
 
 
 def _hidden(session: Session) -> dict:
-    """A random change of one group of the shown scene's values, kept from the page: only its
-    image is sent. Each change is large enough to see and inside GL's ranges."""
+    """A random change of one group of the shown scene's values, as `explain` groups them (the
+    first light's position or colours, the first object's shininess, the light-model ambient),
+    kept from the page: only its image is sent. Each change is large enough to see and inside
+    GL's ranges."""
     rng = np.random.default_rng()
     scene = session.shown
     light, obj = scene.lights[0], scene.objects[0]
+    at = f"lights.{light.index}"
     kind = HIDDEN_CHANGES[rng.integers(len(HIDDEN_CHANGES))]
+    dim = lambda colour: np.clip(np.asarray(colour[:3]) * rng.uniform(0.4, 0.9, 3), 0.0, 1.0)
     if kind == "position":
-        path = f"lights.{light.index}.position"
-        value = np.asarray(light.position[:3]) + rng.uniform(-0.5, 0.5, 3) * np.maximum(np.abs(light.position[:3]), 5)
+        shift = rng.uniform(-0.5, 0.5, 3) * np.maximum(np.abs(light.position[:3]), 5.0)
+        values = {f"{at}.position": np.asarray(light.position[:3]) + shift}
+    elif kind == "colours":
+        values = {
+            f"{at}.{c}": dim(getattr(light, c)) if c != "ambient" else np.asarray(light.ambient[:3])
+            for c in keys.LIGHT_COLOURS
+        }
     elif kind == "shininess":
-        path = f"objects.{obj.name}.material.shininess"
-        value = np.float64(rng.uniform(5, 60))
+        values = {f"objects.{obj.name}.material.shininess": np.float64(rng.uniform(5.0, 60.0))}
     else:
-        path = f"objects.{obj.name}.material.{kind}"
-        value = np.clip(np.asarray(getattr(obj.material, kind)[:3]) * rng.uniform(0.4, 0.9, 3), 0, 1)
-    _, render = phongfit.parametrize(scene, [path])
-    image = np.asarray(render({path: np.asarray(value, np.float32)}))
-    session.target, session.hidden = image[..., :3], {"path": path, "value": np.asarray(value).tolist()}
+        values = {"light_model.ambient": dim(scene.light_model.ambient)}
+    _, render = phongfit.parametrize(scene, list(values))
+    image = np.asarray(render({p: np.asarray(v, np.float32) for p, v in values.items()}))
+    session.target = image[..., :3]
+    session.hidden = {"group": kind, "values": {p: np.asarray(v).tolist() for p, v in values.items()}}
     return _image_message("target", image, hidden=True)
 
 
 class FitRun:
-    """A fit running in its own thread; its steps are posted to the page as they come."""
+    """A fit running in its own thread; its steps are posted to the page as they come, then the
+    result (with the hidden change, if the target was one)."""
 
-    def __init__(self, scene: Scene, target: np.ndarray, free: list[str], post):
+    def __init__(self, scene: Scene, target: np.ndarray, free: list[str], hidden: dict | None, post):
         self.post = post
-        self.thread = threading.Thread(target=self.run, args=(scene, target, free), daemon=True)
+        self.thread = threading.Thread(target=self.run, args=(scene, target, free, hidden), daemon=True)
         self.thread.start()
 
-    def run(self, scene, target, free):
+    def run(self, scene, target, free, hidden):
         try:
             result = phongfit.fit(scene, target, free, verbose=self.step)
         except SceneError as error:
             self.post({"type": "fit_error", "message": str(error)})
             return
-        self.post(_fit_message(result, target))
+        self.post({**_fit_message(result, target), "hidden": hidden})
 
     def step(self, step: int, cost: float) -> None:
         self.post({"type": "fit_step", "step": step, "cost": cost})
@@ -246,7 +255,7 @@ def _start_fit(session: Session, free, post) -> dict:
         return {"type": "error", "message": "a fit is running; wait for it to finish"}
     if not isinstance(free, list) or not free or not all(isinstance(p, str) for p in free):
         return {"type": "error", "message": "tick at least one value to fit"}
-    session.fit = FitRun(session.shown, session.target, free, post)
+    session.fit = FitRun(session.shown, session.target, free, session.hidden, post)
     return {"type": "fit_started", "free": free}
 
 
@@ -290,11 +299,9 @@ def _explain(session: Session) -> dict:
         "type": "explain",
         "good": best.good,
         "text": phongfit.format_explanations(explanations),
-        "best": {"group": best.group, "gl": list(best.gl)},
+        "best": {"group": best.group, "gl": list(best.gl), "free": list(best.values)},
         "runners_up": [{"group": e.group, "gl": list(e.gl), "evidence": e.evidence} for e in explanations[1:4]],
     }
-    if session.hidden is not None:
-        answer["hidden"] = session.hidden
     return answer
 
 

@@ -2,11 +2,12 @@
 prepared Renderer of what is shown, and the session's target and fit."""
 
 import dataclasses
-import tempfile
+import io
 import threading
 
 import equinox as eqx
 import numpy as np
+import PIL.Image
 
 from ... import _io
 from ..._image import Renderer, prepare
@@ -93,7 +94,8 @@ class Session:
             renderer = prepare(shown)
             self._drawn = renderer, padded(renderer)
         renderer, table = self._drawn
-        colours = np.asarray(_colours(table, to_jax(shown.lighting)))[: len(renderer.pixel)]
+        # the lighting's NumPy leaves go in as they are: jit makes them the arrays to_jax would
+        colours = np.asarray(_colours(table, shown.lighting))[: len(renderer.pixel)]
         height, width = renderer.shape
         image = np.broadcast_to(np.asarray(renderer.clear_color), (height * width, 4)).copy()
         image[np.asarray(renderer.pixel)] = colours
@@ -121,6 +123,8 @@ def padded(renderer: Renderer) -> Renderer:
 
 
 def png(image: np.ndarray) -> bytes:
-    """An image as the bytes of the 8-bit PNG `write_image` writes."""
-    with tempfile.TemporaryDirectory() as folder:
-        return _io.write_image(f"{folder}/frame.png", image).read_bytes()
+    """An image as an 8-bit PNG's bytes (round(255·c), as `write_image` writes them), compressed
+    for speed: a frame is sent once."""
+    buffer = io.BytesIO()
+    PIL.Image.fromarray(_io.to_8bit(image)).save(buffer, "PNG", compress_level=1)
+    return buffer.getvalue()

@@ -128,9 +128,10 @@ function receive(event) {
   } else if (m.type === "target") showImage("target", m.png);
   else if (m.type === "fit_started") $("fit-log").textContent = `fitting ${m.free.join(", ")}\n`;
   else if (m.type === "explain") {
-    const lines = [m.text];
-    if (m.hidden) lines.push("", `the hidden change was ${m.hidden.path} = ${JSON.stringify(m.hidden.value)}`);
-    $("explain-out").textContent = lines.join("\n");
+    $("explain-out").textContent = m.text;
+    if (m.good) {  // tick what the answer names, ready to fit
+      document.querySelectorAll("input.free").forEach((b) => { b.checked = m.best.free.includes(b.dataset.free); });
+    }
   }
 }
 
@@ -147,7 +148,9 @@ function fitDone(m) {
   }
   showImage("residual", m.png);
   $("fit-log").textContent += `${m.converged ? "converged" : "NOT converged"}: PSNR ${m.psnr.toFixed(2)} dB` +
-    (m.entangled.length ? `\nnot determined: ${m.entangled.join("; ")}` : "") + "\n";
+    (m.entangled.length ? `\nnot determined: ${m.entangled.join("; ")}` : "") +
+    (m.hidden ? `\nthe hidden change was ${JSON.stringify(m.hidden.values)}` : "") + "\n";
+  lab.fitted = m;
 }
 
 function trackball() {
