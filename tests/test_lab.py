@@ -2,11 +2,15 @@
 renders, edits and turns change them, refused values answer with the CLI's one-line error, the
 token is enforced, sessions are apart, uploads are checked."""
 
+import base64
 import pathlib
+import signal
 import socket
 import subprocess
 import sys
 import tempfile
+import urllib.error
+import urllib.request
 
 import numpy as np
 import pytest
@@ -251,3 +255,63 @@ def test_latency_benchmark_measures_both_changes():
     for name, target in (("lighting change", "50"), ("trackball turn", "150")):
         numbers = rows[name][2:5]
         assert all(float(x) > 0 for x in numbers[:2]) and numbers[2] == target
+
+
+def test_command_off_loopback_carries_a_token_and_stops_on_ctrl_c():
+    lab = subprocess.Popen(
+        [sys.executable, "-m", "phongfit", "lab", "--no-browser", "--host", "0.0.0.0", "--port", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        url = lab.stdout.readline().strip()
+        assert url.startswith("http://0.0.0.0:") and "/?token=" in url
+        port, token = url.split(":")[2].split("/")[0], url.split("token=")[1]
+        assert len(token) >= 24
+        assert lab.stdout.readline().startswith("serving the built-in ShadedCylinder")
+        base = f"http://127.0.0.1:{port}/"
+        with pytest.raises(urllib.error.HTTPError) as refused:
+            urllib.request.urlopen(base, timeout=30)
+        assert refused.value.code == 403
+        with urllib.request.urlopen(f"{base}?token={token}", timeout=30) as page:
+            assert page.status == 200
+    finally:
+        lab.send_signal(signal.SIGINT)
+        _, stderr = lab.communicate(timeout=60)
+    assert lab.returncode in (0, 130)
+    assert "Traceback" not in stderr and len(stderr.strip().splitlines()) <= 1
+
+
+def test_sensitivity_and_hidden_change(client, scene):
+    sid = open_session(client)
+    with client.websocket_connect(f"/ws?session={sid}") as ws:
+        ws.receive_bytes()
+        maps = {}
+        for free in ("objects.cylinder.material.shininess", "lights.0.diffuse"):
+            ws.send_json({"op": "sensitivity", "free": free})
+            maps[free] = ws.receive_json()
+        ws.send_json({"op": "hidden"})
+        target = ws.receive_json()
+        ws.send_json({"op": "fit", "free": "not a list"})
+        refused = ws.receive_json()
+    red = lambda p: ((p[..., 0] > 200) & (p[..., 2] < 120)).any()
+    blue = lambda p: ((p[..., 2] > 200) & (p[..., 0] < 120)).any()
+    # (n.h)^s only falls as s grows (n.h < 1): blue alone; a brighter light only brightens: red alone
+    shininess, diffuse = (decode(base64.b64decode(maps[f]["png"])) for f in maps)
+    assert shininess.shape[:2] == (256, 256) and blue(shininess) and not red(shininess)
+    assert red(diffuse) and not blue(diffuse)
+    assert target["type"] == "target" and target["hidden"] is True and "values" not in target
+    assert not np.array_equal(decode(base64.b64decode(target["png"])), eight_bit(scene)[..., :3])
+    assert refused == {"type": "error", "message": "tick at least one value to fit"}
+
+
+@pytest.mark.slow
+def test_quiz_runs_from_the_page(client):
+    sid = open_session(client)
+    with client.websocket_connect(f"/ws?session={sid}") as ws:
+        ws.receive_bytes()
+        ws.send_json({"op": "quiz"})
+        answer = ws.receive_json()
+    assert answer["type"] == "quiz"
+    assert answer["text"].count("\n\n") == 3 and answer["text"].count("expected: ") == 4  # the four questions

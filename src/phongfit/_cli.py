@@ -228,6 +228,7 @@ def _command_lab(args) -> int:
     listener = socket.socket(socket.AF_INET6 if ":" in args.host else socket.AF_INET)
     try:
         listener.bind((args.host, args.port))
+        listener.listen()  # a browser opened at once waits in the backlog until uvicorn serves
     except OSError as error:
         raise ArgumentError(
             "port",

@@ -25,6 +25,7 @@ from ..._fit import load_target
 from ..._io import FORMATS
 from ..._scene import Scene, _keys as keys, scene_to_dict
 from ..._scene._writer import to_toml
+from ..quiz import format_answers, quiz
 from . import code, controls
 from .session import Session, png
 
@@ -172,6 +173,8 @@ def _answer(session: Session, message: dict, post):
                 return _start_fit(session, message.get("free"), post)
             if op == "explain":
                 return _explain(session)
+            if op == "quiz":
+                return {"type": "quiz", "text": format_answers(quiz())}
         except SceneError as error:
             return {"type": "error", "message": str(error)}
         except KeyError as error:

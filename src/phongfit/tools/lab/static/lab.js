@@ -126,6 +126,7 @@ function receive(event) {
     showImage("sens", m.png);
     $("sens-note").textContent = `σ·∂(R+G+B)/∂${m.free}: red up, blue down, white no change; ±${m.limit.toPrecision(3)} at full colour`;
   } else if (m.type === "target") showImage("target", m.png);
+  else if (m.type === "quiz") $("quiz-out").textContent = m.text;
   else if (m.type === "fit_started") $("fit-log").textContent = `fitting ${m.free.join(", ")}\n`;
   else if (m.type === "explain") {
     $("explain-out").textContent = m.text;
@@ -187,6 +188,7 @@ async function start() {
   $("show-code").addEventListener("click", () => ask("code"));
   $("sens-run").addEventListener("click", () => ask("sensitivity", { free: $("sens-value").value }));
   $("hidden").addEventListener("click", () => ask("hidden"));
+  $("quiz").addEventListener("click", () => { $("quiz-out").textContent = "answering (a minute or so)..."; ask("quiz"); });
   $("explain").addEventListener("click", () => { $("explain-out").textContent = "explaining..."; ask("explain"); });
   $("fit").addEventListener("click", () => {
     const free = [...document.querySelectorAll("input.free:checked")].map((b) => b.dataset.free);
