@@ -114,6 +114,16 @@ def test_the_page_shows_phongfits_frames_and_answers_a_slider_and_a_drag(server,
     assert np.abs(turned - broader).max() > 10
     if SHOTS:
         browser.save_screenshot(f"{SHOTS}/lab_turned.png")
+
+    # GL_AMBIENT_AND_DIFFUSE sets both colours, and their controls show it
+    both = browser.find_element(By.CSS_SELECTOR, '[data-path="objects.0.material.ambient_and_diffuse"]')
+    red = both.find_element(By.CSS_SELECTOR, "input[type=number]")
+    red.clear()
+    red.send_keys("0.1")
+    browser.execute_script("arguments[0].dispatchEvent(new Event('change'))", red)
+    for side in ("ambient", "diffuse"):
+        box = browser.find_element(By.CSS_SELECTOR, f'[data-path="objects.0.material.{side}"] input[type=number]')
+        assert float(box.get_attribute("value")) == 0.1
     errors = [e for e in browser.get_log("browser") if e["level"] == "SEVERE"]
     assert errors == []
 

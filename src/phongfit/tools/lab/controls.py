@@ -8,7 +8,7 @@ from ..._scene import Scene, _keys as keys, scene_to_dict
 
 # a slider's span where GL's range is open; a number box beside it takes any value
 COLOUR = {"kind": "colour", "min": 0.0, "max": 1.0}
-ANGLE = {"kind": "number", "min": 0.0, "max": 128.0}
+EXPONENT = {"kind": "number", "min": 0.0, "max": 128.0}
 CUTOFF = {"kind": "number", "min": 0.0, "max": 90.0, "special": 180.0}  # [0, 90] or exactly 180
 NORMALIZE = (False, True, "rescale")
 GL_NORMALIZE = ("off", "GL_NORMALIZE", "GL_RESCALE_NORMAL")
@@ -109,7 +109,7 @@ def _light_controls(k: int, light: dict) -> list[dict]:
         ),
         _control(f"{at}.spot_cutoff", "GL_SPOT_CUTOFF", light["spot_cutoff"], free=f"{name}.spot_cutoff", **CUTOFF),
         _control(
-            f"{at}.spot_exponent", "GL_SPOT_EXPONENT", light["spot_exponent"], free=f"{name}.spot_exponent", **ANGLE
+            f"{at}.spot_exponent", "GL_SPOT_EXPONENT", light["spot_exponent"], free=f"{name}.spot_exponent", **EXPONENT
         ),
     ]
     return controls
@@ -157,7 +157,11 @@ def _object_controls(k: int, obj: dict, o) -> list[dict]:
         values = {n: getattr(material, n).tolist() for n in keys.MATERIAL_VALUES}
         controls.append(
             _control(
-                f"{at}.{side}.ambient_and_diffuse", f"{gl_side} GL_AMBIENT_AND_DIFFUSE", values["diffuse"], **COLOUR
+                f"{at}.{side}.ambient_and_diffuse",
+                f"{gl_side} GL_AMBIENT_AND_DIFFUSE",
+                values["diffuse"],
+                sets=[f"{at}.{side}.ambient", f"{at}.{side}.diffuse"],  # the widgets showing what it sets
+                **COLOUR,
             )
         )
         controls += [
@@ -170,7 +174,7 @@ def _object_controls(k: int, obj: dict, o) -> list[dict]:
                 f"{gl_side} GL_SHININESS",
                 values["shininess"],
                 free=f"{free}.shininess",
-                **ANGLE,
+                **EXPONENT,
             )
         )
     return controls

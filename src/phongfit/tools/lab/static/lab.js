@@ -38,6 +38,7 @@ function part(name, control, value, onInput) {
   number.type = "number";
   number.step = control.kind === "integer" ? 1 : "any";
   range.value = number.value = value;
+  if (control.special !== undefined) number.title = `[${control.min}, ${control.max}] or exactly ${control.special}`;
   range.addEventListener("input", () => { number.value = range.value; onInput(); });
   number.addEventListener("change", () => { range.value = number.value; onInput(); });
   if (name) box.append(name);
@@ -82,6 +83,12 @@ function widget(control) {
     const boxes = values.map((v, k) => part(names[k] || "", control, v, () => {
       const read = boxes.map((b) => b.read());
       setValue(control.path, Array.isArray(control.value) ? read : read[0]);
+      for (const path of control.sets || []) {  // GL_AMBIENT_AND_DIFFUSE: show what it set
+        document.querySelectorAll(`[data-path="${path}"] input[type=number]`).forEach((box, j) => {
+          box.value = read[j];
+          box.previousSibling.value = read[j];
+        });
+      }
     }));
     parts.append(...boxes);
   }
