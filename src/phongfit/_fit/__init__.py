@@ -131,7 +131,7 @@ def _solve(setup, optimiser, options: FitOptions, devices, name: str, searched: 
             starts,
             optimiser,
             options.max_steps,
-            options.verbose or options.history,
+            bool(options.verbose) or options.history,
             announce=said("the solve"),
         )
         compile_time = time.perf_counter() - t0
