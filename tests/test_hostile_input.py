@@ -254,6 +254,7 @@ def test_deeply_nested_and_binary_files(suffix, tmp_path, capsys):
         "binary": bytes(range(256)) * 16,
         "latin1": "[camera]\n# caf\xe9\n".encode("latin-1"),
     }
+    target = phongfit.write_image(tmp_path / "target.png", np.zeros((8, 8, 3)))
     for name, content in cases.items():
         path = tmp_path / f"{name}{suffix}"
         path.write_bytes(content.encode() if isinstance(content, str) else content)
@@ -262,7 +263,7 @@ def test_deeply_nested_and_binary_files(suffix, tmp_path, capsys):
         check_error(caught.value, str(path))
         for command in (
             ("render", path, "-o", tmp_path / "x.png"),
-            ("fit", path, "--target", path, "--free", SHININESS),
+            ("fit", path, "--target", target, "--free", SHININESS),
         ):
             assert refused(capsys, *command).endswith(str(caught.value))
 
@@ -763,7 +764,8 @@ def test_ctrl_c_writes_nothing_partial_and_says_so(unconverged, small_fit, tmp_p
     assert (status, err) == (130, f"phongfit fit: interrupted; wrote only {tmp_path / 'fitted.toml'}, each whole\n")
     assert list(folder_state(tmp_path)) == ["fitted.toml"]
     monkeypatch.undo()
-    assert phongfit.load_scene(tmp_path / "fitted.toml").objects[0].material.shininess == unconverged.values[SHININESS]
+    written = phongfit.load_scene(tmp_path / "fitted.toml").objects[0].material.shininess
+    assert np.float32(written) == unconverged.values[SHININESS]  # the shortest decimal of the float32
 
 
 def test_an_unconverged_fit_says_why_and_writes_only_when_asked(unconverged, small_fit, tmp_path, capsys):

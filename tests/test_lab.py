@@ -314,4 +314,5 @@ def test_quiz_runs_from_the_page(client):
         ws.send_json({"op": "quiz"})
         answer = ws.receive_json()
     assert answer["type"] == "quiz"
-    assert answer["text"].count("\n\n") == 3 and answer["text"].count("expected: ") == 4  # the four questions
+    questions = answer["text"].split("\n\n")  # Q1's four highlight changes, Q2, Q3
+    assert len(questions) == 6 and all(q.startswith("Q") and "  expected: " in q for q in questions)

@@ -513,7 +513,7 @@ def _add_lab(commands) -> None:
     lab.add_argument("--port", type=int, default=8765, help="port to listen on (default: 8765; 0: a free one)")
     lab.add_argument("--host", default="127.0.0.1", help="address to listen on (default: 127.0.0.1)")
     lab.add_argument("--no-browser", action="store_true", help="do not open the page in a browser")
-    lab.set_defaults(run=_command_lab)
+    lab.set_defaults(run=_command_lab, inputs={"scene": "scene"}, outputs={})
 
 
 def _parser() -> argparse.ArgumentParser:

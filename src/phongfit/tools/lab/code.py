@@ -24,7 +24,7 @@ def _matrix(m: np.ndarray) -> str:
 def _placement(light: Light) -> list[str]:
     """GL_POSITION and GL_SPOT_DIRECTION, set under the modelview current where this is called
     (a lamp's own model matrix pushed onto it)."""
-    lines = [f"glLightfv(GL_LIGHT{light.index}, GL_POSITION, {_fv(light.position)})"]
+    lines = [f"glLightfv(GL_LIGHT{light.index}, GL_POSITION, {_fv(light.homogeneous)})"]
     if light.spot:
         lines.append(f"glLightfv(GL_LIGHT{light.index}, GL_SPOT_DIRECTION, {_fv(light.spot_direction)})")
     if np.array_equal(light.model_matrix, np.eye(4)):

@@ -174,7 +174,7 @@ def _answer(session: Session, message: dict, post):
             if op == "explain":
                 return _explain(session)
             if op == "quiz":
-                return {"type": "quiz", "text": format_answers(quiz())}
+                return {"type": "quiz", "text": format_answers(quiz(session.shown))}
         except SceneError as error:
             return {"type": "error", "message": str(error)}
         except KeyError as error:
