@@ -21,13 +21,10 @@ SCENE = str(pathlib.Path(phongfit.__file__).parent / "scenes" / "shaded_cylinder
 SHININESS = "objects.cylinder.material.shininess"
 HEAVY = ("jax", "optimistix", "trimesh", "matplotlib")
 
-# `phongfit ARGS` for each case, in a process where `import phongfit` imports nothing (as a lazy
-# package does), so that what main() itself imports shows: one JSON line per case
+# `phongfit ARGS` for each case, in a fresh process (`import phongfit` imports nothing until a
+# name is used), so that what main() itself imports shows: one JSON line per case
 LIGHT = """
-import contextlib, importlib.util, io, json, sys, types
-package = types.ModuleType("phongfit")
-package.__path__ = list(importlib.util.find_spec("phongfit").submodule_search_locations)
-sys.modules["phongfit"] = package
+import contextlib, io, json, sys
 from phongfit._cli import main
 for args in json.loads(sys.argv[1]):
     out, err = io.StringIO(), io.StringIO()

@@ -1,38 +1,66 @@
-"""phongfit: OpenGL's fixed-function lighting, exact and differentiable in JAX."""
+"""phongfit: OpenGL's fixed-function lighting, exact and differentiable in JAX.
 
-from ._camera import Camera as Camera
-from ._compilation_cache import enable_compilation_cache as enable_compilation_cache
-from ._errors import (
-    ArgumentError as ArgumentError,
-    SceneError as SceneError,
-    TargetEncodingWarning as TargetEncodingWarning,
-)
-from ._explain import Explanation as Explanation, explain as explain, format_explanations as format_explanations
-from ._fit import FitOptions as FitOptions, FitResult as FitResult, fit as fit, fit_many as fit_many
-from ._gradcheck import GradientCheck as GradientCheck, check_gradients as check_gradients
-from ._image import Renderer as Renderer, prepare as prepare
-from ._io import read_image as read_image, write_image as write_image
-from ._lighting import ShadingPoints as ShadingPoints, shade as shade
-from ._meshes import Mesh as Mesh
-from ._params import parametrize as parametrize
-from ._problems import FittingProblem as FittingProblem, load_problem as load_problem
-from ._render import render as render, shade_vertices as shade_vertices
-from ._scene import (
-    Scene as Scene,
-    SceneObject as SceneObject,
-    default_scene as default_scene,
-    load_scene as load_scene,
-    save_scene as save_scene,
-    scene_to_dict as scene_to_dict,
-)
-from ._sensitivity import Sensitivity as Sensitivity, sensitivity as sensitivity
-from ._state import (
-    CameraResponse as CameraResponse,
-    Light as Light,
-    Lighting as Lighting,
-    LightModel as LightModel,
-    Material as Material,
-    to_jax as to_jax,
-)
+The public API, re-exported from the private modules that define it. Each name is imported on
+first use, so that `import phongfit` (and the command's checks of its files, before any work)
+loads no JAX."""
 
+import importlib
+
+# public name: the module that defines it
+_API = {
+    "Camera": "_camera",
+    "enable_compilation_cache": "_compilation_cache",
+    "ArgumentError": "_errors",
+    "SceneError": "_errors",
+    "TargetEncodingWarning": "_errors",
+    "Explanation": "_explain",
+    "explain": "_explain",
+    "format_explanations": "_explain",
+    "FitOptions": "_fit",
+    "FitResult": "_fit",
+    "fit": "_fit",
+    "fit_many": "_fit",
+    "GradientCheck": "_gradcheck",
+    "check_gradients": "_gradcheck",
+    "Renderer": "_image",
+    "prepare": "_image",
+    "read_image": "_io",
+    "write_image": "_io",
+    "ShadingPoints": "_lighting",
+    "shade": "_lighting",
+    "Mesh": "_meshes",
+    "parametrize": "_params",
+    "FittingProblem": "_problems",
+    "load_problem": "_problems",
+    "render": "_render",
+    "shade_vertices": "_render",
+    "Scene": "_scene",
+    "SceneObject": "_scene",
+    "default_scene": "_scene",
+    "load_scene": "_scene",
+    "save_scene": "_scene",
+    "scene_to_dict": "_scene",
+    "Sensitivity": "_sensitivity",
+    "sensitivity": "_sensitivity",
+    "CameraResponse": "_state",
+    "Light": "_state",
+    "Lighting": "_state",
+    "LightModel": "_state",
+    "Material": "_state",
+    "to_jax": "_state",
+}
+
+__all__ = sorted(_API)
 __version__ = "0.1.0"
+
+
+def __getattr__(name: str):
+    if name not in _API:
+        raise AttributeError(f"module 'phongfit' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{_API[name]}", __name__), name)
+    globals()[name] = value  # once imported, an attribute like any other
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_API})
