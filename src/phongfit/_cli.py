@@ -91,7 +91,8 @@ def _command_fit(args) -> int:
             raise ArgumentError(flag, "", "a fitting problem's targets and how they are read come from its file")
         files = [(scene.source, "scene") for scene, _ in problem.views] + [(t, "image") for _, t in problem.views]
         more = [(str(path), kind) for path, kind in files if path]
-    _check_files(args, more)
+    if more:  # main() checked the options' own files; again with these, that no output is one of them
+        _check_files(args, more)
     _check_targets(args.target, args.mask)
     options = dict(
         solver=args.solver,
