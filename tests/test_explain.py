@@ -10,11 +10,13 @@ import tempfile
 import numpy as np
 import pytest
 from conftest import COUNTED
+from test_targets import srgb_encoded
 
 import phongfit
 from phongfit import internals
 
 SEEDS = range(20)
+SHININESS = "objects.cylinder.material.shininess"
 
 
 def two_object_scene(rng: np.random.Generator) -> phongfit.Scene:
@@ -195,11 +197,43 @@ def test_two_groups_changed_together_are_explained_by_the_pair(capsys):
     assert any("GL_SHININESS" in call for call in first["gl"])
 
 
+@pytest.mark.parametrize("position", [[-50.0, 100.0, 30.0, 1.0], [5.0, 10.0, 30.0, 1.0]])
+def test_after_a_large_move_of_two_values_the_pair_is_named_not_a_runaway_single(position):
+    """The light alone, run off towards a direction, removes over 98% here, and was named."""
+    scene, target = small_cylinder(position=position, shininess=20.0)
+    explanations = phongfit.explain(scene, target)
+    single = next(e for e in explanations if e.group == "lights.0 position")
+    assert single.good and np.linalg.norm(single.values["lights.0.position"]) > 1e3
+    best = explanations[0]
+    assert best.group == "lights.0 position + objects.cylinder shininess" and best.good
+    assert best.values["lights.0.position"] == pytest.approx(position[:3], rel=0.2)
+    assert float(best.values[SHININESS]) == pytest.approx(20.0, rel=0.05)
+
+
 def test_a_good_single_group_comes_first_and_no_pairs_are_tried():
     scene, target = small_cylinder(shininess=20.0)
     explanations = phongfit.explain(scene, target)
     assert explanations[0].group == "objects.cylinder shininess" and explanations[0].good
     assert all(len(e.groups) == 1 for e in explanations)
+
+
+@pytest.mark.parametrize(("exposure", "encoding"), [(1.0, "linear"), (0.1, "linear"), (0.1, "srgb"), (0.3, "srgb")])
+def test_an_explanations_error_is_the_fits_on_an_8_bit_target(exposure, encoding):
+    """The rounding of an 8-bit target moves together over regions of equal value, as the fit's
+    covariance takes it; in sRGB its step follows the curve's slope. An explanation's standard
+    error is the fit's of the same values (it was 0.2-0.35 of it, and the truth up to 4.5 of it away)."""
+    scene, _ = small_cylinder()
+    scene = internals.with_camera(scene, {"exposure": exposure})
+    _, render_fn = phongfit.parametrize(scene, [SHININESS])
+    linear = np.asarray(render_fn({SHININESS: np.float32(20.0)}))[..., :3]
+    held = srgb_encoded(linear) if encoding == "srgb" else linear
+    target = np.round(255 * np.clip(held, 0, 1)).astype(np.uint8)
+    explained = next(
+        e for e in phongfit.explain(scene, target, encoding=encoding) if e.group == "objects.cylinder shininess"
+    )
+    fitted = phongfit.fit(scene, target, [SHININESS], encoding=encoding, starts=1)
+    assert float(explained.values[SHININESS]) == pytest.approx(float(fitted.values[SHININESS]), abs=1e-2)
+    assert float(explained.stderr[SHININESS]) == pytest.approx(float(fitted.stderr[SHININESS]), rel=0.1)
 
 
 def test_cli_explain_names_the_change_as_gl_calls(tmp_path, capsys):

@@ -10,6 +10,7 @@ import importlib
 _API = {
     "Camera": "_camera",
     "enable_compilation_cache": "_compilation_cache",
+    "Image": "_display",
     "ArgumentError": "_errors",
     "SceneError": "_errors",
     "TargetEncodingWarning": "_errors",

@@ -6,6 +6,7 @@ when no group alone explains it, pairs of the groups that explained most, in a s
 import dataclasses
 import pathlib
 from collections.abc import Sequence
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -14,8 +15,10 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
 from ._errors import ArgumentError
-from ._fit import FRAMES, QUANTUM, load_target
+from ._fit import FRAMES
 from ._fit._compile import PROGRAMS, structure
+from ._fit._problem import QUANTUM, decoded, decoded_slope, read_target, rounding_variance
+from ._fit._uncertainty import equal_value_regions
 from ._image import prepare
 from ._params import ImageModel, Parameter, flatten, parse, resolve
 from ._plain import fields
@@ -27,6 +30,7 @@ GOOD_REDUCTION = 0.98
 GOOD_EVIDENCE = 10.0
 SMALL = 100
 PAIRED = 3  # pairs tried: each of the groups that removed the most cost alone, this many, with every other
+LEFT_OVER = 4.0  # pairs are tried after a good single group that leaves σ̂² over this many times the rounding's
 NEAR_BOUND = 2.0  # a fitted value within this many standard errors of a bound is written as the bound
 
 
@@ -155,12 +159,19 @@ class _Candidates(eqx.Module):
     vmap over all groups would pay the largest group's Jacobian columns for each. Paths outside the group (`uses`
     false) keep the scene's `values` exactly: a decoded start would not (a colour of 0 decodes
     to 5e-3). The residuals are the RGB differences at the covered `pixels`, times `weights`
-    (0 leaves a residual out)."""
+    (0 leaves a residual out). `floor` is the mean variance 8-bit rounding adds to the compared
+    residuals (q²/12, q = 1/255, for a linear target; in sRGB it follows the curve's slope). On an
+    8-bit target, `regions` labels each residual's connected region of equal 8-bit value and
+    `steps` is its rounding step in the compared units (0 on a float target), as the fit's
+    covariance takes them."""
 
     model: ImageModel
     target: Float[Array, "P 3"]
     pixels: Int[Array, " P"]
     weights: Float[Array, "P 3"]
+    floor: Float[Array, ""]
+    regions: Int[Array, " R"]
+    steps: Float[Array, " R"]
     values: tuple[Array, ...]
     batches: tuple[tuple[Float[Array, "G n"], Float[Array, "G n K"], Bool[Array, "G F"]], ...]
 
@@ -175,9 +186,12 @@ class _Candidates(eqx.Module):
 
     def variances(self, z0, selection, delta, cost, J):
         """The variance of each decoded value component (all paths, in order, flattened) at δ:
-        s²·diag(D·(JᵀJ)⁻¹·Dᵀ), J = ∂r/∂δ (the solver's last), D = ∂values/∂δ, s² = max(2·cost/n, q²/12) as
-        `explain`'s BIC takes it. Each unknown is first scaled to move its values by one unit
-        (D's column norms), and JᵀJ's eigenvalues are floored there at 1e-6 of the largest: a
+        diag(D·Σ·Dᵀ), Σ = s²·(JᵀJ)⁻¹ + (1/12)·Σ_regions (J⁺q_region)(J⁺q_region)ᵀ, J = ∂r/∂δ
+        (the solver's last), D = ∂values/∂δ, s² = max(2·cost/n, floor) as `explain`'s BIC takes
+        it; the second term is the fit's model of 8-bit rounding, whose errors move together
+        over a region of equal value (see `covariance`). Each unknown is first scaled to move
+        its values by one unit (D's column norms), and JᵀJ's eigenvalues are floored there at
+        1e-6 of the largest: a
         value the image hardly sees (a shininess whose lobe is gone, a colour near 0, where its
         transform flattens) has a large variance, as it should, not one shrunk by the flat
         transform or infinite."""
@@ -188,8 +202,9 @@ class _Candidates(eqx.Module):
         w, V = jnp.linalg.eigh(J.T @ J)
         inverse = (V / jnp.maximum(w, 1e-6 * jnp.max(w) + 1e-30)) @ V.T
         n = jnp.maximum(jnp.sum(self.weights), 1.0)
-        s2 = jnp.maximum(2 * cost / n, QUANTUM**2 / 12)
-        return s2 * jnp.sum((D @ inverse) * D, axis=1)
+        s2 = jnp.maximum(2 * cost / n, self.floor)
+        moved = jax.ops.segment_sum((J @ inverse) * self.steps[:, None], self.regions, len(self.regions))
+        return jnp.sum((D @ (s2 * inverse + moved.T @ moved / 12)) * D, axis=1)
 
 
 def levenberg_marquardt(residuals, delta0: Float[Array, " K"], steps: int):
@@ -277,13 +292,14 @@ def explain(
     from the scene's values by Levenberg–Marquardt, all at once, and the results are returned
     best first by the Bayesian information criterion
 
-        BIC = n·log(σ̂²) + k·log n,   σ̂² = max(2·cost/n, q²/12),
+        BIC = n·log(σ̂²) + k·log n,   σ̂² = max(2·cost/n, q̄²/12),
 
-    n residuals, k unknowns, q = 1/255: a group must remove more than log n per unknown from
-    n·log σ̂² to beat a smaller one. σ̂² is floored at the 8-bit rounding variance, so that two
-    groups that both explain a noise-free target exactly are told apart by their size, not by
-    float rounding. A frame group has no unknowns: it is the light's numbers read in the other
-    frame.
+    n residuals, k unknowns: a group must remove more than log n per unknown from n·log σ̂² to
+    beat a smaller one. σ̂² is floored at the variance 8-bit rounding adds, so that two groups
+    that both explain a noise-free target exactly are told apart by their size, not by float
+    rounding: q̄²/12 is the mean over the residuals of (q·d(decoded)/d(encoded))²/12, q = 1/255,
+    which is q²/12 for a linear target and follows the sRGB curve's slope for an sRGB one. A
+    frame group has no unknowns: it is the light's numbers read in the other frame.
 
     An explanation is `good` when it removes at least 98% of the initial cost (a group leaving
     more unexplained is at best part of the answer: another change, or several, is at work; a
@@ -295,11 +311,18 @@ def explain(
     are tried next: each of the `PAIRED` groups that removed the most cost alone with every other
     group (when two values changed, one of them mostly explains a good part alone), fitted
     together in a second compiled program (one per structure, as the first) and ranked with the
-    single groups by the same BIC. When no pair is good either, nothing found explains it.
+    single groups by the same BIC. When no pair is good either, nothing found explains it. Pairs
+    are tried too after a good first group that leaves σ̂² over `LEFT_OVER` times the rounding's
+    variance: after a large move of two values, one of them alone (a light run off towards a
+    direction) can remove 98% and more, where the right group leaves only the rounding (1-2
+    times its variance). The BIC then ranks the pairs with the single groups: a pair comes first
+    only where it removes more than log n per extra unknown from n·log σ̂² (on a noisy target,
+    where every group leaves the noise and so pairs are always tried, seldom).
 
-    A fitted value's standard error is the linearised one, s·√diag(D·(JᵀJ)⁻¹·Dᵀ) with
-    s² = σ̂² as above (so at least the 8-bit rounding's), J the residuals' and D the values'
-    derivatives by the group's unknowns.
+    A fitted value's standard error is the linearised one, √diag(D·Σ·Dᵀ) with J the residuals'
+    and D the values' derivatives by the group's unknowns, and Σ = σ̂²·(JᵀJ)⁻¹ (σ̂² as above) plus,
+    on an 8-bit target, the fit's term for its rounding, whose errors move together over each
+    region of equal value (see `_Candidates.variances`): the same error `fit` gives those values.
 
     **Arguments:**
 
@@ -316,7 +339,8 @@ def explain(
     One `Explanation` per group (and per pair, when pairs were tried), best first.
     """
     scene = scene if isinstance(scene, Scene) else load_scene(scene)
-    image, _ = load_target(target, scene, encoding)
+    held, eight_bit = read_target(target, scene, encoding)
+    image = _Target(held[..., :3], encoding, eight_bit)
     available = candidate_groups(scene)
     if groups is not None:
         names = [g.name for g in available]
@@ -329,23 +353,35 @@ def explain(
     if not available:
         raise ArgumentError("groups", "", "name at least one group")
 
-    singles = _solved(scene, _Layout.of(scene, available, available), image, mask, steps)
-    if singles[0].good or len(available) < 2:
+    singles, floor = _solved(scene, _Layout.of(scene, available, available), image, mask, steps)
+    best = singles[0]
+    if len(available) < 2 or (best.good and 2 * best.cost / max(best.residuals, 1) <= LEFT_OVER * floor):
         return singles
     ranked = sorted(singles, key=lambda e: -e.cost_reduction)
     paired = _pairs([next(g for g in available if g.name == e.group) for e in ranked], PAIRED, available)
-    pairs = _solved(scene, _Layout.of(scene, paired, available), image, mask, steps) if paired else []
+    pairs = _solved(scene, _Layout.of(scene, paired, available), image, mask, steps)[0] if paired else []
     return sorted([*singles, *pairs], key=lambda e: e.bic)
 
 
-def _solved(scene: Scene, layout: "_Layout", image: np.ndarray, mask, steps: int) -> list[Explanation]:
-    """The layout's groups solved in one compiled program, as `Explanation`s, best first."""
+class _Target(NamedTuple):
+    """The target's (H, W, 3) values as its file or array holds them, how they are encoded,
+    and whether they are 8-bit."""
+
+    held: np.ndarray
+    encoding: str
+    eight_bit: bool
+
+
+def _solved(scene: Scene, layout: "_Layout", image: _Target, mask, steps: int) -> tuple[list[Explanation], float]:
+    """The layout's groups solved in one compiled program, as `Explanation`s, best first, and
+    the rounding variance that floors σ̂²."""
     candidates = _candidates(scene, layout, image, mask)
     compiled, dynamic = _compiled(candidates, steps)
     zs, costs, converged, variances, start_cost = jax.block_until_ready(compiled(dynamic))
     m = int(np.sum(np.asarray(candidates.weights)))
     solved = (np.asarray(zs), np.asarray(costs, np.float64), np.asarray(converged), np.asarray(variances, np.float64))
-    return _explanations(scene, layout, *solved, float(start_cost), m)
+    floor = float(candidates.floor)
+    return _explanations(scene, layout, *solved, float(start_cost), m, floor), floor
 
 
 @dataclasses.dataclass(frozen=True)
@@ -394,13 +430,15 @@ class _Layout:
         return self.parameter(path).transform.bounds
 
 
-def _candidates(scene: Scene, layout: _Layout, image: np.ndarray, mask) -> _Candidates:
+def _candidates(scene: Scene, layout: _Layout, image: _Target, mask) -> _Candidates:
     """Every group's problem, in batches of small and large groups (see `_Candidates`)."""
     model = ImageModel(prepare(scene), to_jax(scene.lighting), layout.parameters)
     covered = model.renderer.covered().reshape(-1)
     pixels = np.flatnonzero(covered)
     keep = covered if mask is None else covered & np.asarray(mask, bool).reshape(-1)
     weights = np.repeat(keep[pixels, None], 3, axis=1).astype(np.float64)
+    held = image.held.reshape(-1, 3)[pixels]
+    regions, steps = _rounding(model.renderer.shape, pixels, keep[pixels], held, image)
     encode, _, n = flatten(layout.parameters)
     z0 = encode(layout.before)
     dtype = jnp.result_type(float)
@@ -414,12 +452,25 @@ def _candidates(scene: Scene, layout: _Layout, image: np.ndarray, mask) -> _Cand
             )
     return _Candidates(
         model,
-        jnp.asarray(image.reshape(-1, 3)[pixels], dtype),
+        jnp.asarray(decoded(held, image.encoding), dtype),
         jnp.asarray(pixels, jnp.int32),
         jnp.asarray(weights, dtype),
+        jnp.asarray(np.sum(weights * rounding_variance(held, image.encoding)) / max(np.sum(weights), 1.0), dtype),
+        jnp.asarray(regions, jnp.int32),
+        jnp.asarray(steps, dtype),
         tuple(jnp.asarray(layout.before[p.path], dtype) for p in layout.parameters),
         tuple(batches),
     )
+
+
+def _rounding(shape, pixels: np.ndarray, kept: np.ndarray, held: np.ndarray, image: _Target):
+    """Each residual's (pixel, channel) label of its region of equal 8-bit value among the kept
+    pixels, numbered from 0, and its rounding step in the compared units (0 where the pixel is
+    not kept or the target is not 8-bit)."""
+    regions = np.zeros((len(pixels), 3), np.int64)
+    regions[kept] = equal_value_regions(shape, pixels[kept], held[kept]).reshape(-1, 3)
+    steps = QUANTUM * decoded_slope(held, image.encoding) * kept[:, None] * image.eight_bit
+    return np.unique(regions, return_inverse=True)[1].ravel(), steps.ravel()
 
 
 def _batch(layout: _Layout, groups: list[_Group], z0: np.ndarray, n: int, width: int, dtype):
@@ -442,10 +493,9 @@ def _batch(layout: _Layout, groups: list[_Group], z0: np.ndarray, n: int, width:
 
 
 def _explanations(
-    scene: Scene, layout: _Layout, zs, costs, converged, variances, start_cost: float, m: int
+    scene: Scene, layout: _Layout, zs, costs, converged, variances, start_cost: float, m: int, floor: float
 ) -> list[Explanation]:
     """Each group's `Explanation` from its solve, best first by BIC (see `explain`)."""
-    floor = QUANTUM**2 / 12
     information = lambda cost, k: m * np.log(max(2 * cost / max(m, 1), floor)) + k * np.log(max(m, 1))  # noqa: E731
     bic0 = information(start_cost, 0)
     explanations = []

@@ -8,6 +8,7 @@ import equinox as eqx
 import numpy as np
 from jaxtyping import Float
 
+from ._display import Image
 from ._image import prepare, vertex_points
 from ._lighting import shade_objects
 from ._scene import Scene, load_scene
@@ -34,7 +35,7 @@ def shade_vertices(scene: SceneLike) -> list[tuple[Float[np.ndarray, "V 4"], Flo
     return [(np.asarray(front), np.asarray(back)) for front, back in shaded]
 
 
-def render(scene: SceneLike) -> Float[np.ndarray, "H W 4"]:
+def render(scene: SceneLike) -> Float[Image, "H W 4"]:
     """The scene's image.
 
     **Arguments:**
@@ -43,7 +44,8 @@ def render(scene: SceneLike) -> Float[np.ndarray, "H W 4"]:
 
     **Returns:**
 
-    The (height, width, 4) RGBA image in [0, 1] as a NumPy array, row 0 at the top.
+    The (height, width, 4) RGBA image in [0, 1] as an `Image`: a NumPy array, row 0 at the top,
+    that a notebook shows as its picture.
     """
     scene = _as_scene(scene)
-    return np.asarray(eqx.filter_jit(prepare(scene))(to_jax(scene.lighting)))
+    return np.asarray(eqx.filter_jit(prepare(scene))(to_jax(scene.lighting))).view(Image)

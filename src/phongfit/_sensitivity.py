@@ -32,7 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-from ._io import _replace_atomically, atomic_write_text
+from ._display import figure_png, write_figure
+from ._io import atomic_write_text
 from ._params import ImageModel, Parameter, parametrize
 from ._scene import Scene
 from ._state import Lighting
@@ -114,7 +115,8 @@ def _analyse(model: ImageModel, params: dict[str, Array]):
 class Sensitivity:
     """∂image/∂p for each free component, in the scene file's units, with the regions its
     effects are measured on. `derivatives[k]` is ∂I/∂p_k, (H, W, 3) RGB; `labels[k]` names p_k
-    (`lights.0.position.x`, `objects.cylinder.material.diffuse.r`, `...material.shininess`)."""
+    (`lights.0.position.x`, `objects.cylinder.material.diffuse.r`, `...material.shininess`). In
+    a notebook it shows as its `figure`."""
 
     source: str
     labels: tuple[str, ...]
@@ -162,18 +164,20 @@ class Sensitivity:
         }
 
     def plot(self, path: str | os.PathLike, force: bool = False, columns: int = 6) -> pathlib.Path:
-        """A grid of ∂(R+G+B)/∂p_k · σ_k, one labelled panel per component, in a diverging colour
-        map with limits ±max|·| per panel (white: no change), the highlight outlined; written
-        atomically, an existing file kept unless `force`."""
-        import matplotlib
+        """Write `figure` as a PNG, atomically; an existing file is kept unless `force`."""
+        return write_figure(self.figure(columns), path, force)
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+    def figure(self, columns: int = 6):
+        """A matplotlib `Figure`: a grid of ∂(R+G+B)/∂p_k · σ_k, one labelled panel per
+        component, in a diverging colour map with limits ±max|·| per panel (white: no change),
+        the highlight outlined."""
+        from matplotlib.figure import Figure
 
         count = len(self.labels) + 1
         columns = min(columns, count)
         rows = -(-count // columns)
-        figure, axes = plt.subplots(rows, columns, figsize=(2.6 * columns, 2.7 * rows), squeeze=False)
+        figure = Figure(figsize=(2.6 * columns, 2.7 * rows))
+        axes = figure.subplots(rows, columns, squeeze=False)
         for ax in axes.flat:
             ax.axis("off")
         axes.flat[0].imshow(np.clip(self.image[..., :3], 0.0, 1.0))
@@ -188,10 +192,10 @@ class Sensitivity:
             figure.colorbar(picture, ax=ax, fraction=0.046, pad=0.02).ax.tick_params(labelsize=6)
         figure.suptitle(f"σ·∂(R+G+B)/∂p of {self.source}", fontsize=10)
         figure.tight_layout()
-        try:
-            return _replace_atomically(pathlib.Path(path), force, lambda t: figure.savefig(t, dpi=90, format="png"))
-        finally:
-            plt.close(figure)
+        return figure
+
+    def _repr_png_(self) -> bytes:
+        return figure_png(self.figure())
 
     def write_json(self, path: str | os.PathLike, force: bool = False) -> pathlib.Path:
         return atomic_write_text(path, json.dumps(self.to_dict(), indent=2) + "\n", force=force)

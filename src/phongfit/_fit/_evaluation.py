@@ -162,6 +162,7 @@ def finish(
         limits=limits,
         mismatch=mismatch,
         encoding=setup.encoding,
+        target=setup.shown,
     )
 
 

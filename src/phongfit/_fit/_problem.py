@@ -39,14 +39,20 @@ def decoded_slope(encoded: np.ndarray, encoding: str) -> np.ndarray:
     return np.where(encoded <= 0.04045, 1 / 12.92, 2.4 / 1.055 * ((knee + 0.055) / 1.055) ** 1.4)
 
 
+def rounding_variance(encoded: np.ndarray, encoding: str) -> np.ndarray:
+    """The variance 8-bit rounding of the file's values adds to each compared value:
+    (QUANTUM·d(decoded)/d(encoded))²/12, QUANTUM²/12 everywhere for a linear file."""
+    return (QUANTUM * decoded_slope(encoded, encoding)) ** 2 / 12
+
+
 def load_target(target, scene: Scene, encoding: str = "linear") -> tuple[np.ndarray, bool]:
     """(H, W, 3) float target, decoded from `encoding`, and whether it is 8-bit. A file's faults
     are a SceneError naming the file; an array's an ArgumentError naming `target`."""
-    image, eight_bit = _read_target(target, scene, encoding)
+    image, eight_bit = read_target(target, scene, encoding)
     return decoded(image[..., :3], encoding), eight_bit
 
 
-def _read_target(target, scene: Scene, encoding: str) -> tuple[np.ndarray, bool]:
+def read_target(target, scene: Scene, encoding: str) -> tuple[np.ndarray, bool]:
     """(H, W, 3|4) float target as its file or array holds it (alpha kept), and whether it is
     8-bit. A lossy file is refused; a file whose metadata declares an encoding other than
     `encoding` is read as `encoding` all the same, with a warning that says so."""
@@ -221,7 +227,8 @@ class Rounding:
 @dataclasses.dataclass(frozen=True)
 class Setup:
     """One fit's problem before solving: the residuals, the views they come from, the start, and
-    the targets' rounding (modelled as 8-bit where `eight_bit`)."""
+    the targets' rounding (modelled as 8-bit where `eight_bit`), and the first view's whole
+    target, decoded, for the result's figure."""
 
     problem: Problem
     scenes: list[Scene]
@@ -230,6 +237,7 @@ class Setup:
     eight_bit: bool
     rounding: Rounding
     encoding: str
+    shown: np.ndarray
 
 
 def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], options: FitOptions, models=None) -> Setup:
@@ -238,7 +246,9 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
     views, images, held, pixels, sources, eight_bit = [], [], [], [], [], True
     for k, (s, t, m) in enumerate(zip(scenes, targets, masks)):
         model = models[k] if models is not None else parametrize(s, free)[1].model
-        image, is_8bit = _read_target(t, s, options.encoding)
+        image, is_8bit = read_target(t, s, options.encoding)
+        if k == 0:
+            shown = decoded(image[..., :3], options.encoding)
         eight_bit &= is_8bit
         covered = np.asarray(model.renderer.pixel)
         row = np.full(s.camera.height * s.camera.width, len(covered))  # the clear colour's row
@@ -279,6 +289,7 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
         eight_bit,
         Rounding(tuple(held), np.concatenate(step)),
         options.encoding,
+        shown,
     )
 
 

@@ -1,11 +1,12 @@
 """What a fit found, how well the images determine it, and its report."""
 
 import dataclasses
+import os
 import pathlib
 
 import numpy as np
 
-from .._io import _replace_atomically
+from .._display import figure_png, write_figure
 from .._plain import fields
 from .._scene import Scene
 from ._uncertainty import Mismatch
@@ -21,7 +22,9 @@ class FitResult:
     range (a colour at 0, a shininess at 128) has no symmetric error: its `stderr` is NaN and
     `limits` holds its one-sided 95 % confidence limit (NaN at a path's free components).
     `mismatch` says how far the residuals are from independent noise, and how much that widened
-    the standard errors. `encoding` is how the targets were read ("linear" or "srgb").
+    the standard errors. `encoding` is how the targets were read ("linear" or "srgb"); `target` is the first view's
+    target as the fit compared it (decoded, (H, W, 3)). In a notebook a result shows as its
+    `figure`.
     """
 
     scene: Scene
@@ -48,6 +51,7 @@ class FitResult:
     limits: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
     mismatch: Mismatch | None = None
     encoding: str = "linear"
+    target: np.ndarray | None = dataclasses.field(default=None, repr=False, compare=False)
 
     def report(self) -> str:
         """A Ceres-style summary: parameters, then the solve, then what to watch."""
@@ -101,25 +105,29 @@ class FitResult:
         return f"{_fmt(value)} ± {_fmt_error(self.stderr[path], self.limits.get(path), value)}"
 
     def to_dict(self) -> dict:
-        """The result as JSON data (the fitted scene left out: `phongfit.save_scene` writes it)."""
-        return fields(self, [f.name for f in dataclasses.fields(self) if f.name != "scene"])
+        """The result as JSON data (the fitted scene and the target left out: `phongfit.save_scene`
+        writes the scene)."""
+        return fields(self, [f.name for f in dataclasses.fields(self) if f.name not in ("scene", "target")])
 
-    def plot(self, path, target, force: bool = False) -> pathlib.Path:
-        """A figure of the first view: target, fitted render, signed residual (RGB mean, diverging)
-        and the cost per step; written atomically like every output."""
-        import matplotlib
+    def plot(self, path: str | os.PathLike, target=None, force: bool = False) -> pathlib.Path:
+        """Write `figure` as a PNG, atomically; an existing file is kept unless `force`. `target`
+        (a file or an array) replaces the first view's target as the fit read it."""
+        return write_figure(self.figure(target), path, force)
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+    def figure(self, target=None):
+        """A matplotlib `Figure` of the first view: target, fitted render, signed residual (RGB
+        mean, diverging) and the cost per step."""
+        from matplotlib.figure import Figure
 
         from .._render import render
         from ._problem import load_target
 
         fitted = render(self.scene)[..., :3]
-        target = load_target(target, self.scene, self.encoding)[0]
+        target = self.target if target is None else load_target(target, self.scene, self.encoding)[0]
         residual = (fitted - target).mean(axis=-1)
         limit = max(float(np.abs(residual).max()), 1e-12)
-        figure, axes = plt.subplots(1, 4, figsize=(16, 4.2))
+        figure = Figure(figsize=(16, 4.2))
+        axes = figure.subplots(1, 4)
         for ax, image, title in zip(axes[:2], (target, fitted), ("target", "fit")):
             ax.imshow(np.clip(image, 0, 1))
             ax.set_title(title)
@@ -133,10 +141,10 @@ class FitResult:
         axes[3].set_ylabel("cost ½Σr²")
         axes[3].set_title(f"{self.num_steps} steps, PSNR {self.psnr:.1f} dB")
         figure.tight_layout()
-        try:
-            return _replace_atomically(pathlib.Path(path), force, lambda t: figure.savefig(t, dpi=90, format="png"))
-        finally:
-            plt.close(figure)
+        return figure
+
+    def _repr_png_(self) -> bytes:
+        return figure_png(self.figure())
 
 
 def _fmt_error(stderr, limit, value) -> str:

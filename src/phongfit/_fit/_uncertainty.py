@@ -235,20 +235,29 @@ def _tiles(problem: Problem, size: int) -> np.ndarray:
 def _equal_value_regions(problem: Problem, held: Sequence[np.ndarray]) -> np.ndarray:
     """For each residual (view, pixel, channel), a label of its connected region of equal 8-bit
     target value (of the `held` values, as the files hold them) within that view and channel."""
-    from skimage.measure import label
-
     labels, first = [], 0
     for model, target, pixels in zip(problem.models, held, problem.pixels):
-        height, width = model.renderer.shape
-        full = np.full((height * width, 3), -1, np.int64)
-        full[np.asarray(pixels)] = np.round(255 * np.asarray(target))
-        per_channel = []
-        for c in range(3):
-            regions = label(full[:, c].reshape(height, width), background=-1, connectivity=1).reshape(-1)
-            per_channel.append(regions[np.asarray(pixels)] + first)
-            first += int(regions.max()) + 1
-        labels.append(np.stack(per_channel, axis=1).ravel())
+        regions = equal_value_regions(model.renderer.shape, np.asarray(pixels), np.asarray(target))
+        labels.append(regions + first)
+        first += int(regions.max()) + 1 if len(regions) else 0
     return np.concatenate(labels)
+
+
+def equal_value_regions(shape: tuple[int, int], pixels: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """For each residual (pixel, channel) of one view, in that order, a label of its connected
+    region of equal 8-bit value within its channel: 0, 1, … over the three channels together.
+    `pixels` (P,) are the residuals' flat pixel indices, `held` (P, 3) their values in [0, 1]."""
+    from skimage.measure import label
+
+    height, width = shape
+    full = np.full((height * width, 3), -1, np.int64)
+    full[pixels] = np.round(255 * held)
+    per_channel, first = [], 0
+    for c in range(3):
+        regions = label(full[:, c].reshape(height, width), background=-1, connectivity=1).reshape(-1)
+        per_channel.append(regions[pixels] + first)
+        first += int(regions.max()) + 1
+    return np.stack(per_channel, axis=1).ravel()
 
 
 MOVES = 0.05  # an unknown's share of an undetermined combination (unit length) that it moves with
