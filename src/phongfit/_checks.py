@@ -1,7 +1,8 @@
 """What the command checks before any work, so that a mistake in a file name costs nothing: each
 input is a readable, non-empty file its reader takes, and each output a new file (or --force)
-of a format its writer takes, in a folder that exists and can be written. It imports only the
-standard library, and OpenImageIO (through `_io`) where an image is named."""
+of a format its writer takes, in a folder that exists and can be written; a batch's manifest is
+read, and its results file, appended to rather than replaced, read if it exists. It imports only
+the standard library, and OpenImageIO (through `_io`) where an image is named."""
 
 import os
 import pathlib
@@ -10,7 +11,15 @@ from ._errors import SceneError
 
 # kind: the suffixes its reader and writer take ("image": `_io.FORMATS` to write, whatever
 # OpenImageIO reads to read); a plot is a matplotlib figure written as PNG
-SUFFIXES = {"scene": (".toml", ".json"), "json": (".json",), "plot": (".png",)}
+SUFFIXES = {
+    "scene": (".toml", ".json"),
+    "json": (".json",),
+    "plot": (".png",),
+    "manifest": (".csv", ".jsonl"),
+    "results": (".jsonl",),
+}
+# kinds whose file is appended to, not replaced: an existing one is read (and its rows checked)
+APPENDED = ("results",)
 
 
 def _suffixes(kind: str) -> tuple[str, ...]:
@@ -59,6 +68,10 @@ def _input(name: str, kind: str) -> None:
         from ._io import open_image
 
         open_image(name).close()
+    if kind == "manifest":
+        from ._batch import read_manifest
+
+        read_manifest(path)
 
 
 def _output(path: pathlib.Path, kind: str, force: bool) -> None:
@@ -73,7 +86,13 @@ def _output(path: pathlib.Path, kind: str, force: bool) -> None:
         raise PermissionError(f"{path}: the folder {folder} cannot be written (permission denied)")
     if path.is_dir():
         raise IsADirectoryError(f"{path}: is a folder")
-    if path.exists() and not force:
+    if kind in APPENDED and path.is_file():
+        if not os.access(path, os.R_OK | os.W_OK):
+            raise PermissionError(f"{path}: cannot be read and appended to (permission denied)")
+        from ._batch import done_rows
+
+        done_rows(path)
+    elif path.exists() and not force:
         raise FileExistsError(f"{path}: exists; pass --force to replace it")
 
 

@@ -94,16 +94,7 @@ def _command_fit(args) -> int:
     if more:  # main() checked the options' own files; again with these, that no output is one of them
         _check_files(args, more)
     _check_targets(args.target, args.mask)
-    options = dict(
-        solver=args.solver,
-        starts=args.starts,
-        loss=args.loss,
-        max_steps=args.max_steps,
-        verbose=sys.stdout.isatty(),
-        history=bool(args.plot),
-        encoding=args.target_encoding,
-    )
-    options = {k: v for k, v in options.items() if v is not None}
+    options = dict(_solve_options(args), verbose=sys.stdout.isatty(), history=bool(args.plot))
     if problem is not None:
         print(f"fitting problem {problem.name}: {problem.description}", flush=True)
         result = problem.solve(**options)
@@ -148,6 +139,24 @@ def _command_fit(args) -> int:
         text = json.dumps(result.to_dict(), indent=2) + "\n"
         print(f"wrote {atomic_write_text(args.report, text, force=args.force).resolve()}")
     return 1 if not result.converged or failures else 0
+
+
+def _solve_options(args) -> dict:
+    """The fit options given by the flags of `_add_solve_options`."""
+    options = dict(
+        solver=args.solver, starts=args.starts, loss=args.loss, max_steps=args.max_steps, encoding=args.target_encoding
+    )
+    return {k: v for k, v in options.items() if v is not None}
+
+
+def _command_fit_batch(args) -> int:
+    from ._batch import run
+
+    if not args.free:
+        raise ArgumentError("free", "", "name at least one parameter to fit, e.g. --free lights.0.position")
+    return run(
+        args.manifest, args.output, args.free, _solve_options(args), args.batch_size, args.workers, args.scheduler
+    )
 
 
 def _check_targets(targets: list[str], masks: list[str]) -> None:
@@ -331,30 +340,7 @@ def _add_fit(commands) -> None:
         metavar="SCENE2",
         help="another view's scene, sharing the free values",
     )
-    fit.add_argument(
-        "--free",
-        nargs="+",
-        default=[],
-        metavar="PATH",
-        help="values to fit, e.g. lights.0.position objects.0.material.shininess",
-    )
-    # the names, not the choices of phongfit._fit's tables: that import is the heavy one (the API refuses others)
-    fit.add_argument(
-        "--solver", metavar="NAME", help="lm (Levenberg-Marquardt, the default), dogleg, gauss-newton or bfgs"
-    )
-    fit.add_argument(
-        "--starts", type=_at_least_one, help="multi-start count (default: 8 with a light position free, else 1)"
-    )
-    fit.add_argument(
-        "--loss", metavar="NAME", help="robust loss for targets with outliers: huber or cauchy (default: linear)"
-    )
-    fit.add_argument("--max-steps", type=_at_least_one, help="solver step limit (default: 100)")
-    fit.add_argument(
-        "--target-encoding",
-        metavar="ENCODING",
-        help="linear: compare the targets as they are (GL's and phongfit's files); srgb: decode them through the "
-        "sRGB curve first (a camera's or a physically based renderer's PNG). Default: linear",
-    )
+    _add_solve_options(fit)
     fit.add_argument(
         "--mask",
         action="append",
@@ -380,6 +366,57 @@ def _add_fit(commands) -> None:
         inputs={"scene": "scene", "extra_scene": "scene", "target": "image"},
         outputs={"output": "scene", "report": "json", "plot": "plot", "render": "image"},
     )
+
+
+def _add_solve_options(parser) -> None:
+    """The free values and the solve's options, as `fit` and `fit-batch` take them."""
+    parser.add_argument(
+        "--free",
+        nargs="+",
+        default=[],
+        metavar="PATH",
+        help="values to fit, e.g. lights.0.position objects.0.material.shininess",
+    )
+    # the names, not the choices of phongfit._fit's tables: that import is the heavy one (the API refuses others)
+    parser.add_argument(
+        "--solver", metavar="NAME", help="lm (Levenberg-Marquardt, the default), dogleg, gauss-newton or bfgs"
+    )
+    parser.add_argument(
+        "--starts", type=_at_least_one, help="multi-start count (default: 8 with a light position free, else 1)"
+    )
+    parser.add_argument(
+        "--loss", metavar="NAME", help="robust loss for targets with outliers: huber or cauchy (default: linear)"
+    )
+    parser.add_argument("--max-steps", type=_at_least_one, help="solver step limit (default: 100)")
+    parser.add_argument(
+        "--target-encoding",
+        metavar="ENCODING",
+        help="linear: compare the targets as they are (GL's and phongfit's files); srgb: decode them through the "
+        "sRGB curve first (a camera's or a physically based renderer's PNG). Default: linear",
+    )
+
+
+def _add_fit_batch(commands) -> None:
+    batch = commands.add_parser(
+        "fit-batch",
+        help="fit the --free values of each row of a manifest, resumably, here or on a Dask cluster",
+        description="Fit the --free values of each row of MANIFEST (.csv with a header, or .jsonl: scene, target, "
+        "and optionally mask and view, a JSON object of camera keys; relative names are the manifest's folder's) "
+        "and append a JSON line per row to OUT as it is done: values, stderr, converged, cost, time, or an error. "
+        "A re-run fits only the rows OUT does not have. Rows of one scene and view are fitted --batch-size at a "
+        "time by fit_many, in this process, on a Dask LocalCluster of --workers processes, or on the Dask "
+        "cluster whose scheduler is at --scheduler.",
+    )
+    batch.add_argument("manifest", metavar="MANIFEST", help="the rows to fit, .csv or .jsonl")
+    batch.add_argument("-o", "--output", required=True, metavar="OUT", help="results to append to (.jsonl)")
+    _add_solve_options(batch)
+    batch.add_argument(
+        "--batch-size", type=_at_least_one, default=16, help="fits solved together in one task (default: 16)"
+    )
+    where = batch.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=_at_least_one, metavar="N", help="start a Dask LocalCluster of N processes")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="use a running Dask cluster, e.g. tcp://HOST:8786")
+    batch.set_defaults(run=_command_fit_batch, inputs={"manifest": "manifest"}, outputs={"output": "results"})
 
 
 def _add_explain(commands) -> None:
@@ -529,6 +566,7 @@ def _parser() -> argparse.ArgumentParser:
         _add_render,
         _add_demo,
         _add_fit,
+        _add_fit_batch,
         _add_explain,
         _add_quiz,
         _add_check_grads,

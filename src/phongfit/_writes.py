@@ -56,3 +56,14 @@ def stop() -> None:
     _LOCK.acquire()
     for temporary in _TEMPORARY:
         pathlib.Path(temporary).unlink(missing_ok=True)
+
+
+def append(path: pathlib.Path, data: bytes) -> None:
+    """Append `data` (whole lines) to `path`, in one step with the records, as `finish` renames:
+    a Ctrl-C leaves the file with all of it or none of it."""
+    with _LOCK:
+        with path.open("ab") as file:
+            file.write(data)
+        for record in _RECORDS:
+            if str(path) not in record:
+                record.append(str(path))
