@@ -46,13 +46,16 @@ def make_targets(folder: pathlib.Path, count: int, size: int) -> pathlib.Path:
     return folder / "all.csv"
 
 
-def timed(command: list[str], env: dict) -> float:
+def timed(command: list[str], env: dict) -> tuple[float, float | None]:
+    """The command's wall time, and the fits per second its last line says (fit-batch's own
+    rate, from its start of work: after the interpreter's start and the imports)."""
     t0 = time.perf_counter()
     done = subprocess.run(command, env=env, capture_output=True, text=True)
     seconds = time.perf_counter() - t0
     if done.returncode not in (0, 1):
         sys.exit(f"{' '.join(command)} failed ({done.returncode}):\n{done.stderr[-2000:]}")
-    return seconds
+    said = re.search(r"\(([0-9.]+) fits/s\)", done.stdout)
+    return seconds, float(said.group(1)) if said else None
 
 
 def manifest_of(folder: pathlib.Path, name: str, rows: list[str]) -> str:
@@ -111,8 +114,8 @@ def main() -> None:
         timed(batch(warm, "warm2.jsonl", "--workers", str(args.workers)), env)
         measured = {}
         print("phongfit fit in a loop", file=sys.stderr, flush=True)
-        loop = sum(timed(fit(k), env) for k in range(args.loop))
-        measured["phongfit fit, a process per target"] = (args.loop, loop)
+        loop = sum(timed(fit(k), env)[0] for k in range(args.loop))
+        measured["phongfit fit, a process per target"] = (args.loop, (loop, None))
         print("fit-batch, one process", file=sys.stderr, flush=True)
         measured["fit-batch, one process"] = (args.targets, timed(batch(str(manifest), "one.jsonl"), env))
         print(f"fit-batch --workers {args.workers}", file=sys.stderr, flush=True)
@@ -134,16 +137,21 @@ def report(measured: dict, args) -> None:
     print(f"targets {args.size}x{args.size}, --free {' '.join(FREE)} --starts 1, --batch-size {args.batch_size}")
     loop_rate = None
     rows = []
-    for name, (count, seconds) in measured.items():
+    for name, (count, (seconds, own)) in measured.items():
         rate = count / seconds
         loop_rate = loop_rate or rate
-        rows.append((name, count, seconds, rate, rate / loop_rate))
+        rows.append((name, count, seconds, rate, rate / loop_rate, own))
     one_rate = rows[1][3]
-    print(f"\n{'method':<44} {'targets':>7} {'wall s':>8} {'targets/s':>10} {'x loop':>8} {'x one process':>14}")
-    for name, count, seconds, rate, ratio in rows:
-        print(f"{name:<44} {count:>7} {seconds:>8.1f} {rate:>10.2f} {ratio:>8.1f} {rate / one_rate:>14.2f}")
+    print(
+        f"\n{'method':<40} {'targets':>7} {'wall s':>7} {'targets/s':>9} {'x loop':>7} {'x one process':>13} "
+        f"{'own rate':>9}"
+    )
+    for name, count, seconds, rate, ratio, own in rows:
+        own = f"{own:.2f}" if own is not None else "-"
+        print(f"{name:<40} {count:>7} {seconds:>7.1f} {rate:>9.2f} {ratio:>7.1f} {rate / one_rate:>13.2f} {own:>9}")
+    print("own rate: the fits/s fit-batch says, from its start of work (after the interpreter's start and imports)")
     if args.json:
-        print(json.dumps({name: {"targets": c, "seconds": s} for name, c, s, _, _ in rows}))
+        print(json.dumps({name: {"targets": c, "seconds": s, "own_rate": o} for name, c, s, _, _, o in rows}))
 
 
 if __name__ == "__main__":
