@@ -5,6 +5,7 @@ tasks in flight loses and duplicates nothing."""
 
 import json
 import os
+import pathlib
 import signal
 import threading
 import time
@@ -145,6 +146,19 @@ def test_an_unknown_free_path_is_refused_before_any_fit(one_process, capsys):
     folder, manifest, _, _ = one_process
     assert internals.main(["fit-batch", manifest, "-o", str(folder / "new.jsonl"), "--free", "lights.3.position"]) == 2
     assert "lights.3" in capsys.readouterr().err and not (folder / "new.jsonl").exists()
+
+
+def test_what_fit_many_refuses_for_a_scene_is_an_error_row_for_its_rows(tmp_path):
+    spot = pathlib.Path(__file__).parents[1] / "fitting" / "scenes" / "spot_on_sphere.toml"
+    phongfit.write_image(tmp_path / "t.exr", np.zeros((96, 96, 3)))
+    (tmp_path / "rows.jsonl").write_text(json.dumps({"scene": str(spot), "target": "t.exr"}) + "\n")
+    output = tmp_path / "out.jsonl"
+    assert (
+        internals.main(["fit-batch", str(tmp_path / "rows.jsonl"), "-o", str(output), "--free", "lights.0.spot_cutoff"])
+        == 1
+    )
+    [row] = results(output).values()
+    assert "lights.0.spot_cutoff" in row["error"] and "does not batch; use fit" in row["error"]
 
 
 def jsonl_manifest(folder, rows) -> str:

@@ -176,9 +176,14 @@ def fit_chunk(rows: list[Row], free: list[str], options: dict, size: int) -> lis
     good = [row for row in rows if row.key not in written]
     if good:
         padded = good + good[-1:] * (size - len(good))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # each row's own were kept by _readable
-            results = fit_many(scene, [r.target_path for r in padded], free, masks=[r.mask for r in padded], **options)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # each row's own were kept by _readable
+                results = fit_many(
+                    scene, [r.target_path for r in padded], free, masks=[r.mask for r in padded], **options
+                )
+        except SceneError as error:  # what this scene cannot be fitted for, e.g. a free path only fit searches
+            return [written.get(row.key) or _error_row(row, error) for row in rows]
         written.update({row.key: _result_row(row, result, said[row.key]) for row, result in zip(good, results)})
     return [written[row.key] for row in rows]
 
