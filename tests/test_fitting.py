@@ -316,6 +316,63 @@ def test_multi_start_finds_a_light_a_single_bad_start_misses():
     assert 0 < len(multi.history) <= multi.num_steps  # the winning start's steps, one cost each
 
 
+def _moved(x: float, y: float, z: float, flip: float = 1.0) -> list[list[float]]:
+    return [[1.0, 0.0, 0.0, x], [0.0, flip, 0.0, y], [0.0, 0.0, flip, z], [0.0, 0.0, 0.0, 1.0]]
+
+
+# a floor turned over (its back faces, two-sided), a ball lit per vertex and one lit per pixel
+EXPLORED = {
+    "camera": {"eye": [0.0, -8.0, 8.0], "center": [0.0, 0.0, 0.0], "up": [0.0, 0.0, 1.0], "width": 96, "height": 96},
+    "light_model": {"two_side": True},
+    "lights": [{"index": 0, "frame": "world", "position": [1.0, 1.0, 4.0, 1.0]}],
+    "objects": [
+        {
+            "name": "underside",
+            "mesh": {"primitive": "plane", "size": [8.0, 8.0]},
+            "model_matrix": _moved(0.0, 0.0, 0.0, flip=-1.0),
+            "back_material": {"diffuse": [0.2, 0.6, 0.2, 1.0]},
+        },
+        *[
+            {
+                "name": name,
+                "mesh": {"primitive": "sphere", "radius": 1.0, "subdivisions": 3},
+                "model_matrix": _moved(x, 0.0, 1.0),
+                "lighting": lighting,
+                "material": {"specular": [1.0, 1.0, 1.0, 1.0], "shininess": 20.0},
+            }
+            for name, x, lighting in (("ball", -1.5, "vertex"), ("pixel_ball", 1.5, "pixel"))
+        ],
+    ],
+}
+
+
+def test_the_exploration_lights_only_the_points_its_pixels_read_with_the_full_problems_residuals_there():
+    scene = phongfit.load_scene(EXPLORED)
+    moved = phongfit.scene_to_dict(scene)
+    moved["lights"][0]["position"] = [-1.0, 2.0, 3.0, 1.0]
+    target, free = phongfit.render(phongfit.load_scene(moved)), ["lights.0.position"]
+    left = np.zeros((96, 96), bool)
+    left[:, :48] = True
+    setups = [internals.make_setup([scene], [target], [m], free, phongfit.FitOptions(starts=3)) for m in (None, left)]
+    problems = [s.problem for s in setups]
+    explored = internals.coarse(problems)  # a batch of two fits: the same pixels and points for both
+    shape = lambda p: [np.shape(x) for x in jax.tree_util.tree_leaves(p.models)]
+    assert shape(explored[0]) == shape(explored[1])
+    for problem, exploration, setup in zip(problems, explored, setups):
+        renderer, whole = exploration.models[0].renderer, problem.models[0].renderer
+        points = sum(len(p.position) for p in renderer.points)
+        gather = np.asarray(renderer.gather)
+        assert np.any(gather >= points)  # back colours read, after the front ones
+        np.testing.assert_array_equal(np.unique(gather % points), np.arange(points))  # each point lit is read
+        assert points < sum(len(p.position) for p in whole.points) / 2
+        kept = np.isin(np.asarray(problem.pixels[0]), np.asarray(exploration.pixels[0]))
+        assert len(exploration.pixels[0]) == kept.sum() < len(kept) / 2
+        for z in jnp.asarray(setup.z_starts, jnp.result_type(float)):
+            np.testing.assert_allclose(
+                exploration.residuals(z), problem.residuals(z).reshape(-1, 3)[kept].ravel(), rtol=1e-6, atol=1e-6
+            )
+
+
 @pytest.mark.parametrize("solver", ["lm", "bfgs"])
 def test_the_jacobian_a_solve_returns_is_the_one_at_its_best_solution(solver):
     # The Gauss–Newton solvers' Jacobian is read from their state at the last accepted point;

@@ -1,5 +1,6 @@
 """Image formation without a rasteriser: lit colours gathered through the fixed visibility."""
 
+import dataclasses
 import hashlib
 
 import equinox as eqx
@@ -68,6 +69,32 @@ class Renderer(eqx.Module):
         # (N, 4) table element by element, about 8x slower than four gathers from its columns
         channels = [sum(self.weights[:, k] * table[:, c][self.gather[:, k]] for k in range(3)) for c in range(4)]
         return _safe.clamp_rounding(jnp.stack(channels, axis=-1)) * lighting.camera.gain()
+
+    def read_points(self, rows) -> Int[np.ndarray, " K"]:
+        """The shading points (indices into the objects' points, one object after another) whose
+        colours the covered pixels `rows` (indices into `pixel`) gather."""
+        total = sum(len(p.position) for p in self.points)
+        return np.unique(np.asarray(self.gather)[np.asarray(rows)] % total)
+
+    def restricted(self, rows, points) -> "Renderer":
+        """The renderer of the covered pixels `rows` (sorted indices into `pixel`) alone, lighting
+        only the shading `points` (sorted, as `read_points` numbers them), which must hold every
+        point those pixels read: the same colours at those pixels, at the cost of those points."""
+        rows, points = np.asarray(rows), np.asarray(points)
+        sizes = [len(p.position) for p in self.points]
+        starts = np.cumsum([0] + sizes)
+        gather = np.asarray(self.gather)[rows]
+        back = gather >= starts[-1]  # a back colour: the table's second half
+        gather = np.searchsorted(points, gather - back * starts[-1]) + back * len(points)
+        bounds = np.searchsorted(points, starts)
+        own = [points[bounds[k] : bounds[k + 1]] - starts[k] for k in range(len(sizes))]
+        host = lambda x, k: np.asarray(x)[k]
+        kept = tuple(ShadingPoints(host(p.position, k), host(p.normal, k)) for p, k in zip(self.points, own))
+        return to_jax(
+            dataclasses.replace(
+                self, points=kept, pixel=host(self.pixel, rows), gather=gather, weights=host(self.weights, rows)
+            )
+        )
 
 
 def vertex_points(scene: Scene) -> list[ShadingPoints]:

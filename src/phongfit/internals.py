@@ -10,6 +10,7 @@ from ._fit import load_target as load_target
 from ._fit._compile import PROGRAMS as PROGRAMS
 from ._fit._options import solver_of as solver_of
 from ._fit._problem import make_setup as make_setup
+from ._fit._search import coarse as coarse
 from ._fit._solve import best_index as best_index, compiled_solver as compiled_solver
 from ._fit._solvers import STATIONARY as STATIONARY, stationary as stationary
 from ._gradcheck import DEFAULT_STEP as DEFAULT_STEP, finite_difference_steps as finite_difference_steps

@@ -118,7 +118,7 @@ def _solve(setup, optimiser, options: FitOptions, devices, name: str, searched: 
         said = lambda what: what if options.verbose else None
         if explore:
             explorer, explored = compiled_solver(
-                place(coarse(setup.problem)),
+                place(coarse([setup.problem])[0]),
                 z_starts,
                 optimiser,
                 EXPLORE_STEPS,
@@ -268,7 +268,7 @@ def fit_many(
     t0 = time.perf_counter()
     explore = z_starts.shape[1] > 1
     if explore:
-        explorers = stacked([coarse(s.problem) for s in setups], devices)[0]
+        explorers = stacked(coarse([s.problem for s in setups]), devices)[0]
         explorer, explored = compiled_solver(explorers, z_starts, optimiser, EXPLORE_STEPS, False, batched=True)
     compiled, dynamic = compiled_solver(problems, z_starts[:, :1], optimiser, options.max_steps, False, batched=True)
     compile_time = time.perf_counter() - t0

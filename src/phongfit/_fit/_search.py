@@ -3,6 +3,7 @@ search of a spot's axis and cutoff, and the starting points of a multi-start fit
 
 import dataclasses
 import functools
+from collections.abc import Sequence
 
 import equinox as eqx
 import jax
@@ -10,6 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _lights, _safe
+from .._image import Renderer
 from .._params import Parameter
 from .._transforms import Interval
 from ._problem import Problem
@@ -128,11 +130,42 @@ EXPLORED_PIXELS = 512  # per view, at least, in a multi-start fit's exploration
 EXPLORE_STEPS = 8  # its solver steps at most
 
 
-def coarse(problem: Problem, least: int = EXPLORED_PIXELS) -> Problem:
-    """The problem on a grid of every s-th row and column of each view's fitted pixels, s the
-    largest that keeps `least` of them: the multi-start exploration's. Its pixels still show
-    every highlight and shadow larger than s, so its optimum lies in the full problem's basin,
-    and its solves cost about 1/s² as much."""
+def coarse(problems: Sequence[Problem], least: int = EXPLORED_PIXELS) -> list[Problem]:
+    """The multi-start exploration's problems: each on a grid of every s-th row and column of
+    each view's fitted pixels, s the largest that keeps `least` of them (`_grid`), its renderers
+    restricted to the covered pixels some problem's grid shows and the points they read (the
+    same pixels and points for all, so that a batch of fits stacks). The grid still shows every
+    highlight and shadow larger than s, so its optimum lies in the full problem's basin; and its
+    solves light only the points its pixels read (their triangles' vertices, or, lit per pixel,
+    the pixels themselves), not the whole mesh: a finely tessellated mesh's steps cost less too."""
+    grids = [_grid(p, least) for p in problems]
+    views = [_restricted(grids, v) for v in range(len(problems[0].models))]
+    return [
+        dataclasses.replace(
+            g,
+            models=tuple(dataclasses.replace(m, renderer=view[k][0]) for m, view in zip(g.models, views)),
+            sources=tuple(view[k][1] for view in views),
+        )
+        for k, g in enumerate(grids)
+    ]
+
+
+def _restricted(problems: Sequence[Problem], v: int) -> list[tuple[Renderer, jax.Array]]:
+    """For each problem, view v's renderer restricted to the covered pixels any of them fits and
+    the points those read (`Renderer.restricted`), and its sources renumbered to match."""
+    renderers = [p.models[v].renderer for p in problems]
+    sources = [np.asarray(p.sources[v]) for p in problems]
+    rows = np.unique(np.concatenate([s[s < len(r.pixel)] for s, r in zip(sources, renderers)]))  # not the clear row
+    points = np.unique(np.concatenate([r.read_points(rows) for r in renderers]))
+    return [
+        (r.restricted(rows, points), jax.device_put(np.searchsorted(rows, s).astype(np.int32)))
+        for r, s in zip(renderers, sources)
+    ]
+
+
+def _grid(problem: Problem, least: int) -> Problem:
+    """The problem on every s-th row and column of each view's fitted pixels, s the largest that
+    keeps `least` of them."""
     views = []
     for model, *arrays in zip(problem.models, problem.targets, problem.pixels, problem.sources, problem.weights):
         pixels = np.asarray(arrays[1])
