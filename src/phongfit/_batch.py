@@ -205,11 +205,11 @@ def _scene(row: Row):
 
 def _readable(row: Row, scene, encoding: str) -> list[str]:
     """Read `row`'s target and mask as the fit will (raising what it would); the warnings."""
-    from ._fit._problem import _read_target, load_mask
+    from ._fit._problem import load_mask, read_target
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        image, _ = _read_target(row.target_path, scene, encoding)
+        image, _ = read_target(row.target_path, scene, encoding)
         if row.mask is not None:
             load_mask(row.mask, row.target_path, image)
     return [str(w.message) for w in caught]
