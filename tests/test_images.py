@@ -171,3 +171,30 @@ def test_a_spot_on_a_floor_shows_only_where_the_floor_has_vertices():
     four_vertices = phongfit.render(data)
     assert len(phongfit.load_scene(data).objects[0].mesh.vertices) == 4
     assert four_vertices[32, 32, 0] == pytest.approx(ambient, abs=1e-6)
+
+
+@pytest.mark.parametrize(
+    "mesh, model",
+    [
+        ({"primitive": "sphere"}, [[1, 0, 0, 1.6], [0, 1, 0, 0.9], [0, 0, 1, 0], [0, 0, 0, 1]]),  # half off the image
+        ({"primitive": "box", "extents": [40, 0.1, 40]}, [[1, 0, 0, 0], [0, 1, 0, -1], [0, 0, 1, 0], [0, 0, 0, 1]]),
+    ],
+)
+def test_the_rays_cast_near_the_meshes_alone_find_every_hit(monkeypatch, mesh, model):
+    # a floor reaching behind the eye has no window: its corners' projections do not bound it
+    from phongfit import _visibility
+    from phongfit.internals import trace, vertex_points
+
+    scene = phongfit.load_scene(
+        {"camera": {"eye": [0, 0, 4], "width": 48, "height": 40}, "objects": [{"mesh": mesh, "model_matrix": model}]}
+    )
+    meshes = [(p.position, o.mesh.faces) for p, o in zip(vertex_points(scene), scene.objects)]
+    rows, columns = _visibility._window(scene.camera, np.concatenate([v[f] for v, f in meshes]).reshape(-1, 3))
+    windowed = trace(scene.camera, meshes)
+    monkeypatch.setattr(_visibility, "_window", lambda camera, corners: (slice(None), slice(None)))
+    everywhere = trace(scene.camera, meshes)
+    assert len(windowed.pixel) > 100
+    for name in ("pixel", "object", "vertices", "barycentric", "point", "clockwise"):
+        assert np.array_equal(getattr(windowed, name), getattr(everywhere, name))
+    culled = len(range(40)[rows]) * len(range(48)[columns]) < 40 * 48
+    assert culled == (mesh.get("primitive") == "sphere")

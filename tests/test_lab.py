@@ -148,6 +148,23 @@ def test_trackball_turns_the_scene_world_lights_with_it(client, scene):
     assert np.allclose(shown.objects[0].model_matrix, R @ scene.objects[0].model_matrix)
 
 
+def test_turns_equal_renders_of_the_downloaded_state(scene, tmp_path):
+    # a per-pixel object beside the cylinder and a world-frame light: each frame after a drag is
+    # phongfit.render of the state the page would download
+    data = phongfit.scene_to_dict(scene.with_light_frame(0, "world"))
+    ball = {"name": "ball", "mesh": {"primitive": "sphere"}, "lighting": "pixel", "material": {"shininess": 40.0}}
+    data["objects"].append({**ball, "model_matrix": [[3, 0, 0, 4], [0, 3, 0, 1], [0, 0, 3, 0], [0, 0, 0, 1]]})
+    with TestClient(make_app(phongfit.load_scene(data))) as client:
+        sid = open_session(client)
+        with client.websocket_connect(f"/ws?session={sid}") as ws:
+            ws.receive_bytes()
+            for dx, dy in ((60, 0), (0, -40), (25, 35)):
+                ws.send_json({"op": "turn", "dx": dx, "dy": dy})
+                frame = decode(ws.receive_bytes()).astype(int)
+                (tmp_path / "shown.toml").write_text(client.get(f"/api/session/{sid}/scene.toml").text)
+                assert np.abs(frame - eight_bit(tmp_path / "shown.toml")).max() <= 1
+
+
 def test_sessions_are_apart(client, scene):
     a, b = open_session(client), open_session(client)
     with client.websocket_connect(f"/ws?session={a}") as ws:

@@ -50,15 +50,16 @@ class Camera:
             ]
         )
 
-    def ray_directions(self) -> Float[np.ndarray, "H W 3"]:
-        """Eye-space directions through the pixel centres, scaled to z = −1; row 0 at the top.
+    def ray_directions(self, rows: slice = slice(None), columns: slice = slice(None)) -> Float[np.ndarray, "H W 3"]:
+        """Eye-space directions through the pixel centres (of `rows` and `columns` only, if
+        given), scaled to z = −1; row 0 at the top.
 
         Pixel (row i, column j) has its centre at NDC x = 2(j + ½)/W − 1, y = 1 − 2(i + ½)/H,
         which the inverse projection takes to (x·aspect·tan(fovy/2), y·tan(fovy/2), −1).
         """
         t = np.tan(np.radians(self.fovy) / 2.0)
-        x = (2.0 * (np.arange(self.width) + 0.5) / self.width - 1.0) * self.aspect * t
-        y = (1.0 - 2.0 * (np.arange(self.height) + 0.5) / self.height) * t
+        x = (2.0 * (np.arange(self.width)[columns] + 0.5) / self.width - 1.0) * self.aspect * t
+        y = (1.0 - 2.0 * (np.arange(self.height)[rows] + 0.5) / self.height) * t
         xx, yy = np.meshgrid(x, y)
         return np.stack([xx, yy, -np.ones_like(xx)], axis=-1)
 

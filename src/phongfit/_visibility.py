@@ -29,38 +29,64 @@ class Visibility:
 def trace(camera: Camera, meshes: list[tuple[np.ndarray, np.ndarray]]) -> Visibility:
     """First hit of one ray per pixel centre over all eye-space meshes (vertices, faces).
 
-    Rays start on the near plane and hits beyond the far plane are dropped, as GL clips. Embree
-    finds the triangle; its float32 barycentrics can be off by 3e-3 at grazing angles, so the hit
-    is recomputed in float64 (Möller–Trumbore) on that triangle.
+    Rays start on the near plane and hits beyond the far plane are dropped, as GL clips. Only
+    the pixels of `_window` cast rays: the others cannot meet a triangle. Embree finds the
+    triangle; its float32 barycentrics can be off by 3e-3 at grazing angles, so the hit is
+    recomputed in float64 (Möller–Trumbore) on that triangle.
     """
     vertices = np.concatenate([v for v, _ in meshes]) if meshes else np.zeros((0, 3))
     offsets = np.cumsum([0] + [len(v) for v, _ in meshes])
     faces = np.concatenate([f + o for (_, f), o in zip(meshes, offsets)]) if meshes else np.zeros((0, 3), int)
     face_object = np.repeat(np.arange(len(meshes)), [len(f) for _, f in meshes])
 
-    directions = camera.ray_directions().reshape(-1, 3)
+    rows, columns = _window(camera, vertices[faces].reshape(-1, 3))
+    directions = camera.ray_directions(rows, columns).reshape(-1, 3)
+    ray_pixel = (np.arange(camera.height)[rows, None] * camera.width + np.arange(camera.width)[columns]).ravel()
     origins = camera.near * directions
-    if len(faces):
+    if len(directions):
         face = _first_hits(vertices, faces, origins, directions / np.linalg.norm(directions, axis=1, keepdims=True))
     else:
         face = np.full(len(directions), -1)
-    pixel = np.flatnonzero(face >= 0)
-    face = face[pixel]
+    ray = np.flatnonzero(face >= 0)
+    face = face[ray]
     corners = vertices[faces[face]]
-    t, barycentric = _moller_trumbore(origins[pixel], directions[pixel], corners)
-    point = origins[pixel] + t[:, None] * directions[pixel]
+    t, barycentric = _moller_trumbore(origins[ray], directions[ray], corners)
+    point = origins[ray] + t[:, None] * directions[ray]
     keep = -point[:, 2] <= camera.far
     v0, v1, v2 = corners[:, 0], corners[:, 1], corners[:, 2]
     clockwise = np.einsum("ij,ij->i", v0, np.cross(v1 - v0, v2 - v0)) > 0
     obj = face_object[face]
     return Visibility(
-        pixel=pixel[keep],
+        pixel=ray_pixel[ray][keep],
         object=obj[keep],
         vertices=(faces[face] - offsets[obj][:, None])[keep],
         barycentric=barycentric[keep],
         point=point[keep],
         clockwise=clockwise[keep],
     )
+
+
+def _window(camera: Camera, corners: Float[np.ndarray, "N 3"]) -> tuple[slice, slice]:
+    """The rows and columns of pixels whose rays can meet the triangles with these corners:
+    those whose centres lie within a pixel of the corners' bounding box on the screen, since a
+    triangle in front of the eye projects inside its corners' projections. Every pixel when a
+    corner is not in front of the eye; none without triangles."""
+    if not len(corners):
+        return slice(0), slice(0)
+    depth = -corners[:, 2]
+    if (depth <= 0).any():
+        return slice(None), slice(None)
+    t = np.tan(np.radians(camera.fovy) / 2.0)
+    # the inverses of ray_directions' pixel centres: column j at x/depth, row i at y/depth
+    column = (corners[:, 0] / depth / (camera.aspect * t) + 1.0) * camera.width / 2.0 - 0.5
+    row = (1.0 - corners[:, 1] / depth / t) * camera.height / 2.0 - 0.5
+    return _span(row, camera.height), _span(column, camera.width)
+
+
+def _span(at: Float[np.ndarray, " N"], size: int) -> slice:
+    """The indices in [0, size) within one of [min(at), max(at)]."""
+    low, high = np.clip([np.floor(at.min()) - 1.0, np.ceil(at.max()) + 2.0], 0, size)
+    return slice(int(low), int(high))
 
 
 def _first_hits(vertices, faces, origins, unit) -> Int[np.ndarray, " R"]:

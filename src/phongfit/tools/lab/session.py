@@ -6,6 +6,8 @@ import io
 import threading
 
 import equinox as eqx
+import jax
+import jax.numpy as jnp
 import numpy as np
 import PIL.Image
 
@@ -53,7 +55,7 @@ class Session:
         self.fit = None  # the session's running or finished fit
         self.target = None  # (H, W, 3) float target the fit and explain compare with
         self.hidden = None  # the hidden change, in words, told once it is fitted
-        self._drawn: tuple[Renderer, Renderer] | None = None
+        self._drawn: Renderer | None = None  # the shown scene's, padded
 
     @property
     def shown(self) -> Scene:
@@ -86,45 +88,54 @@ class Session:
         self.rotation = np.eye(4)
         self._drawn = None
 
-    def image(self) -> np.ndarray:
-        """The shown scene's image, (H, W, 4) in [0, 1]: its Renderer's colours with the current
-        lighting, the Renderer prepared again only after a geometry change or a turn."""
+    def frame(self) -> np.ndarray:
+        """The shown scene's 8-bit image, (H, W, 4): its Renderer's with the current lighting,
+        the Renderer prepared again only after a geometry change or a turn."""
         shown = self.shown
         if self._drawn is None:
-            renderer = prepare(shown)
-            self._drawn = renderer, padded(renderer)
-        renderer, table = self._drawn
+            self._drawn = padded(prepare(shown))
         # the lighting's NumPy leaves go in as they are: jit makes them the arrays to_jax would
-        colours = np.asarray(_colours(table, shown.lighting))[: len(renderer.pixel)]
-        height, width = renderer.shape
-        image = np.broadcast_to(np.asarray(renderer.clear_color), (height * width, 4)).copy()
-        image[np.asarray(renderer.pixel)] = colours
-        return image.reshape(height, width, 4)
+        return np.asarray(_frame(self._drawn, shown.lighting))
 
     def png(self) -> bytes:
-        return png(self.image())
+        return png_8bit(self.frame())
 
 
-_colours = eqx.filter_jit(lambda renderer, lighting: renderer.colours(lighting))
+@eqx.filter_jit
+def _frame(renderer: Renderer, lighting) -> jax.Array:
+    """What `to_8bit` makes of `renderer(lighting)`, for a `padded` renderer: its padding's pixel
+    is past the image's end, so the scatter drops it."""
+    height, width = renderer.shape
+    image = (
+        jnp.broadcast_to(renderer.clear(lighting), (height * width, 4))
+        .at[renderer.pixel]
+        .set(renderer.colours(lighting), mode="drop")
+    )
+    return jnp.round(255.0 * jnp.clip(image, 0.0, 1.0)).astype(jnp.uint8).reshape(height, width, 4)
 
 
 def padded(renderer: Renderer) -> Renderer:
-    """`renderer` with its covered pixels padded, with zero weights, to the next power of two (at
-    most the image's size): a turn changes how many pixels are covered, and this keeps the
-    compiled colours to a few shapes, not one per view. (An object lit per pixel has one shading
-    point per covered pixel, so its turns still compile anew.)"""
+    """`renderer` with its covered pixels padded, with zero weights and a pixel past the image's
+    end, to the next power of two (at most the image's size): a turn changes how many pixels are
+    covered, and this keeps the compiled frame to a few shapes, not one per view. (An object lit
+    per pixel has one shading point per covered pixel, so its turns still compile anew.)"""
     count = len(renderer.pixel)
-    size = min(renderer.shape[0] * renderer.shape[1], 1 << max(count - 1, 1).bit_length())
+    pixels = renderer.shape[0] * renderer.shape[1]
+    size = min(pixels, 1 << max(count - 1, 1).bit_length())
     grown = [
-        np.pad(np.asarray(x), [(0, size - count)] + [(0, 0)] * (np.ndim(x) - 1))
-        for x in (renderer.pixel, renderer.gather, renderer.weights)
+        np.pad(np.asarray(x), [(0, size - count)] + [(0, 0)] * (np.ndim(x) - 1), constant_values=fill)
+        for x, fill in ((renderer.pixel, pixels), (renderer.gather, 0), (renderer.weights, 0))
     ]
     return eqx.tree_at(lambda r: (r.pixel, r.gather, r.weights), renderer, tuple(to_jax(grown)))
 
 
 def png(image: np.ndarray) -> bytes:
-    """An image as an 8-bit PNG's bytes (round(255·c), as `write_image` writes them), compressed
-    for speed: a frame is sent once."""
+    """An image in [0, 1] as an 8-bit PNG's bytes (round(255·c), as `write_image` writes them)."""
+    return png_8bit(_io.to_8bit(image))
+
+
+def png_8bit(image: np.ndarray) -> bytes:
+    """An 8-bit image as PNG bytes, compressed for speed: a frame is sent once."""
     buffer = io.BytesIO()
-    PIL.Image.fromarray(_io.to_8bit(image)).save(buffer, "PNG", compress_level=1)
+    PIL.Image.fromarray(image).save(buffer, "PNG", compress_level=1)
     return buffer.getvalue()
