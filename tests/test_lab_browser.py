@@ -1,6 +1,7 @@
 """The lab in a real browser: headless Chromium (Debian's chromium and chromium-driver) driven by
 Selenium against the server run by uvicorn. The page shows phongfit's frames, a slider and a drag
-on the image change them, and the browser's console stays free of errors."""
+on the image change them (each frame equal to phongfit.render of the state within one 8-bit step),
+and the browser's console stays free of errors."""
 
 import base64
 import os
@@ -9,6 +10,7 @@ import shutil
 import socket
 import threading
 import time
+import urllib.request
 
 import numpy as np
 import pytest
@@ -83,7 +85,7 @@ def wait_frames(driver, count: int) -> None:
     WebDriverWait(driver, 10).until(lambda d: d.execute_script("return document.getElementById('frame').complete"))
 
 
-def test_the_page_shows_phongfits_frames_and_answers_a_slider_and_a_drag(server, browser):
+def test_the_page_shows_phongfits_frames_and_answers_a_slider_and_a_drag(server, browser, tmp_path):
     browser.get(server)
     wait_frames(browser, 1)
     scene = phongfit.default_scene()
@@ -112,6 +114,12 @@ def test_the_page_shows_phongfits_frames_and_answers_a_slider_and_a_drag(server,
     wait_frames(browser, frames + 1)
     turned = shown(browser)
     assert np.abs(turned - broader).max() > 10
+    # the state the server reports, as the page's download link gives it, renders to what is shown
+    with urllib.request.urlopen(browser.find_element(By.ID, "download").get_attribute("href"), timeout=30) as toml:
+        state = tmp_path / "shown.toml"
+        state.write_bytes(toml.read())
+    assert "shininess = 3.0" in state.read_text()
+    assert np.abs(turned - np.round(255 * np.clip(phongfit.render(state), 0, 1))).max() <= 1
     if SHOTS:
         browser.save_screenshot(f"{SHOTS}/lab_turned.png")
 
