@@ -243,6 +243,35 @@ def test_fit_streams_its_steps_and_recovers_the_change(client, scene):
         assert done["psnr"] > 40
 
 
+@pytest.mark.slow
+def test_fit_sends_each_step_as_the_solver_takes_it(scene, monkeypatch):
+    # under live_steps each cost comes from XLA's call back during the solve, not replayed from the
+    # solver's state after it (`_replay`), and the costs are the replayed ones
+    import traceback
+
+    from phongfit.tools.lab import server
+
+    data = phongfit.scene_to_dict(scene)
+    data["objects"][0]["material"]["shininess"] = 25.0
+    target = phongfit.render(phongfit.load_scene(data))[..., :3]
+    free = ["objects.cylinder.material.shininess"]
+    replayed = []
+    phongfit.fit(scene, target, free, verbose=lambda step, cost: replayed.append((step, cost)))
+    from_replay, messages = [], []
+    step = server.FitRun.step
+
+    def noted(run, *step_and_cost):
+        from_replay.append(any(f.name == "run" and f.filename.endswith("_solve.py") for f in traceback.extract_stack()))
+        step(run, *step_and_cost)
+
+    monkeypatch.setattr(server.FitRun, "step", noted)
+    server.FitRun(scene, target, free, None, messages.append).thread.join(300)
+    steps = [(m["step"], m["cost"]) for m in messages if m["type"] == "fit_step"]
+    assert messages[-1]["type"] == "fit_done" and len(steps) > 2 and not any(from_replay)
+    assert [k for k, _ in steps] == [k for k, _ in replayed]
+    assert [c for _, c in steps] == pytest.approx([c for _, c in replayed], rel=1e-6)
+
+
 def test_command_prints_its_url_and_refuses_a_busy_port(tmp_path):
     taken = socket.socket()
     taken.bind(("127.0.0.1", 0))

@@ -2,6 +2,7 @@
 fit that asked for it."""
 
 import contextlib
+import contextvars
 import itertools
 import threading
 
@@ -64,6 +65,22 @@ def _deliver(session, step, cost) -> None:
         recorder.step(step, cost)
 
 
+_LIVE = contextvars.ContextVar("live_steps", default=False)
+
+
+@contextlib.contextmanager
+def live_steps():
+    """Within it, the fits of this thread (or task) that report their steps send each one to the
+    host as it is taken, from the thread XLA calls back in, instead of all of them when the solve
+    returns: for a long-lived process, whose in-memory cache keeps the compiled solve, since
+    JAX's persistent cache keeps no program that calls back to Python."""
+    token = _LIVE.set(True)
+    try:
+        yield
+    finally:
+        _LIVE.reset(token)
+
+
 def _replay(program):
     """`program`, whose solver kept each start's cost before each step (`keeping_costs`), sending
     them to its session's recorder when it returns, as optimistix's verbose hook would have sent
@@ -83,8 +100,8 @@ def _replay(program):
 def _reporting(solver, session):
     """`solver` with optimistix's per-step `verbose` hook sending each step's cost, with the
     session number, to the host: a round trip per step, so only when the steps are wanted, and
-    only for solvers that cannot keep them in their state (`keeping_costs`): JAX's persistent cache
-    keeps no program that calls back to Python."""
+    only for solvers that cannot keep them in their state (`keeping_costs`) and under
+    `live_steps`: JAX's persistent cache keeps no program that calls back to Python."""
 
     def hook(**info) -> None:
         cost = info.get("loss_last_accepted_step", info.get("loss", (None, None)))[1]
@@ -110,7 +127,7 @@ def compiled_solver(
     the lines that say it is compiled, and in how long (none when it is None)."""
     dynamic, key = structure((problem, z_starts))
     static = key[0]
-    keeper = keeping_costs(solver, max_steps) if report and not batched else None
+    keeper = keeping_costs(solver, max_steps) if report and not batched and not _LIVE.get() else None
 
     def build():
         def solve(problem, z, session):
@@ -133,7 +150,7 @@ def compiled_solver(
         program = jax.vmap(solve_starts, in_axes=(0, None)) if batched else solve_starts
         return jax.jit(program).lower(dynamic, jnp.int32(0)).compile()
 
-    key = ("solve", key, _solver_key(solver), max_steps, report, batched)
+    key = ("solve", key, _solver_key(solver), max_steps, report, keeper is None, batched)
     program = PROGRAMS.get(key, lambda: announced(build, announce))
     return (_replay(program) if keeper else program), dynamic
 

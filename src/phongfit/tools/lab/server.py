@@ -22,6 +22,7 @@ import phongfit
 
 from ..._errors import SceneError
 from ..._fit import load_target
+from ..._fit._solve import live_steps
 from ..._io import FORMATS
 from ..._scene import Scene, _keys as keys, scene_to_dict
 from ..._scene._writer import to_toml
@@ -231,8 +232,8 @@ def _hidden(session: Session) -> dict:
 
 
 class FitRun:
-    """A fit running in its own thread; its steps are posted to the page as they come, then the
-    result (with the hidden change, if the target was one)."""
+    """A fit running in its own thread; its steps are posted to the page as the solver takes them
+    (`live_steps`), then the result (with the hidden change, if the target was one)."""
 
     def __init__(self, scene: Scene, target: np.ndarray, free: list[str], hidden: dict | None, post):
         self.post = post
@@ -241,7 +242,8 @@ class FitRun:
 
     def run(self, scene, target, free, hidden):
         try:
-            result = phongfit.fit(scene, target, free, verbose=self.step)
+            with live_steps():
+                result = phongfit.fit(scene, target, free, verbose=self.step)
         except SceneError as error:
             self.post({"type": "fit_error", "message": str(error)})
             return
