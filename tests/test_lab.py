@@ -353,12 +353,27 @@ def test_sensitivity_and_hidden_change(client, scene):
 
 
 @pytest.mark.slow
-def test_quiz_runs_from_the_page(client):
+def test_quiz_runs_from_the_page_with_its_renders(client, scene):
+    from phongfit.tools import quiz
+
     sid = open_session(client)
     with client.websocket_connect(f"/ws?session={sid}") as ws:
         ws.receive_bytes()
         ws.send_json({"op": "quiz"})
         answer = ws.receive_json()
     assert answer["type"] == "quiz"
-    questions = answer["text"].split("\n\n")  # Q1's four highlight changes, Q2, Q3
-    assert len(questions) == 6 and all(q.startswith("Q") and "  expected: " in q for q in questions)
+    answers = answer["answers"]  # Q1's four highlight changes, Q2, Q3
+    assert len(answers) == 6 and all(a["text"].startswith("Q") and "  expected: " in a["text"] for a in answers)
+    images = [
+        {i["caption"]: decode(base64.b64decode(i["png"]))[..., :3].astype(int) for i in a["images"]} for a in answers
+    ]
+    assert [len(i) for i in images] == [3, 3, 3, 3, 6, 8]
+    before = eight_bit(quiz.highlight_scene(scene))[..., :3]
+    for change in images[:4]:
+        shown, target, answered = change.values()
+        assert np.array_equal(shown, before) and np.abs(answered - shown).max() > 10  # the answer's change shows
+        assert np.abs(answered - target).mean() < 0.5 * np.abs(shown - target).mean()  # and makes the target
+    # normals by M instead of M^-T: wrong under the scale and the shear, the same under a rotation
+    normals = list(images[5].values())
+    differences = [np.abs(right - wrong).max() for right, wrong in zip(normals[::2], normals[1::2])]
+    assert differences[0] > 20 and differences[1] > 20 and differences[2] <= 1

@@ -29,21 +29,33 @@ class Answer:
     """One question: its text, the answer in GL calls and words, the numbers behind it, and
     whether the computed answer is the one the model predicts (`expected`, in words). A question
     the scene cannot be asked (it lacks a light, an object or a specular highlight) says so as its
-    answer, with no `expected` and `ok` true."""
+    answer, with no `expected` and `ok` true. `images`: the renders the answer compares, each
+    (caption, (H, W, 3) RGB in [0, 1]), phongfit's own."""
 
     question: str
     answer: tuple[str, ...]
     numbers: dict
     expected: str
     ok: bool
+    images: tuple[tuple[str, np.ndarray], ...] = ()
 
     def to_dict(self) -> dict:
-        """The answer as JSON data."""
-        return fields(self, None)
+        """The answer as JSON data, without its images."""
+        return fields(self, ["question", "answer", "numbers", "expected", "ok"])
 
 
 def _name(scene: Scene) -> str:
     return "ShadedCylinder" if scene.source == default_scene().source else pathlib.Path(scene.source).stem
+
+
+def _rgb(scene: Scene) -> np.ndarray:
+    return np.clip(render(scene)[..., :3], 0.0, 1.0)
+
+
+def _with_values(scene: Scene, values: dict) -> Scene:
+    """`scene` with an explanation's fitted values."""
+    model = parametrize(scene, list(values))[1].model
+    return scene.with_lighting(model.with_params({p: jnp.asarray(v) for p, v in values.items()}))
 
 
 def _unasked(question: str, lacks: str) -> Answer:
@@ -203,6 +215,14 @@ def question_highlight(scene: Scene | None = None) -> list[Answer]:
                 },
                 expected=EXPECTED[change],
                 ok=_check_highlight(change, explanations),
+                images=(
+                    ("the scene", image),
+                    (
+                        "the target (elsewhere the scene: only these pixels are compared)",
+                        np.where(mask[..., None], target, image),
+                    ),
+                    (f"the answer ({best.group})", _rgb(_with_values(scene, best.values))),
+                ),
             )
         )
     return answers
@@ -297,6 +317,15 @@ def question_frame(scene: Scene | None = None) -> Answer:
             "To keep the light with the viewer, set GL_POSITION before it, under the identity modelview:",
             f"    glLoadIdentity(); glLightfv(GL_LIGHT{light.index}, GL_POSITION, {{{position}}});",
         )
+    turned = "world" if light.frame == "eye" else "eye"
+    frame_change = {f"lights.{light.index}.frame": turned}
+    images = [
+        (f"view {k + 1} as shown (the light in the {light.frame} frame)", np.asarray(t)) for k, t in enumerate(targets)
+    ]
+    images += [
+        (f"view {k + 1} with the light in the {turned} frame", _rgb(with_choices(v, frame_change, views[0].camera)))
+        for k, v in enumerate(views)
+    ]
     return Answer(
         question=question,
         answer=(
@@ -311,6 +340,7 @@ def question_frame(scene: Scene | None = None) -> Answer:
         numbers={"frame": frame, "costs": costs, "ratio": ratio},
         expected=f"{light.frame} frame (the scene's; the lecture's program sets the light in init(): eye)",
         ok=frame == light.frame and ratio > 100,
+        images=tuple(images),
     )
 
 
@@ -345,6 +375,20 @@ def normal_error(scene: Scene, M: np.ndarray) -> float:
     return float(np.max(np.abs(right - wrong)[:, :3]))
 
 
+def normal_views(scene: Scene, M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The scene's first object alone under the model matrix M at SIZE², lit per vertex with
+    GL_NORMALIZE: rendered as GL transforms its normals (by M^-T), and with its normals
+    transformed by M instead (the mesh's normals n given as MᵀM·n, which GL's M^-T turns into M·n
+    under the view's rotation)."""
+    obj = scene.objects[0]
+    model = np.eye(4)
+    model[:3, :3] = M
+    small = with_camera(scene, {"width": SIZE, "height": SIZE})
+    placed = dataclasses.replace(obj, model_matrix=model, normalize=True)
+    wrong = dataclasses.replace(placed, mesh=dataclasses.replace(obj.mesh, normals=obj.mesh.normals @ M.T @ M))
+    return tuple(_rgb(dataclasses.replace(small, objects=(o,))) for o in (placed, wrong))
+
+
 def question_normals(scene: Scene | None = None) -> Answer:
     """Q3: which transformations make normals need adjusting (M^-T instead of M)."""
     scene = default_scene() if scene is None else scene
@@ -370,6 +414,11 @@ def question_normals(scene: Scene | None = None) -> Answer:
             *lines,
         ),
         numbers={"errors": errors},
+        images=tuple(
+            (f"{name}: normals by {by}", image)
+            for name, (M, _) in NORMAL_TRANSFORMS.items()
+            for by, image in zip(("M^-T (GL's)", "M"), normal_views(scene, M))
+        ),
         expected="large (> 20 8-bit steps) for the non-uniform scale and the shear, zero for the rotation and the "
         "uniform scale with GL_NORMALIZE",
         ok=ok,

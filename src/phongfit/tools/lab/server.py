@@ -175,12 +175,20 @@ def _answer(session: Session, message: dict, post):
             if op == "explain":
                 return _explain(session)
             if op == "quiz":
-                return {"type": "quiz", "text": format_answers(quiz(session.shown))}
+                return {"type": "quiz", "answers": [_quiz_answer(a) for a in quiz(session.shown)]}
         except SceneError as error:
             return {"type": "error", "message": str(error)}
         except KeyError as error:
             return {"type": "error", "message": f"{error.args[0]}: not a value of this scene"}
     return {"type": "error", "message": f"unknown request {op!r}"}
+
+
+def _quiz_answer(answer) -> dict:
+    """One question's answer as `phongfit quiz` prints it, with the renders it compares."""
+    images = [
+        {"caption": caption, "png": base64.b64encode(png(image)).decode("ascii")} for caption, image in answer.images
+    ]
+    return {"text": format_answers([answer]), "images": images}
 
 
 def _sensitivity(session: Session, free: str) -> dict:

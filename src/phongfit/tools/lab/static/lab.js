@@ -133,7 +133,7 @@ function receive(event) {
     showImage("sens", m.png);
     $("sens-note").textContent = `σ·∂(R+G+B)/∂${m.free}: red up, blue down, white no change; ±${m.limit.toPrecision(3)} at full colour`;
   } else if (m.type === "target") showImage("target", m.png);
-  else if (m.type === "quiz") $("quiz-out").textContent = m.text;
+  else if (m.type === "quiz") showQuiz(m.answers);
   else if (m.type === "fit_started") $("fit-log").textContent = `fitting ${m.free.join(", ")}\n`;
   else if (m.type === "explain") {
     $("explain-out").textContent = m.text;
@@ -141,6 +141,30 @@ function receive(event) {
       document.querySelectorAll("input.free").forEach((b) => { b.checked = m.best.free.includes(b.dataset.free); });
     }
   }
+}
+
+// each answer's text, and beside it the renders it compares, with their captions
+function showQuiz(answers) {
+  $("quiz-out").replaceChildren(...answers.map((a) => {
+    const block = document.createElement("div");
+    block.className = "answer";
+    const text = document.createElement("pre");
+    text.textContent = a.text;
+    const images = document.createElement("div");
+    images.className = "quiz-images";
+    images.append(...a.images.map((image) => {
+      const figure = document.createElement("figure");
+      const img = document.createElement("img");
+      img.src = "data:image/png;base64," + image.png;
+      img.alt = image.caption;
+      const caption = document.createElement("figcaption");
+      caption.textContent = image.caption;
+      figure.append(img, caption);
+      return figure;
+    }));
+    block.append(text, images);
+    return block;
+  }));
 }
 
 function fitDone(m) {
@@ -195,7 +219,7 @@ async function start() {
   $("show-code").addEventListener("click", () => ask("code"));
   $("sens-run").addEventListener("click", () => ask("sensitivity", { free: $("sens-value").value }));
   $("hidden").addEventListener("click", () => ask("hidden"));
-  $("quiz").addEventListener("click", () => { $("quiz-out").textContent = "answering (a minute or so)..."; ask("quiz"); });
+  $("quiz").addEventListener("click", () => { $("quiz-out").textContent = "answering (two minutes or so)..."; ask("quiz"); });
   $("explain").addEventListener("click", () => { $("explain-out").textContent = "explaining..."; ask("explain"); });
   $("fit").addEventListener("click", () => {
     const free = [...document.querySelectorAll("input.free:checked")].map((b) => b.dataset.free);
