@@ -188,8 +188,10 @@ def test_the_rays_cast_near_the_meshes_alone_find_every_hit(monkeypatch, mesh, m
     scene = phongfit.load_scene(
         {"camera": {"eye": [0, 0, 4], "width": 48, "height": 40}, "objects": [{"mesh": mesh, "model_matrix": model}]}
     )
-    meshes = [(p.position, o.mesh.faces) for p, o in zip(vertex_points(scene), scene.objects)]
-    rows, columns = _visibility._window(scene.camera, np.concatenate([v[f] for v, f in meshes]).reshape(-1, 3))
+    view = scene.camera.view_matrix()
+    meshes = [(o.mesh.vertices, o.mesh.faces, view @ o.model_matrix) for o in scene.objects]
+    eye = vertex_points(scene)[0].position
+    rows, columns = _visibility._window(scene.camera, eye[scene.objects[0].mesh.faces].reshape(-1, 3))
     windowed = trace(scene.camera, meshes)
     monkeypatch.setattr(_visibility, "_window", lambda camera, corners: (slice(None), slice(None)))
     everywhere = trace(scene.camera, meshes)
@@ -198,3 +200,40 @@ def test_the_rays_cast_near_the_meshes_alone_find_every_hit(monkeypatch, mesh, m
         assert np.array_equal(getattr(windowed, name), getattr(everywhere, name))
     culled = len(range(40)[rows]) * len(range(48)[columns]) < 40 * 48
     assert culled == (mesh.get("primitive") == "sphere")
+
+
+def test_a_turned_mesh_is_cast_against_in_its_own_frame_as_a_fresh_one_is():
+    # Embree's scene of a mesh is built once, in the mesh's frame, and kept while its model
+    # matrix turns: a turn traced with the kept scene equals the same turn traced from scratch
+    from phongfit import _visibility
+    from phongfit._image import _prepare  # not prepare, which keeps the Renderers it made
+    from phongfit.tools.lab.session import rotation, turned
+
+    base = phongfit.load_scene(
+        {
+            "camera": {"width": 48, "height": 48},
+            "objects": [
+                {
+                    "mesh": {"primitive": "torus"},
+                    "model_matrix": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
+                },
+                {
+                    "mesh": {"primitive": "box"},
+                    "model_matrix": [[1, 0, 0, 0.5], [0, 1, 0, 0], [0, 0, 1, 1], [0, 0, 0, 1]],
+                },
+            ],
+        }
+    )
+    built = []
+    build = _visibility._embree_scene
+    _visibility._SCENES.clear()
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(_visibility, "_embree_scene", lambda *mesh: built.append(1) or build(*mesh))
+        kept = [_prepare(turned(base, rotation(np.array([0.6, 0.8, 0.0]), a))) for a in (0.0, 0.7, 2.0)]
+    assert len(built) == 2  # once per mesh, for every turn
+    for k, angle in enumerate((0.0, 0.7, 2.0)):
+        _visibility._SCENES.clear()
+        fresh = _prepare(turned(base, rotation(np.array([0.6, 0.8, 0.0]), angle)))
+        assert len(fresh.pixel) > 300
+        for name in ("pixel", "gather", "weights"):
+            assert np.array_equal(np.asarray(getattr(kept[k], name)), np.asarray(getattr(fresh, name)))

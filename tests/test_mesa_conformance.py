@@ -20,7 +20,7 @@ import gl_reference as gl  # noqa: E402
 import scene_gen  # noqa: E402
 
 import phongfit  # noqa: E402
-from phongfit.internals import trace, vertex_points  # noqa: E402
+from phongfit.internals import trace  # noqa: E402
 
 # every test but the coverage one (which only reads the generated scenes) is marked mesa too
 pytestmark = pytest.mark.skipif(not gl.AVAILABLE, reason=gl.REASON or "OSMesa unavailable")
@@ -439,8 +439,8 @@ def test_known_mesa_bug_zero_shininess_with_an_attenuated_light():
 
 def _phongfit_ids(scene):
     """phongfit's own visibility: (object, face, clockwise) per pixel, -1 where nothing."""
-    points = vertex_points(scene)
-    vis = trace(scene.camera, [(p.position, o.mesh.faces) for p, o in zip(points, scene.objects)])
+    view = scene.camera.view_matrix()
+    vis = trace(scene.camera, [(o.mesh.vertices, o.mesh.faces, view @ o.model_matrix) for o in scene.objects])
     size = scene.camera.height * scene.camera.width
     obj, face, clockwise = np.full(size, -1), np.full(size, -1), np.zeros(size, bool)
     obj[vis.pixel] = vis.object

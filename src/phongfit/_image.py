@@ -10,7 +10,7 @@ from jaxtyping import Array, Bool, Float, Int
 
 from . import _safe
 from ._cache import LRUCache
-from ._geometry import mesh_in_eye_space, normalized
+from ._geometry import mesh_in_eye_space, modelview, normalized
 from ._lighting import ShadingPoints, shade_objects
 from ._scene import Scene
 from ._state import Lighting, to_jax
@@ -134,7 +134,10 @@ def _geometry_key(scene: Scene) -> bytes:
 
 def _prepare(scene: Scene) -> Renderer:
     vertices = vertex_points(scene)
-    visibility = trace(scene.camera, [(p.position, o.mesh.faces) for p, o in zip(vertices, scene.objects)])
+    view = scene.camera.view_matrix()
+    visibility = trace(
+        scene.camera, [(o.mesh.vertices, o.mesh.faces, modelview(view, o.model_matrix)) for o in scene.objects]
+    )
     points = []
     gather = np.zeros((len(visibility.pixel), 3), np.int64)
     weights = visibility.barycentric.copy()

@@ -3,13 +3,16 @@ weights and the facing GL's rasteriser would give it. Geometry and camera stay f
 lighting is fitted, so this is all the rasterisation a fit needs."""
 
 import dataclasses
+import hashlib
 
 import numpy as np
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 from jaxtyping import Bool, Float, Int
 
+from ._cache import LRUCache
 from ._camera import Camera
+from ._geometry import eye_positions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -26,44 +29,61 @@ class Visibility:
     clockwise: Bool[np.ndarray, " P"]
 
 
-def trace(camera: Camera, meshes: list[tuple[np.ndarray, np.ndarray]]) -> Visibility:
-    """First hit of one ray per pixel centre over all eye-space meshes (vertices, faces).
+def trace(camera: Camera, meshes: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> Visibility:
+    """First hit of one ray per pixel centre over all meshes (vertices, faces, modelview), each
+    mesh's vertices in its own frame and placed in eye space by its modelview.
 
     Rays start on the near plane and hits beyond the far plane are dropped, as GL clips. Only
-    the pixels of `_window` cast rays: the others cannot meet a triangle. Embree finds the
-    triangle; its float32 barycentrics can be off by 3e-3 at grazing angles, so the hit is
-    recomputed in float64 (Möller–Trumbore) on that triangle.
+    the pixels of a mesh's `_window` cast rays at it: the others cannot meet it. Embree finds
+    each mesh's triangle in the mesh's own frame (`_first_hits`); its float32 barycentrics can be
+    off by 3e-3 at grazing angles, so the hit is recomputed in float64 (Möller–Trumbore) on that
+    triangle in eye space, and a pixel that meets several meshes takes the nearest of them.
     """
-    vertices = np.concatenate([v for v, _ in meshes]) if meshes else np.zeros((0, 3))
-    offsets = np.cumsum([0] + [len(v) for v, _ in meshes])
-    faces = np.concatenate([f + o for (_, f), o in zip(meshes, offsets)]) if meshes else np.zeros((0, 3), int)
-    face_object = np.repeat(np.arange(len(meshes)), [len(f) for _, f in meshes])
-
-    rows, columns = _window(camera, vertices[faces].reshape(-1, 3))
-    directions = camera.ray_directions(rows, columns).reshape(-1, 3)
-    ray_pixel = (np.arange(camera.height)[rows, None] * camera.width + np.arange(camera.width)[columns]).ravel()
+    eye = [eye_positions(mv, np.asarray(v)) for v, _, mv in meshes]
+    offsets = np.cumsum([0] + [len(v) for v in eye])
+    vertices = np.concatenate(eye) if meshes else np.zeros((0, 3))
+    faces = np.concatenate([f + o for (_, f, _), o in zip(meshes, offsets)]) if meshes else np.zeros((0, 3), int)
+    face_offsets = np.cumsum([0] + [len(f) for _, f, _ in meshes])
+    face_object = np.repeat(np.arange(len(meshes)), [len(f) for _, f, _ in meshes])
+    hits = [_hits(camera, mesh, v) for mesh, v in zip(meshes, eye)]
+    pixel, face, directions = (
+        [np.concatenate(x) for x in zip(*hits)] if hits else (np.zeros(0, int), np.zeros(0, int), np.zeros((0, 3)))
+    )
+    face = face + np.repeat(face_offsets[:-1], [len(h[0]) for h in hits])
     origins = camera.near * directions
-    if len(directions):
-        face = _first_hits(vertices, faces, origins, directions / np.linalg.norm(directions, axis=1, keepdims=True))
-    else:
-        face = np.full(len(directions), -1)
-    ray = np.flatnonzero(face >= 0)
-    face = face[ray]
     corners = vertices[faces[face]]
-    t, barycentric = _moller_trumbore(origins[ray], directions[ray], corners)
-    point = origins[ray] + t[:, None] * directions[ray]
+    t, barycentric = _moller_trumbore(origins, directions, corners)
+    if len(meshes) > 1:  # a pixel may meet several meshes: the nearest, in raster order
+        order = np.lexsort((face_object[face], t, pixel))
+        nearest = order[np.diff(pixel[order], prepend=-1) != 0]
+        pixel, face, origins, directions, corners, t, barycentric = (
+            x[nearest] for x in (pixel, face, origins, directions, corners, t, barycentric)
+        )
+    point = origins + t[:, None] * directions
     keep = -point[:, 2] <= camera.far
     v0, v1, v2 = corners[:, 0], corners[:, 1], corners[:, 2]
     clockwise = np.einsum("ij,ij->i", v0, np.cross(v1 - v0, v2 - v0)) > 0
     obj = face_object[face]
     return Visibility(
-        pixel=ray_pixel[ray][keep],
+        pixel=pixel[keep],
         object=obj[keep],
         vertices=(faces[face] - offsets[obj][:, None])[keep],
         barycentric=barycentric[keep],
         point=point[keep],
         clockwise=clockwise[keep],
     )
+
+
+def _hits(camera: Camera, mesh, eye: Float[np.ndarray, "V 3"]):
+    """The pixels whose rays meet the mesh (vertices, faces, modelview), the face each meets
+    first and the ray's eye-space direction; `eye`: the mesh's vertices in eye space."""
+    vertices, faces, modelview = mesh
+    rows, columns = _window(camera, eye[faces].reshape(-1, 3))
+    directions = camera.ray_directions(rows, columns).reshape(-1, 3)
+    pixel = (np.arange(camera.height)[rows, None] * camera.width + np.arange(camera.width)[columns]).ravel()
+    face = _first_hits(np.asarray(vertices), np.asarray(faces), modelview, camera.near * directions, directions)
+    hit = face >= 0
+    return pixel[hit], face[hit], directions[hit]
 
 
 def _window(camera: Camera, corners: Float[np.ndarray, "N 3"]) -> tuple[slice, slice]:
@@ -89,18 +109,46 @@ def _span(at: Float[np.ndarray, " N"], size: int) -> slice:
     return slice(int(low), int(high))
 
 
-def _first_hits(vertices, faces, origins, unit) -> Int[np.ndarray, " R"]:
-    """The first face each ray hits (−1 for none), by Embree in float32, on the mesh moved to
-    the origin and scaled to a diagonal of 100 as trimesh's embreex wrapper does (for its
-    precision at any scale); embreex directly, since importing trimesh takes longer than a
-    whole warm fit."""
+def _first_hits(vertices, faces, modelview, origins, directions) -> Int[np.ndarray, " R"]:
+    """The first face each eye-space ray hits (−1 for none), by Embree in float32 in the mesh's
+    own frame, the rays taken there by the modelview's inverse: so the mesh's Embree scene is
+    built once (`_embree_scene`) however its modelview changes, as a trackball turns it."""
+    if not (len(faces) and len(origins)):
+        return np.full(len(origins), -1)
+    scene, low, scale = _SCENES.get(_mesh_key(vertices, faces), lambda: _embree_scene(vertices, faces))
+    inverse = np.linalg.inv(modelview)
+    # einsum, not @: OpenBLAS's threads make an (R, 3) by (3, 3) product 8x slower on a busy machine
+    origins = np.einsum("rj,ij->ri", origins, inverse[:3, :3]) + inverse[:3, 3]
+    directions = np.einsum("rj,ij->ri", directions, inverse[:3, :3])
+    unit = directions / np.linalg.norm(directions, axis=1, keepdims=True)
+    origins = (origins.astype(np.float32).astype(np.float64) - low) * scale
+    return scene.run(origins.astype(np.float32), unit.astype(np.float32))
+
+
+KEPT_SCENES = 8
+_SCENES = LRUCache(KEPT_SCENES)
+
+
+def _mesh_key(vertices, faces) -> bytes:
+    digest = hashlib.blake2b()
+    for array in (vertices, faces):
+        array = np.ascontiguousarray(array)
+        digest.update(f"{array.dtype.str}{array.shape}".encode() + array.tobytes())
+    return digest.digest()
+
+
+def _embree_scene(vertices, faces):
+    """Embree's scene of the mesh, moved to the origin and scaled to a diagonal of 100 as
+    trimesh's embreex wrapper does (for its precision at any scale), with that move and scale;
+    embreex directly, since importing trimesh takes longer than a whole warm fit. Committed here,
+    by a first cast, so that threads share it built."""
     used = vertices[faces].reshape(-1, 3)
     low = vertices.min(axis=0)
     scale = 100.0 / max(float(np.linalg.norm(np.ptp(used, axis=0))), np.finfo(float).tiny)
     scene = rtcore_scene.EmbreeScene()
     TriangleMesh(scene=scene, vertices=((vertices - low) * scale).astype(np.float32), indices=faces.astype(np.int32))
-    origins = (origins.astype(np.float32).astype(np.float64) - low) * scale
-    return scene.run(origins.astype(np.float32), unit.astype(np.float32))
+    scene.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))
+    return scene, low, scale
 
 
 def _moller_trumbore(
