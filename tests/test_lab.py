@@ -148,6 +148,23 @@ def test_trackball_turns_the_scene_world_lights_with_it(client, scene):
     assert np.allclose(shown.objects[0].model_matrix, R @ scene.objects[0].model_matrix)
 
 
+def test_turns_equal_renders_of_the_downloaded_state(scene, tmp_path):
+    # a per-pixel object beside the cylinder and a world-frame light: each frame after a drag is
+    # phongfit.render of the state the page would download
+    data = phongfit.scene_to_dict(scene.with_light_frame(0, "world"))
+    ball = {"name": "ball", "mesh": {"primitive": "sphere"}, "lighting": "pixel", "material": {"shininess": 40.0}}
+    data["objects"].append({**ball, "model_matrix": [[3, 0, 0, 4], [0, 3, 0, 1], [0, 0, 3, 0], [0, 0, 0, 1]]})
+    with TestClient(make_app(phongfit.load_scene(data))) as client:
+        sid = open_session(client)
+        with client.websocket_connect(f"/ws?session={sid}") as ws:
+            ws.receive_bytes()
+            for dx, dy in ((60, 0), (0, -40), (25, 35)):
+                ws.send_json({"op": "turn", "dx": dx, "dy": dy})
+                frame = decode(ws.receive_bytes()).astype(int)
+                (tmp_path / "shown.toml").write_text(client.get(f"/api/session/{sid}/scene.toml").text)
+                assert np.abs(frame - eight_bit(tmp_path / "shown.toml")).max() <= 1
+
+
 def test_sessions_are_apart(client, scene):
     a, b = open_session(client), open_session(client)
     with client.websocket_connect(f"/ws?session={a}") as ws:
@@ -224,6 +241,35 @@ def test_fit_streams_its_steps_and_recovers_the_change(client, scene):
         (row,) = done["rows"]
         assert row["value"] == pytest.approx(30.0, rel=1e-3) and row["stderr"] >= 0
         assert done["psnr"] > 40
+
+
+@pytest.mark.slow
+def test_fit_sends_each_step_as_the_solver_takes_it(scene, monkeypatch):
+    # under live_steps each cost comes from XLA's call back during the solve, not replayed from the
+    # solver's state after it (`_replay`), and the costs are the replayed ones
+    import traceback
+
+    from phongfit.tools.lab import server
+
+    data = phongfit.scene_to_dict(scene)
+    data["objects"][0]["material"]["shininess"] = 25.0
+    target = phongfit.render(phongfit.load_scene(data))[..., :3]
+    free = ["objects.cylinder.material.shininess"]
+    replayed = []
+    phongfit.fit(scene, target, free, verbose=lambda step, cost: replayed.append((step, cost)))
+    from_replay, messages = [], []
+    step = server.FitRun.step
+
+    def noted(run, *step_and_cost):
+        from_replay.append(any(f.name == "run" and f.filename.endswith("_solve.py") for f in traceback.extract_stack()))
+        step(run, *step_and_cost)
+
+    monkeypatch.setattr(server.FitRun, "step", noted)
+    server.FitRun(scene, target, free, None, messages.append).thread.join(300)
+    steps = [(m["step"], m["cost"]) for m in messages if m["type"] == "fit_step"]
+    assert messages[-1]["type"] == "fit_done" and len(steps) > 2 and not any(from_replay)
+    assert [k for k, _ in steps] == [k for k, _ in replayed]
+    assert [c for _, c in steps] == pytest.approx([c for _, c in replayed], rel=1e-6)
 
 
 def test_command_prints_its_url_and_refuses_a_busy_port(tmp_path):
@@ -307,12 +353,27 @@ def test_sensitivity_and_hidden_change(client, scene):
 
 
 @pytest.mark.slow
-def test_quiz_runs_from_the_page(client):
+def test_quiz_runs_from_the_page_with_its_renders(client, scene):
+    from phongfit.tools import quiz
+
     sid = open_session(client)
     with client.websocket_connect(f"/ws?session={sid}") as ws:
         ws.receive_bytes()
         ws.send_json({"op": "quiz"})
         answer = ws.receive_json()
     assert answer["type"] == "quiz"
-    questions = answer["text"].split("\n\n")  # Q1's four highlight changes, Q2, Q3
-    assert len(questions) == 6 and all(q.startswith("Q") and "  expected: " in q for q in questions)
+    answers = answer["answers"]  # Q1's four highlight changes, Q2, Q3
+    assert len(answers) == 6 and all(a["text"].startswith("Q") and "  expected: " in a["text"] for a in answers)
+    images = [
+        {i["caption"]: decode(base64.b64decode(i["png"]))[..., :3].astype(int) for i in a["images"]} for a in answers
+    ]
+    assert [len(i) for i in images] == [3, 3, 3, 3, 6, 8]
+    before = eight_bit(quiz.highlight_scene(scene))[..., :3]
+    for change in images[:4]:
+        shown, target, answered = change.values()
+        assert np.array_equal(shown, before) and np.abs(answered - shown).max() > 10  # the answer's change shows
+        assert np.abs(answered - target).mean() < 0.5 * np.abs(shown - target).mean()  # and makes the target
+    # normals by M instead of M^-T: wrong under the scale and the shear, the same under a rotation
+    normals = list(images[5].values())
+    differences = [np.abs(right - wrong).max() for right, wrong in zip(normals[::2], normals[1::2])]
+    assert differences[0] > 20 and differences[1] > 20 and differences[2] <= 1

@@ -22,6 +22,7 @@ import phongfit
 
 from ..._errors import SceneError
 from ..._fit import load_target
+from ..._fit._solve import live_steps
 from ..._io import FORMATS
 from ..._scene import Scene, _keys as keys, scene_to_dict
 from ..._scene._writer import to_toml
@@ -174,12 +175,20 @@ def _answer(session: Session, message: dict, post):
             if op == "explain":
                 return _explain(session)
             if op == "quiz":
-                return {"type": "quiz", "text": format_answers(quiz(session.shown))}
+                return {"type": "quiz", "answers": [_quiz_answer(a) for a in quiz(session.shown)]}
         except SceneError as error:
             return {"type": "error", "message": str(error)}
         except KeyError as error:
             return {"type": "error", "message": f"{error.args[0]}: not a value of this scene"}
     return {"type": "error", "message": f"unknown request {op!r}"}
+
+
+def _quiz_answer(answer) -> dict:
+    """One question's answer as `phongfit quiz` prints it, with the renders it compares."""
+    images = [
+        {"caption": caption, "png": base64.b64encode(png(image)).decode("ascii")} for caption, image in answer.images
+    ]
+    return {"text": format_answers([answer]), "images": images}
 
 
 def _sensitivity(session: Session, free: str) -> dict:
@@ -231,8 +240,8 @@ def _hidden(session: Session) -> dict:
 
 
 class FitRun:
-    """A fit running in its own thread; its steps are posted to the page as they come, then the
-    result (with the hidden change, if the target was one)."""
+    """A fit running in its own thread; its steps are posted to the page as the solver takes them
+    (`live_steps`), then the result (with the hidden change, if the target was one)."""
 
     def __init__(self, scene: Scene, target: np.ndarray, free: list[str], hidden: dict | None, post):
         self.post = post
@@ -241,7 +250,8 @@ class FitRun:
 
     def run(self, scene, target, free, hidden):
         try:
-            result = phongfit.fit(scene, target, free, verbose=self.step)
+            with live_steps():
+                result = phongfit.fit(scene, target, free, verbose=self.step)
         except SceneError as error:
             self.post({"type": "fit_error", "message": str(error)})
             return
