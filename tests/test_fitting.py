@@ -116,17 +116,27 @@ def test_fitting_problem_noise_free_float_target_meets_its_expected_outcome(prob
             assert np.all(np.isinf(result.stderr[path]))
 
 
-def test_a_foreign_target_is_fitted_from_its_file_with_honest_standard_errors():
+@pytest.mark.parametrize("rim", ["kept", "masked out"])
+def test_a_foreign_target_is_fitted_from_its_file_with_honest_standard_errors(rim):
     """Mitsuba's sphere (data_synthetic/make_foreign.py): solve() fits the shipped file, as it is
     whatever noise is asked for, and lands near the light's true position, if not to 1e-3: the
     tessellated, Gouraud-shaded sphere and the pixel centres are not Mitsuba's image. Its residuals
-    are correlated, not noise: the report says so, and the widened errors cover the truth."""
+    are correlated, not noise: the report says so, and the widened errors cover the truth. With
+    the rim masked out, what is left is a smooth bias no spread of the residuals shows (the truth
+    was 3.5, 5.7 and 12.4 errors away): the shift of the fit were the scene drawn finer covers it."""
     problem = load_problem(ROOT / "fitting" / "mitsuba_lambert_sphere.toml")
     ((scene, target),) = problem.views
     assert not problem.synthesised and target.is_file()
     assert problem.targets(eight_bit=True, noise=0.01) == [target]
-    assert phongfit.read_image(target).shape == (scene.camera.height, scene.camera.width, 4)
-    result = problem.solve()
+    image = phongfit.read_image(target)
+    assert image.shape == (scene.camera.height, scene.camera.width, 4)
+    if rim == "kept":
+        result = problem.solve()
+    else:  # the pixels Mitsuba covers fully, and phongfit's sphere too
+        result = phongfit.fit(
+            scene, target, problem.free, mask=(image[..., 3] >= 1.0) & phongfit.prepare(scene).covered()
+        )
+    assert "drawn finer" in result.report()
     truth = problem.truth["lights.0.position"]
     error = np.linalg.norm(result.values["lights.0.position"] - truth) / np.linalg.norm(truth)
     z = np.abs(result.values["lights.0.position"] - truth) / result.stderr["lights.0.position"]

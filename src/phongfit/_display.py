@@ -16,12 +16,15 @@ DPI = 90
 
 
 def png_bytes(image: np.ndarray, compress_level: int = 6) -> bytes:
-    """An (H, W, 3|4) image in [0, 1] as an 8-bit PNG's bytes (round(255·c), as `write_image`
-    writes them)."""
+    """An (H, W, 3|4) image as an 8-bit PNG's bytes: values in [0, 1] as round(255·c), as
+    `write_image` writes them; 8-bit values as they are."""
     import PIL.Image
 
+    pixels = np.asarray(image)
     buffer = io.BytesIO()
-    PIL.Image.fromarray(to_8bit(np.asarray(image))).save(buffer, "PNG", compress_level=compress_level)
+    PIL.Image.fromarray(pixels if pixels.dtype == np.uint8 else to_8bit(pixels)).save(
+        buffer, "PNG", compress_level=compress_level
+    )
     return buffer.getvalue()
 
 

@@ -9,6 +9,7 @@ from jaxtyping import Array, Float
 from .._lighting import shade_objects
 from .._state import Lighting
 from ._bounds import held_limits
+from ._finer import discretisation_shift
 from ._problem import Problem, Setup
 from ._result import FitResult
 from ._uncertainty import interval_text, uncertainty, verdict, widened
@@ -114,8 +115,10 @@ def finish(
     residual = np.asarray(evaluation.residual, dtype=np.float64)
     converged, message = verdict(outcome, name, residual, jacobian * (hold == 0))
     D = np.asarray(evaluation.units, dtype=np.float64)
+    rounding = setup.rounding if setup.eight_bit else None
+    shift = lambda: discretisation_shift(problem, setup.scenes, evaluation.lighting, jacobian, hold)  # noqa: E731
     stderr, entangled, mismatch, cov = uncertainty(
-        problem, residual, jacobian, D, values, setup.rounding if setup.eight_bit else None, setup.scenes[0], hold
+        problem, residual, jacobian, D, values, rounding, setup.scenes[0], hold, shift
     )
     limits = held_limits(problem.parameters, hold, residual, jacobian, cov, stderr)
     intervals = {path: widened(problem, path, interval, stderr) for path, interval in intervals.items()}

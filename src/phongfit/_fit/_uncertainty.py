@@ -3,7 +3,7 @@ apart, and whether the solve converged."""
 
 import dataclasses
 import functools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import optimistix as optx
@@ -138,13 +138,24 @@ def uncertainty(
     rounding: Rounding | None,
     scene: Scene,
     hold: np.ndarray,
+    shift: Callable[[], np.ndarray | None] = lambda: None,
 ):
     """Standard errors from the unknowns' `covariance` Σ_z, mapped to the file's units through
     the reparameterisation's Jacobian D: Σ = D·Σ_z·Dᵀ; what the images do not determine; how
-    much the residuals' correlation widened the errors (with its length and tile size); and Σ_z."""
+    much the residuals' correlation widened the errors (with its length and tile size); and Σ_z.
+    Where that shows a model mismatch, `shift()` is the unknowns' discretisation shift δ (see
+    `_finer`), or None: δδᵀ is added to Σ_z."""
     cov, widen, length, tile = covariance(problem, r, jacobian, rounding, hold)
     owners = [p for p in problem.parameters for _ in range(p.transform.size)]
     undetermined, entangled = identifiability(jacobian.T @ jacobian, owners, scene, values)
+    live = np.setdiff1d(np.arange(len(widen)), undetermined)
+    most = float(np.max(widen[live])) if len(live) else 1.0
+    delta = shift() if most > WIDENED else None
+    grown = 1.0
+    if delta is not None:
+        before = np.diag(cov)[live]
+        cov = cov + np.outer(delta, delta)
+        grown = float(np.max(np.sqrt(np.diag(cov)[live] / np.maximum(before, 1e-300)))) if len(live) else 1.0
     cov[undetermined, :] = cov[:, undetermined] = 0.0
     variance = np.einsum("ij,jk,ik->i", D, cov, D)
     variance[np.abs(D[:, undetermined]).sum(axis=1) > 0] = np.inf
@@ -153,20 +164,20 @@ def uncertainty(
         size = int(np.size(value))
         stderr[path] = np.sqrt(np.maximum(variance[offset : offset + size], 0.0)).reshape(np.shape(value))
         offset += size
-    live = np.setdiff1d(np.arange(len(widen)), undetermined)
-    most = float(np.max(widen[live])) if len(live) else 1.0
-    return stderr, entangled, Mismatch(length, tile, most), cov
+    return stderr, entangled, Mismatch(length, tile, most, grown), cov
 
 
 @dataclasses.dataclass(frozen=True)
 class Mismatch:
     """How far the residuals are from independent noise: their correlation `length` (pixels at
     which their autocorrelation falls below 1/e), the `tile` the robust errors are clustered in,
-    and the most any standard error was `widened` over the independent-noise model's."""
+    the most any standard error was `widened` over the independent-noise model's, and the most
+    the model's discretisation then grew one (`finer`; 1 where it was not added)."""
 
     length: float
     tile: int
     widened: float
+    finer: float = 1.0
 
     def words(self) -> str:
         """The report's line, when the residuals' structure widened the errors (by over WIDENED)."""
@@ -175,6 +186,12 @@ class Mismatch:
         return (
             f"model mismatch: residuals correlated over ~{self.length:.2g} pixels, not independent noise; standard "
             f"errors widened up to {self.widened:.3g}x (cluster-robust over {self.tile}x{self.tile}-pixel tiles)"
+            + (
+                f", then up to {self.finer:.3g}x by the shift the fit would make were the scene drawn finer (lit per "
+                "pixel, tessellated finer, 2x2 samples per pixel)"
+                if self.finer > 1.0
+                else ""
+            )
         )
 
 

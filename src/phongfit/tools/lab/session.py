@@ -2,16 +2,14 @@
 prepared Renderer of what is shown, and the session's target and fit."""
 
 import dataclasses
-import io
 import threading
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import PIL.Image
 
-from ... import _io
+from ..._display import png_bytes
 from ..._image import Renderer, prepare
 from ..._scene import Scene, load_scene, scene_to_dict
 from ..._state import to_jax
@@ -98,7 +96,7 @@ class Session:
         return np.asarray(_frame(self._drawn, shown.lighting))
 
     def png(self) -> bytes:
-        return png_8bit(self.frame())
+        return png(self.frame())
 
 
 @eqx.filter_jit
@@ -130,12 +128,5 @@ def padded(renderer: Renderer) -> Renderer:
 
 
 def png(image: np.ndarray) -> bytes:
-    """An image in [0, 1] as an 8-bit PNG's bytes (round(255·c), as `write_image` writes them)."""
-    return png_8bit(_io.to_8bit(image))
-
-
-def png_8bit(image: np.ndarray) -> bytes:
-    """An 8-bit image as PNG bytes, compressed for speed: a frame is sent once."""
-    buffer = io.BytesIO()
-    PIL.Image.fromarray(image).save(buffer, "PNG", compress_level=1)
-    return buffer.getvalue()
+    """A frame (8-bit) or an image in [0, 1] as PNG bytes, compressed for speed: a frame is sent once."""
+    return png_bytes(image, compress_level=1)
