@@ -116,7 +116,9 @@ def finish(
     converged, message = verdict(outcome, name, residual, jacobian * (hold == 0))
     D = np.asarray(evaluation.units, dtype=np.float64)
     rounding = setup.rounding if setup.eight_bit else None
-    shift = lambda: discretisation_shift(problem, setup.scenes, evaluation.lighting, jacobian, hold)  # noqa: E731
+    shift = lambda: discretisation_shift(  # noqa: E731
+        problem, setup.scenes, evaluation.lighting, evaluation.renders, jacobian, hold
+    )
     stderr, entangled, mismatch, cov = uncertainty(
         problem, residual, jacobian, D, values, rounding, setup.scenes[0], hold, shift
     )

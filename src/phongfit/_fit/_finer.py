@@ -44,15 +44,22 @@ def averaged(image: np.ndarray) -> np.ndarray:
 
 
 def discretisation_shift(
-    problem: Problem, scenes: list[Scene], lighting: Lighting, jacobian: np.ndarray, hold: np.ndarray
+    problem: Problem,
+    scenes: list[Scene],
+    lighting: Lighting,
+    renders: list[np.ndarray],
+    jacobian: np.ndarray,
+    hold: np.ndarray,
 ) -> np.ndarray | None:
-    """δ = J⁺·Δ (see the module), over the unknowns that are not held; None where the finer
-    render does not fit the targets better than the model's own: then the mismatch is not the
-    model's discretisation, and this is no estimate of it."""
+    """δ = J⁺·Δ (see the module), over the unknowns that are not held, from the model's own
+    `renders` of each view's fitted pixels at the solution; None where the finer render does not
+    fit the targets better than the model's own: then the mismatch is not the model's
+    discretisation, and this is no estimate of it."""
     change, coarse_cost, fine_cost = [], 0.0, 0.0
-    for scene, target, pixels, weights in zip(scenes, problem.targets, problem.pixels, problem.weights):
+    views = zip(scenes, renders, problem.targets, problem.pixels, problem.weights)
+    for scene, coarse, target, pixels, weights in views:
         pixels, weights, target = np.asarray(pixels), np.asarray(weights)[:, None], np.asarray(target)
-        coarse = np.asarray(render(scene.with_lighting(lighting)), np.float64).reshape(-1, 4)[pixels, :3]
+        coarse = np.asarray(coarse, np.float64)
         fine = averaged(np.asarray(render(finer(scene).with_lighting(lighting)), np.float64)).reshape(-1, 4)
         fine = fine[pixels, :3]
         change.append((weights * (fine - coarse)).ravel())
