@@ -80,9 +80,10 @@ def test_each_row_is_fitted_once_with_an_error_row_for_a_missing_file(one_proces
         assert row["converged"] and row["steps"] > 0 and row["cost"] < 1e-8 and row["time"] > 0
         np.testing.assert_allclose(row["values"][FREE[0]], TRUTHS[k], rtol=1e-3)
         assert all(0 < s < 1e-3 for s in row["stderr"][FREE[0]])
-    # two structures (the floor, and the floor through VIEW): one solve compiled each, the last
-    # chunk of one row padded to two fits and the masked row padded to its chunk's pixels
-    assert programs == 2
+    # two structures (the floor, and the floor through VIEW): one solve and one evaluation at the
+    # solutions compiled each, the last chunk of one row padded to two fits and the masked row
+    # padded to its chunk's pixels
+    assert programs == 4
 
 
 def test_a_rerun_fits_only_what_is_missing_and_compiles_nothing(one_process, capsys):

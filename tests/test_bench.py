@@ -60,6 +60,10 @@ def test_quick_bench_writes_its_json(quick, capsys):
     d = results["derivatives"][0]
     assert d["P"] == 4 and d["jvp_vs_forward"] > 0 and d["vjp_vs_forward"] > 0
     assert [r["size"] for r in results["images"]] == [32, 64]
+    (big,) = results["big_mesh"]
+    assert big["V"] == big["pixels"] == 32 * 32 and big["image_vs_lighting"] > 0
+    assert big["render_fn_forward_vs_lighting"] > 0 and "render_fn_vjp_vs_lighting" not in big
+    assert big.get("gl_max_diff_8bit", 0) <= 1 or "skipped" in big["gl"]  # the same image as GL's
     assert all(r["prepare_s"] > 0 and r["evaluate_s"] > 0 for r in results["images"])
     assert set(results["exponents"]) == {"time_vs_vertex_lights", "evaluation_vs_pixels", "gather_vs_pixels"}
     assert all(isinstance(t["met"], bool) for t in results["targets"])

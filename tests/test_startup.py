@@ -54,28 +54,49 @@ def test_the_command_caches_in_the_user_cache_folder_unless_off(small, tmp_path,
     assert not (tmp_path / "phongfit").exists()
     monkeypatch.delenv("PHONGFIT_CACHE_DIR")  # conftest's "off"
     _run(fit)
-    assert any(name.startswith("jit_solve_starts-") for name in _entries(tmp_path / "phongfit" / "jax"))
+    assert any(name.endswith(".program") for name in _entries(tmp_path / "phongfit" / "jax" / "phongfit-programs"))
+
+
+def _fit_twice(scene, target, folder) -> tuple[list[str], list[str]]:
+    """A verbose fit's printed lines in two fresh processes with the cache in `folder`."""
+    script = (
+        "import sys, phongfit; print(phongfit.enable_compilation_cache()); "
+        "r = phongfit.fit(sys.argv[1], sys.argv[2], ['lights.0.position'], verbose=True); "
+        "print('values', r.values['lights.0.position'].tolist(), r.num_steps)"
+    )
+    run = lambda: _run(["-c", script, str(scene), str(target)], PHONGFIT_CACHE_DIR=str(folder)).stdout.splitlines()
+    return run(), run()
 
 
 def test_a_second_process_loads_both_programs_from_the_folder(small, tmp_path):
     """The exploration of the starts, and the solve that prints its steps (verbose): its steps
-    are kept in the solver's state, not sent to Python, whose callbacks JAX would not cache."""
+    are kept in the solver's state, not sent to Python, whose callbacks no cache keeps. The
+    second process loads the traced programs from phongfit's store, and their compilations from
+    JAX's cache, and fits the same values in the same steps."""
     scene, target = small
-    script = (
-        "import sys, phongfit; print(phongfit.enable_compilation_cache()); "
-        "phongfit.fit(sys.argv[1], sys.argv[2], ['lights.0.position'], verbose=True)"
-    )
     folder = tmp_path / "moved"
-    first = _run(["-c", script, str(scene), str(target)], PHONGFIT_CACHE_DIR=str(folder)).stdout.splitlines()
+    first, second = _fit_twice(scene, target, folder)
     said = "(first run for this problem's structure)"
     assert first[0] == str(folder)
     assert first[1] == f"compiling the exploration of 8 starts {said}" and first[3] == f"compiling the solve {said}"
     assert first[2].startswith("  compiled in ") and first[4].startswith("  compiled in ")
-    assert any(name.startswith("jit_solve_starts-") for name in _entries(folder))
-    second = _run(["-c", script, str(scene), str(target)], PHONGFIT_CACHE_DIR=str(folder)).stdout.splitlines()
+    assert any(name.startswith("jit_call-") for name in _entries(folder))
+    assert len([n for n in _entries(folder / "phongfit-programs") if n.endswith(".program")]) >= 3  # and the evaluation
     assert second[2].startswith("  loaded from the compilation cache in ")
     assert second[4].startswith("  loaded from the compilation cache in ")
     assert any(line.startswith("  step ") for line in second[5:])
+    assert second[-1] == first[-1] and second[-1].startswith("values ")
+
+
+def test_a_damaged_program_in_the_store_is_traced_again(small, tmp_path):
+    scene, target = small
+    folder = tmp_path / "damaged"
+    first, _ = _fit_twice(scene, target, folder)
+    for program in (folder / "phongfit-programs").iterdir():
+        program.write_bytes(program.read_bytes()[:100])
+    again, after = _fit_twice(scene, target, folder)
+    assert again[-1] == after[-1] == first[-1]
+    assert after[2].startswith("  loaded from the compilation cache in ")
 
 
 @pytest.mark.parametrize("value", ["off", "0", "", " OFF "])

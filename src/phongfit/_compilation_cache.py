@@ -8,9 +8,9 @@ import sys
 
 VARIABLE = "PHONGFIT_CACHE_DIR"
 OFF = ("", "0", "off")
-# Programs that compile faster than this are compiled again rather than kept: reading an entry
-# costs about a millisecond, and the eager operations' own tiny programs would fill the folder.
-MIN_COMPILE_SECONDS = 0.1
+# Every program is kept, the eager operations' small ones too: a fit's host code runs about 45
+# of them, seconds of compiling in a fresh process, where reading one back takes milliseconds.
+MIN_COMPILE_SECONDS = 0.0
 
 
 def default_folder() -> pathlib.Path | None:
@@ -29,9 +29,10 @@ def default_folder() -> pathlib.Path | None:
 
 
 def enable_compilation_cache(path: "str | os.PathLike | None" = None) -> pathlib.Path | None:
-    """Keep the programs phongfit compiles (and any other JAX program that takes over 0.1 s to
-    compile) in JAX's persistent compilation cache, so that a later process fitting a problem
-    of the same structure loads them rather than compiling them. This sets JAX's global
+    """Keep the programs phongfit compiles (and every other JAX program of the process) in JAX's
+    persistent compilation cache, and phongfit's traced solves in a folder inside it (see
+    `_programs`), so that a later process fitting a problem of the same structure loads them
+    rather than tracing and compiling them. This sets JAX's global
     `jax_compilation_cache_dir` configuration; the `phongfit` command calls it on start.
 
     **Arguments:**

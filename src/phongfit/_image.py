@@ -62,13 +62,10 @@ class Renderer(eqx.Module):
         """The colours of the covered pixels (`pixel`) alone: what a fit compares, without
         the scatter into the whole image; GL's clamped colours times the camera's exposure."""
         shaded = shade_objects(lighting, self.view, self.light_slots, self.points)
-        table = jnp.concatenate(
-            [front for front, _ in shaded] + [back for _, back in shaded] or [jnp.zeros((0, 4), self.clear_color.dtype)]
-        )
-        # c = Σ_k w_k·table[gather_k], channel by channel: XLA on CPU gathers rows of a computed
-        # (N, 4) table element by element, about 8x slower than four gathers from its columns
-        channels = [sum(self.weights[:, k] * table[:, c][self.gather[:, k]] for k in range(3)) for c in range(4)]
-        return _safe.clamp_rounding(jnp.stack(channels, axis=-1)) * lighting.camera.gain()
+        fronts, backs = [front for front, _ in shaded], [back for _, back in shaded]
+        tables = fronts + backs if any(b is not f for f, b in zip(fronts, backs)) else fronts
+        channels = _gathered(tables, self.gather, self.weights)
+        return _safe.clamp_rounding(channels) * lighting.camera.gain()
 
     def read_points(self, rows) -> Int[np.ndarray, " K"]:
         """The shading points (indices into the objects' points, one object after another) whose
@@ -95,6 +92,25 @@ class Renderer(eqx.Module):
                 self, points=kept, pixel=host(self.pixel, rows), gather=gather, weights=host(self.weights, rows)
             )
         )
+
+
+def _gathered(
+    tables: list[Float[Array, "N 4"]], gather: Int[Array, "P 3"], weights: Float[Array, "P 3"]
+) -> Float[Array, "P 4"]:
+    """c = Σ_k w_k·table[gather_k], with `gather` numbering the rows of the `tables` one after
+    another: each table gathered from on its own, and the pixels that read another's masked.
+    Concatenating the computed tables into one made XLA on CPU evaluate the lighting inside the
+    concatenation, 5-7x its cost; and XLA on CPU gathers rows of a computed (N, 4) table element
+    by element, about 8x slower than gathering from its columns one by one."""
+    colour, start = 0.0, 0
+    for table in tables:
+        local = gather - start
+        mine = (local >= 0) & (local < len(table))
+        index = jnp.where(mine, local, 0)
+        part = jnp.stack([sum(weights[:, k] * table[:, c][index[:, k]] for k in range(3)) for c in range(4)], axis=-1)
+        colour = part if len(tables) == 1 else colour + jnp.where(mine[:, :1], part, 0.0)
+        start += len(table)
+    return colour if tables else jnp.zeros((len(gather), 4), weights.dtype)
 
 
 def vertex_points(scene: Scene) -> list[ShadingPoints]:

@@ -22,12 +22,13 @@ def begin(path: pathlib.Path) -> str:
     return temporary
 
 
-def finish(temporary: str, path: pathlib.Path) -> None:
-    """Rename `temporary` onto `path`, in one step with the records."""
+def finish(temporary: str, path: pathlib.Path, output: bool = True) -> None:
+    """Rename `temporary` onto `path`, in one step with the records (of an `output`: not of a
+    cache's file)."""
     with _LOCK:
         os.replace(temporary, path)
         _TEMPORARY.discard(temporary)
-        for record in _RECORDS:
+        for record in _RECORDS if output else ():
             record.append(str(path))
 
 

@@ -9,6 +9,7 @@ from collections.abc import Callable, Hashable
 import equinox as eqx
 import jax
 
+from .. import _programs
 from .._cache import LRUCache
 
 KEPT_PROGRAMS = 32  # compiled solves kept; the least recently used is dropped beyond
@@ -35,14 +36,14 @@ jax.monitoring.register_event_listener(_count)
 
 def announced(build: Callable[[], object], what: str | None):
     """`build()`, saying before that it compiles `what` and after how long it took, and whether
-    the program came from the persistent compilation cache (every lookup meanwhile a hit);
-    silently when `what` is None."""
+    the program came from phongfit's store of traced programs (`_programs`) or from JAX's
+    persistent compilation cache (every lookup meanwhile a hit); silently when `what` is None."""
     if what is None:
         return build()
     print(f"compiling {what} (first run for this problem's structure)", flush=True)
-    hits, misses, start = _LOOKUPS.hits, _LOOKUPS.misses, time.perf_counter()
+    hits, misses, loads, start = _LOOKUPS.hits, _LOOKUPS.misses, _programs.LOADS.count, time.perf_counter()
     program = build()
-    loaded = _LOOKUPS.hits > hits and _LOOKUPS.misses == misses
+    loaded = _programs.LOADS.count > loads or (_LOOKUPS.hits > hits and _LOOKUPS.misses == misses)
     print(f"  {'loaded from the compilation cache' if loaded else 'compiled'} in {time.perf_counter() - start:.2f} s")
     return program
 
@@ -55,3 +56,15 @@ def structure(tree) -> tuple[object, Hashable]:
     leaves = jax.tree_util.tree_leaves(dynamic)
     layout = tuple((x.shape, x.dtype, getattr(x, "sharding", None)) for x in leaves)
     return dynamic, (static, jax.tree_util.tree_structure(dynamic), layout)
+
+
+def cached(name: str, function: Callable, args: tuple, compiler_options: dict | None = None):
+    """`function(*args)` by a program compiled once per structure of `args` (in this process,
+    and in the store of `_programs` across processes); `name` tells the functions apart."""
+    dynamic, key = structure(args)
+    static, key = key[0], (name, key)
+    program = PROGRAMS.get(
+        key,
+        lambda: _programs.compiled(key, lambda *d: function(*eqx.combine(d, static)), dynamic, compiler_options),
+    )
+    return program(*dynamic)

@@ -9,6 +9,7 @@ from jaxtyping import Array, Float
 from .._lighting import shade_objects
 from .._state import Lighting
 from ._bounds import held_limits
+from ._compile import cached
 from ._finer import discretisation_shift
 from ._problem import Problem, Setup
 from ._result import FitResult
@@ -57,11 +58,19 @@ def evaluation_at(problem: Problem, z, z0, at_z=None) -> Evaluation:
 # compile time (about 0.2 s of the evaluation's 0.7 s in a fresh process) than they save in
 # their one run.
 RUN_ONCE = {"xla_backend_optimization_level": 0}
-evaluate = eqx.filter_jit(evaluation_at, compiler_options=RUN_ONCE)
 
 
-@eqx.filter_jit(compiler_options=RUN_ONCE)
+def evaluate(problem: Problem, z, z0, at_z=None) -> Evaluation:
+    """`evaluation_at`, compiled once per problem structure."""
+    return cached("evaluation", evaluation_at, (problem, z, z0, at_z), RUN_ONCE)
+
+
 def evaluate_batch(problems: Problem, zs, z0s, at_zs) -> Evaluation:
+    """`evaluation_at` of each of a batch of problems (a leading axis on their arrays)."""
+    return cached("evaluations", _evaluations, (problems, zs, z0s, at_zs), RUN_ONCE)
+
+
+def _evaluations(problems: Problem, zs, z0s, at_zs) -> Evaluation:
     dynamic, static = eqx.partition(problems, eqx.is_array)
     return jax.vmap(lambda d, z, z0, at_z: evaluation_at(eqx.combine(d, static), z, z0, at_z))(dynamic, zs, z0s, at_zs)
 

@@ -13,6 +13,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Float
 
+from .. import _programs
 from ._compile import PROGRAMS, announced, structure
 from ._problem import Problem
 from ._solvers import StopWhenStationary, keeping_costs, last_accepted
@@ -148,7 +149,10 @@ def compiled_solver(
             return (solved, at_best, before) if keeper else (solved, at_best)
 
         program = jax.vmap(solve_starts, in_axes=(0, None)) if batched else solve_starts
-        return jax.jit(program).lower(dynamic, jnp.int32(0)).compile()
+        args = (dynamic, jnp.int32(0))
+        if report and keeper is None:  # it calls back to Python, which no cache keeps
+            return jax.jit(program).lower(*args).compile()
+        return _programs.compiled(key, program, args)
 
     key = ("solve", key, _solver_key(solver), max_steps, report, keeper is None, batched)
     program = PROGRAMS.get(key, lambda: announced(build, announce))

@@ -1,7 +1,7 @@
 """`phongfit bench`: phongfit's speed measured side by side, in one process and one run, against
 a plain NumPy implementation of the same equation and against Mesa's llvmpipe (OpenGL's own
 software pipeline, through OSMesa). A benchmark, not a test: it prints what it measured and the
-ratios, and which of issue 6's targets they meet; it never fails because of them.
+ratios, and which of issues 6's and 16's targets they meet; it never fails because of them.
 
 Rows: forward lighting throughput (vertex-lights per second, V × L), the cost of a JVP, a VJP
 and a full Jacobian relative to one forward pass, image formation (one-time visibility and the
@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._io import read_image
 from .._lighting import ShadingPoints, shade
 from .._state import to_jax
 from .bench_report import report, targets
@@ -247,6 +248,106 @@ def images(sizes, seconds: float) -> list[dict]:
     return rows
 
 
+def grid_scene(size: int, lights: int = 8):
+    """A plane cut into a size x size grid of vertices, one per pixel of a size² view, lit by
+    `lights` attenuated point lights (eye frame) with the benchmark's material."""
+    from .._scene import load_scene
+
+    return load_scene(
+        {
+            "camera": {"eye": [0.0, 0.0, 10.0], "fovy": 30.0, "width": size, "height": size},
+            "light_model": {"ambient": AMBIENT},
+            "lights": [{"index": i, **light} for i, light in enumerate(point_lights(lights))],
+            "objects": [
+                {
+                    "name": "grid",
+                    "mesh": {"primitive": "plane", "size": [5.4, 5.4], "subdivisions": size - 1},
+                    "material": MATERIAL,
+                }
+            ],
+        }
+    )
+
+
+BIG_MESH_FREE = [f"lights.{i}.position" for i in range(8)] + [
+    f"objects.grid.material.{key}" for key in ("diffuse", "specular", "shininess")
+]
+
+
+def big_mesh(size: int, seconds: float, transforms=("forward", "jvp", "vjp", "jacfwd")) -> dict:
+    """A big mesh's whole image against the lighting of its vertices alone, both jitted with the
+    arrays as arguments: the Renderer, and parametrize's model with every light position and the
+    material free under each of `transforms`; and llvmpipe drawing the same lit triangles."""
+    from .._image import _prepare, vertex_points
+    from .._lighting import shade_objects
+    from .._params import parametrize
+    from . import bench_gl
+
+    scene = grid_scene(size)
+    renderer, lighting = _prepare(scene), to_jax(scene.lighting)
+    row = {"size": size, "V": len(renderer.points[0].position), "L": len(scene.lights), "pixels": size * size}
+    image = jax.jit(lambda r, t: r(t))
+    vertices = jax.jit(lambda r, t: shade_objects(t, r.view, r.light_slots, r.points))
+    row["image_s"] = best_time(lambda: image(renderer, lighting).block_until_ready(), seconds)
+    row["lighting_s"] = best_time(lambda: jax.block_until_ready(vertices(renderer, lighting)), seconds)
+    row["image_vs_lighting"] = row["image_s"] / row["lighting_s"]
+    params, render_fn = parametrize(scene, BIG_MESH_FREE)
+    model = render_fn.model
+
+    def lit(m, p):
+        return shade_objects(m.with_params(p), m.renderer.view, m.renderer.light_slots, m.renderer.points)
+
+    row["params"] = int(sum(np.size(v) for v in params.values()))
+    for name in transforms:
+        of_image, of_lighting = (
+            _transformed(lambda m, p: m(p), name, model, params),
+            _transformed(lit, name, model, params),
+        )
+        row[f"render_fn_{name}_s"] = best_time(lambda f=of_image: jax.block_until_ready(f()), seconds)
+        lighting_s = best_time(lambda f=of_lighting: jax.block_until_ready(f()), seconds)
+        row[f"render_fn_{name}_vs_lighting"] = row[f"render_fn_{name}_s"] / lighting_s
+    gl_reason = bench_gl.available()
+    if gl_reason is None:
+        eye = vertex_points(scene)[0]
+        draw = bench_gl.TrianglesDraw(
+            eye.position,
+            eye.normal,
+            scene.objects[0].mesh.faces,
+            point_lights(len(scene.lights)),
+            MATERIAL,
+            AMBIENT,
+            scene.camera.projection_matrix(),
+            size,
+        )
+        row["gl_s"] = best_time(draw, seconds)
+        ours = np.round(255 * np.asarray(image(renderer, lighting))[..., :3]).astype(int)
+        row["gl_max_diff_8bit"] = int(np.max(np.abs(draw.image()[..., :3].astype(int) - ours)))
+        draw.close()
+        row["vs_gl"] = row["gl_s"] / row["image_s"]
+    else:
+        row["gl"] = f"skipped: {gl_reason}"
+    _log(
+        f"  big mesh {size}² (V={row['V']}, L={row['L']}): image {row['image_s'] * 1e3:.1f} ms, "
+        f"{row['image_vs_lighting']:.2f}x its lighting" + (f", {row['vs_gl']:.2f}x llvmpipe" if "vs_gl" in row else "")
+    )
+    return row
+
+
+def _transformed(f, name: str, model, params):
+    """`() -> the transform name of f(model, params)`, jitted with both as arguments; jacfwd and
+    jvp along every value at once, vjp of a cotangent of ones."""
+    tangent = jax.tree_util.tree_map(jnp.ones_like, params)
+    cotangent = jax.tree_util.tree_map(jnp.ones_like, jax.eval_shape(f, model, params))
+    g = {
+        "forward": f,
+        "jvp": lambda m, p: jax.jvp(lambda q: f(m, q), (p,), (tangent,))[1],
+        "vjp": lambda m, p: jax.vjp(lambda q: f(m, q), p)[1](cotangent),
+        "jacfwd": lambda m, p: jax.jacfwd(lambda q: f(m, q))(p),
+    }[name]
+    compiled = jax.jit(g)
+    return lambda: compiled(model, params)
+
+
 # -- fitting ---------------------------------------------------------------------------------------
 
 
@@ -406,6 +507,38 @@ def cold_and_warm(size: int) -> dict:
     return row
 
 
+_IMPORTS = """
+import time, json
+t0 = time.perf_counter()
+import phongfit
+t1 = time.perf_counter()
+phongfit.fit  # its first use imports JAX, equinox and optimistix
+print(json.dumps({"import_s": t1 - t0, "first_use_s": time.perf_counter() - t1}))
+"""
+
+
+def command(size: int) -> dict:
+    """`phongfit fit SCENE --target PNG --free ...` as a user types it (default options), in
+    fresh processes: with an empty compilation cache, then with the one it filled; and what
+    `import phongfit` and its first use cost in another."""
+    from .._io import write_image
+
+    with tempfile.TemporaryDirectory() as folder:
+        scene, target = fit_files(size, pathlib.Path(folder))
+        png = write_image(pathlib.Path(folder) / "target.png", read_image(target))
+        argv = [sys.executable, "-m", "phongfit", "fit", str(scene), "--target", str(png), "--free", *FREE]
+        env = {**os.environ, "PHONGFIT_CACHE_DIR": str(pathlib.Path(folder) / "cache")}
+        row = {"size": size}
+        for name in ("cold", "warm"):
+            t0 = time.perf_counter()
+            subprocess.run(argv, env=env, capture_output=True, check=True, cwd=folder)
+            row[f"{name}_s"] = time.perf_counter() - t0
+    out = subprocess.run([sys.executable, "-c", _IMPORTS], capture_output=True, text=True, check=True)
+    row.update(json.loads(out.stdout.strip().splitlines()[-1]))
+    _log(f"  phongfit fit {size}², default options: cold {row['cold_s']:.1f} s, warm {row['warm_s']:.1f} s")
+    return row
+
+
 def memory(size: int) -> dict:
     with tempfile.TemporaryDirectory() as folder:
         child = _child(fit_files(size, pathlib.Path(folder)), "")
@@ -517,9 +650,11 @@ def run(quick: bool = False) -> dict:
     )
     _log("images")
     results["images"] = images([32, 64] if quick else [64, 128, 256, 512, 1024], seconds)
+    results["big_mesh"] = [big_mesh(32, seconds, ("forward",))] if quick else [big_mesh(n, seconds) for n in (64, 384)]
     _log("fitting")
     results["fit"] = skipped if quick else fitting(256)
     results["compile"] = skipped if quick else cold_and_warm(256)
+    results["command"] = skipped if quick else command(256)
     results["memory"] = skipped if quick else memory(1024)
     results["batched"] = skipped if quick else batched(64, 32)
     large = max(r["V"] for r in results["forward"]) // 10  # smaller V measures fixed costs

@@ -43,9 +43,10 @@ def _fv(values) -> np.ndarray:
     return np.ascontiguousarray(np.asarray(values, np.float32).ravel())
 
 
-def _set_state(lights, material, ambient) -> None:
+def _set_state(lights, material, ambient, projection=None, size: int = 256) -> None:
     """Lights in eye space (identity modelview), the material on both faces, an infinite
-    viewer, one-sided lighting, and an orthographic box around the points."""
+    viewer, one-sided lighting, and the `projection` (row-major; by default an orthographic box
+    around the points) onto a size² viewport."""
     GL = _STATE["GL"]
     GL.glMatrixMode(GL.GL_MODELVIEW)
     GL.glLoadIdentity()
@@ -68,8 +69,34 @@ def _set_state(lights, material, ambient) -> None:
     GL.glDisable(GL.GL_DEPTH_TEST)
     GL.glMatrixMode(GL.GL_PROJECTION)
     GL.glLoadIdentity()
-    GL.glOrtho(-2.0, 2.0, -2.0, 2.0, -100.0, 100.0)
-    GL.glViewport(0, 0, 256, 256)
+    if projection is None:
+        GL.glOrtho(-2.0, 2.0, -2.0, 2.0, -100.0, 100.0)
+    else:
+        GL.glLoadMatrixf(_fv(np.asarray(projection).T))
+    GL.glViewport(0, 0, size, size)
+
+
+def _bind_vertices(position, normal):
+    """One interleaved vertex buffer of positions and normals, bound as GL's vertex arrays."""
+    GL = _STATE["GL"]
+    data = np.ascontiguousarray(np.concatenate([position, normal], axis=1), np.float32)
+    buffer = GL.glGenBuffers(1)
+    GL.glBindBuffer(GL.GL_ARRAY_BUFFER, buffer)
+    GL.glBufferData(GL.GL_ARRAY_BUFFER, data.nbytes, data, GL.GL_STATIC_DRAW)
+    GL.glEnableClientState(GL.GL_VERTEX_ARRAY)
+    GL.glEnableClientState(GL.GL_NORMAL_ARRAY)
+    GL.glVertexPointer(3, GL.GL_FLOAT, 24, ctypes.c_void_p(0))
+    GL.glNormalPointer(GL.GL_FLOAT, 24, ctypes.c_void_p(12))
+    return buffer
+
+
+def _unbind(*buffers) -> None:
+    GL = _STATE["GL"]
+    GL.glDisableClientState(GL.GL_VERTEX_ARRAY)
+    GL.glDisableClientState(GL.GL_NORMAL_ARRAY)
+    GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
+    GL.glBindBuffer(GL.GL_ELEMENT_ARRAY_BUFFER, 0)
+    GL.glDeleteBuffers(len(buffers), list(buffers))
 
 
 class PointsDraw:
@@ -77,17 +104,9 @@ class PointsDraw:
     them once and waits with glFinish."""
 
     def __init__(self, position, normal, lights, material, ambient):
-        GL = _STATE["GL"]
         _set_state(lights, material, ambient)
         self.count = len(position)
-        data = np.ascontiguousarray(np.concatenate([position, normal], axis=1), np.float32)
-        self.buffer = GL.glGenBuffers(1)
-        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, self.buffer)
-        GL.glBufferData(GL.GL_ARRAY_BUFFER, data.nbytes, data, GL.GL_STATIC_DRAW)
-        GL.glEnableClientState(GL.GL_VERTEX_ARRAY)
-        GL.glEnableClientState(GL.GL_NORMAL_ARRAY)
-        GL.glVertexPointer(3, GL.GL_FLOAT, 24, ctypes.c_void_p(0))
-        GL.glNormalPointer(GL.GL_FLOAT, 24, ctypes.c_void_p(12))
+        self.buffer = _bind_vertices(position, normal)
 
     def __call__(self) -> None:
         GL = _STATE["GL"]
@@ -112,8 +131,48 @@ class PointsDraw:
         return data[:, 4:8].astype(np.float64)
 
     def close(self) -> None:
+        _unbind(self.buffer)
+
+
+class TrianglesDraw:
+    """A mesh in eye space drawn as lit, smooth-shaded GL_TRIANGLES from vertex and index
+    buffers, through `projection`, with a depth test, into a size² colour buffer: the whole image,
+    as GL forms it, in a context of its own with a 24-bit depth buffer. `__call__` clears, draws
+    and waits with glFinish; `image()` reads it back."""
+
+    def __init__(self, position, normal, faces, lights, material, ambient, projection, size: int):
+        from OpenGL import arrays, osmesa
+
         GL = _STATE["GL"]
-        GL.glDisableClientState(GL.GL_VERTEX_ARRAY)
-        GL.glDisableClientState(GL.GL_NORMAL_ARRAY)
-        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)
-        GL.glDeleteBuffers(1, [self.buffer])
+        self.size, self.frame = size, arrays.GLubyteArray.zeros((size, size, 4))
+        self.context = osmesa.OSMesaCreateContextExt(osmesa.OSMESA_RGBA, 24, 0, 0, None)
+        if not self.context or not osmesa.OSMesaMakeCurrent(self.context, self.frame, GL.GL_UNSIGNED_BYTE, size, size):
+            raise RuntimeError("no OSMesa context with a depth buffer")
+        _set_state(lights, material, ambient, projection, size)
+        GL.glShadeModel(GL.GL_SMOOTH)
+        GL.glEnable(GL.GL_DEPTH_TEST)
+        GL.glClearColor(0.0, 0.0, 0.0, 1.0)
+        self.vertices = _bind_vertices(position, normal)
+        indices = np.ascontiguousarray(faces, np.uint32)
+        self.count = indices.size
+        self.indices = GL.glGenBuffers(1)
+        GL.glBindBuffer(GL.GL_ELEMENT_ARRAY_BUFFER, self.indices)
+        GL.glBufferData(GL.GL_ELEMENT_ARRAY_BUFFER, indices.nbytes, indices, GL.GL_STATIC_DRAW)
+
+    def __call__(self) -> None:
+        GL = _STATE["GL"]
+        GL.glClear(GL.GL_COLOR_BUFFER_BIT | GL.GL_DEPTH_BUFFER_BIT)
+        GL.glDrawElements(GL.GL_TRIANGLES, self.count, GL.GL_UNSIGNED_INT, ctypes.c_void_p(0))
+        GL.glFinish()
+
+    def image(self) -> np.ndarray:
+        """The last frame, 8-bit RGBA, row 0 at the top."""
+        return np.asarray(self.frame).reshape(self.size, self.size, 4)[::-1].copy()
+
+    def close(self) -> None:
+        from OpenGL import osmesa
+
+        GL = _STATE["GL"]
+        _unbind(self.vertices, self.indices)
+        osmesa.OSMesaMakeCurrent(_STATE["context"], _STATE["buffer"], GL.GL_UNSIGNED_BYTE, 256, 256)
+        osmesa.OSMesaDestroyContext(self.context)

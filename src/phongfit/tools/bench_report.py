@@ -1,9 +1,9 @@
-"""`phongfit bench`'s report: the measurements laid out as tables, and issue 6's targets, each
-with the ratio measured and whether it is met."""
+"""`phongfit bench`'s report: the measurements laid out as tables, and issues 6's and 16's
+targets, each with the ratio measured and whether it is met."""
 
 
 def targets(results: dict) -> list[dict]:
-    """Issue 6's targets that this run measured: [{"target", "measured", "met"}]."""
+    """Issues 6's and 16's targets that this run measured: [{"target", "measured", "met"}]."""
     out = []
 
     def add(target, measured, met):
@@ -14,6 +14,21 @@ def targets(results: dict) -> list[dict]:
     if "vs_gl" in big:
         add(f">= 2x llvmpipe ({where})", f"{big['vs_gl']:.2f}x", big["vs_gl"] >= 2)
     add(f">= 20x NumPy ({where})", f"{big['vs_numpy']:.1f}x", big["vs_numpy"] >= 20)
+    for r in results["big_mesh"]:
+        where = f"{r['size']}² grid, V={r['V']}, L={r['L']}"
+        add(
+            f"image <= 1.5x its vertices' lighting ({where})",
+            f"{r['image_vs_lighting']:.2f}x",
+            r["image_vs_lighting"] <= 1.5,
+        )
+        for name in ("forward", "jvp", "vjp", "jacfwd"):
+            if f"render_fn_{name}_vs_lighting" in r:
+                ratio = r[f"render_fn_{name}_vs_lighting"]
+                add(
+                    f"render_fn {name} <= 1.5x the lighting's ({where}, P={r['params']})", f"{ratio:.2f}x", ratio <= 1.5
+                )
+        if "vs_gl" in r:
+            add(f">= 2x llvmpipe drawing the lit triangles ({where})", f"{r['vs_gl']:.2f}x", r["vs_gl"] >= 2)
     d = results["derivatives"][0]
     add(f"JVP <= 2x forward (P={d['P']})", f"{d['jvp_vs_forward']:.2f}x", d["jvp_vs_forward"] <= 2)
     add(f"VJP <= 3x forward (P={d['P']})", f"{d['vjp_vs_forward']:.2f}x", d["vjp_vs_forward"] <= 3)
@@ -36,6 +51,16 @@ def targets(results: dict) -> list[dict]:
         cold, warm = results["compile"]["cold"]["total_s"], results["compile"]["warm"]["total_s"]
         add("<= 5 s cold, imports and compilation included", f"{cold:.1f} s", cold <= 5)
         add("<= 1.5 s cold with the persistent cache warm", f"{warm:.1f} s", warm <= 1.5)
+    c = results.get("command")
+    if isinstance(c, dict):
+        add(f"phongfit fit (default options, {c['size']}²) <= 4 s cold", f"{c['cold_s']:.1f} s", c["cold_s"] <= 4)
+        add(
+            f"phongfit fit (default options, {c['size']}²) <= 2 s, caches warm",
+            f"{c['warm_s']:.1f} s",
+            c["warm_s"] <= 2,
+        )
+        first = c["import_s"] + c["first_use_s"]
+        add("import phongfit and its first use <= 1 s", f"{first:.2f} s", first <= 1)
     if isinstance(results["memory"], dict):
         add(
             "peak memory of a 1024² fit <= 2 GB",
@@ -87,6 +112,25 @@ def report(results: dict) -> str:
             f"  {r['size']:>4}²: prepare {r['prepare_s'] * 1e3:8.1f} ms; evaluation {r['evaluate_s'] * 1e3:7.3f} ms "
             f"(vertex shading {r['shade_vertices_s'] * 1e3:.3f} ms, gather {r['gather_s'] * 1e3:.3f} ms)"
         )
+    lines += [
+        "",
+        "a big mesh's image (a grid, one vertex per pixel): time, and relative to its vertices' lighting alone",
+    ]
+    for r in results["big_mesh"]:
+        ratios = ", ".join(
+            f"{name} {r[f'render_fn_{name}_vs_lighting']:.2f}x"
+            for name in ("forward", "jvp", "vjp", "jacfwd")
+            if f"render_fn_{name}_vs_lighting" in r
+        )
+        gl = (
+            f"; llvmpipe {r['gl_s'] * 1e3:.1f} ms ({r['vs_gl']:.2f}x, max |diff| {r['gl_max_diff_8bit']}/255)"
+            if "gl_s" in r
+            else f"; llvmpipe {r['gl']}"
+        )
+        lines.append(
+            f"  {r['size']:>4}² (V={r['V']}, L={r['L']}): image {r['image_s'] * 1e3:.2f} ms "
+            f"({r['image_vs_lighting']:.2f}x); render_fn, P={r['params']}: {ratios}{gl}"
+        )
     f = results["fit"]
     lines += ["", *(_fit_lines(f) if isinstance(f, dict) else [f"fit: {f}"])]
     c = results["compile"]
@@ -97,6 +141,13 @@ def report(results: dict) -> str:
         )
     else:
         lines.append(f"  compile times: {c}")
+    c = results.get("command")
+    if isinstance(c, dict):
+        lines.append(
+            f"  phongfit fit SCENE --target PNG --free ... at {c['size']}² (default options), fresh processes: "
+            f"cold {c['cold_s']:.2f} s, caches warm {c['warm_s']:.2f} s; import phongfit {c['import_s']:.3f} s, "
+            f"its first use (JAX, equinox, optimistix) {c['first_use_s']:.2f} s"
+        )
     mem = results["memory"]
     lines.append(
         f"  memory of a {mem['size']}² fit: {mem['fit_mib']:.0f} MiB ({mem['how']}; peak {mem['peak_mib']:.0f} MiB)"
@@ -120,7 +171,7 @@ def report(results: dict) -> str:
             "(the sizes from a sixteenth of the largest's pixels up)"
         ),
         "",
-        "targets (issue 6):",
+        "targets (issues 6 and 16):",
     ]
     lines += [f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['measured']}" for t in results["targets"]]
     return "\n".join(lines)
