@@ -64,8 +64,8 @@ class Renderer(eqx.Module):
         shaded = shade_objects(lighting, self.view, self.light_slots, self.points)
         fronts, backs = [front for front, _ in shaded], [back for _, back in shaded]
         tables = fronts + backs if any(b is not f for f, b in zip(fronts, backs)) else fronts
-        channels = _gathered(tables, self.gather, self.weights)
-        return _safe.clamp_rounding(channels) * lighting.camera.gain()
+        lights = max(map(len, self.light_slots), default=0)
+        return _safe.clamp_rounding(_gathered(tables, self.gather, self.weights, lights)) * lighting.camera.gain()
 
     def read_points(self, rows) -> Int[np.ndarray, " K"]:
         """The shading points (indices into the objects' points, one object after another) whose
@@ -95,14 +95,19 @@ class Renderer(eqx.Module):
 
 
 def _gathered(
-    tables: list[Float[Array, "N 4"]], gather: Int[Array, "P 3"], weights: Float[Array, "P 3"]
+    tables: list[Float[Array, "N 4"]], gather: Int[Array, "P 3"], weights: Float[Array, "P 3"], lights: int
 ) -> Float[Array, "P 4"]:
-    """c = Σ_k w_k·table[gather_k], with `gather` numbering the rows of the `tables` one after
-    another: each table gathered from on its own, and the pixels that read another's masked.
-    Concatenating the computed tables into one made XLA on CPU evaluate the lighting inside the
-    concatenation, 5-7x its cost; and XLA on CPU gathers rows of a computed (N, 4) table element
-    by element, about 8x slower than gathering from its columns one by one."""
-    colour, start = 0.0, 0
+    """c = Σ_k w_k·table[gather_k], `gather` numbering the rows of the `tables` (lit by up to
+    `lights` lights) one after another, gathered channel by channel: XLA on CPU gathers rows of
+    a computed (N, 4) table element by element, about 8x slower than from its columns.
+
+    Several tables are concatenated into one where that is cheaper than gathering from each on
+    its own and masking the pixels that read another: XLA on CPU evaluates the lighting inside
+    the concatenation, at 5-7x its cost (about 25 ns a row and light on the development machine),
+    where each further table costs a gather of every pixel (about 33 ns)."""
+    if len(tables) > 1 and sum(map(len, tables)) * lights < len(gather) * (len(tables) - 1):
+        tables = [jnp.concatenate(tables)]
+    colour, start = jnp.zeros((len(gather), 4), weights.dtype), 0
     for table in tables:
         local = gather - start
         mine = (local >= 0) & (local < len(table))
@@ -110,7 +115,7 @@ def _gathered(
         part = jnp.stack([sum(weights[:, k] * table[:, c][index[:, k]] for k in range(3)) for c in range(4)], axis=-1)
         colour = part if len(tables) == 1 else colour + jnp.where(mine[:, :1], part, 0.0)
         start += len(table)
-    return colour if tables else jnp.zeros((len(gather), 4), weights.dtype)
+    return colour
 
 
 def vertex_points(scene: Scene) -> list[ShadingPoints]:
