@@ -22,7 +22,11 @@ from collections.abc import Callable, Hashable
 import jax
 import jaxlib
 import jaxlib.lapack
-from equinox._module._flatten import MISSING  # the sentinel in every Module's tree definition
+
+try:
+    from equinox._module._flatten import MISSING  # the sentinel in every Module's tree definition
+except ImportError:  # an equinox that keeps it elsewhere: the store is off
+    MISSING = None
 
 from . import _writes
 
@@ -86,7 +90,7 @@ def _export(function: Callable, in_tree, leaves) -> tuple[jax.export.Exported, o
 def _path(key: Hashable, leaves) -> pathlib.Path | None:
     where, text = folder(), _description(key)
     one_device = all(len(x.sharding.device_set) == 1 for x in leaves if isinstance(x, jax.Array))
-    if where is None or text is None or not one_device:
+    if where is None or text is None or not one_device or MISSING is None:
         return None
     text = repr((text, _source_digest(), jax.__version__, jaxlib.__version__, jax.devices()))
     return where / f"{hashlib.blake2b(text.encode(), digest_size=20).hexdigest()}.program"

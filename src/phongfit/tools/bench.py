@@ -5,8 +5,10 @@ ratios, and which of issues 6's and 16's targets they meet; it never fails becau
 
 Rows: forward lighting throughput (vertex-lights per second, V × L), the cost of a JVP, a VJP
 and a full Jacobian relative to one forward pass, image formation (one-time visibility and the
-per-evaluation gather), compile times cold and warm (JAX's persistent cache, in subprocesses),
-the ShadedCylinder fit against scipy's finite-difference least squares, the peak memory of a
+per-evaluation gather), a big mesh's image against its vertices' lighting under each transform
+and against llvmpipe drawing the same lit triangles, compile times cold and warm (JAX's
+persistent cache, in subprocesses), `phongfit fit` as a user types it, cold and warm, the
+ShadedCylinder fit against scipy's finite-difference least squares, the peak memory of a
 1024² fit (a subprocess's peak RSS less its peak after imports), batched fitting against a
 loop, and the fitted exponents of cost against V·L and against pixels.
 """
