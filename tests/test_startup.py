@@ -88,6 +88,25 @@ def test_a_second_process_loads_both_programs_from_the_folder(small, tmp_path):
     assert second[-1] == first[-1] and second[-1].startswith("values ")
 
 
+def test_a_warm_fit_runs_no_program_but_its_own(small, tmp_path):
+    """A second process's fit looks up in JAX's cache only the programs phongfit's store keeps
+    (the exploration, the solve and the evaluation), and finds each: its host code picks among
+    the starts and reads the results in NumPy, where each jax.numpy operation on an array would
+    be a program of its own, lowered and looked up (45 of them took a second of a warm fit)."""
+    scene, target = small
+    script = (
+        "import collections, sys, jax, phongfit; counts = collections.Counter(); "
+        "jax.monitoring.register_event_listener(lambda event, **_: counts.update([event])); "
+        "phongfit.enable_compilation_cache(); phongfit.fit(sys.argv[1], sys.argv[2], ['lights.0.position']); "
+        "print(counts['/jax/compilation_cache/cache_hits'], counts['/jax/compilation_cache/cache_misses'])"
+    )
+    run = lambda: _run(["-c", script, str(scene), str(target)], PHONGFIT_CACHE_DIR=str(tmp_path)).stdout.split()
+    run()
+    kept = [n for n in _entries(tmp_path / "phongfit-programs") if n.endswith(".program")]
+    assert len(kept) == 3
+    assert run() == [str(len(kept)), "0"]
+
+
 def test_a_damaged_program_in_the_store_is_traced_again(small, tmp_path):
     scene, target = small
     folder = tmp_path / "damaged"

@@ -8,8 +8,8 @@ import sys
 
 VARIABLE = "PHONGFIT_CACHE_DIR"
 OFF = ("", "0", "off")
-# Every program is kept, the eager operations' small ones too: a fit's host code runs about 45
-# of them, seconds of compiling in a fresh process, where reading one back takes milliseconds.
+# Every program is kept, the small ones too: reading one back takes milliseconds, compiling it
+# tens of them (a fit's host code works in NumPy and runs none; other commands run some).
 MIN_COMPILE_SECONDS = 0.0
 
 

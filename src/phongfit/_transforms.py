@@ -31,6 +31,11 @@ class AbstractTransform(eqx.Module):
         """decode's exact inverse, where encode moves a start (a colour at 0) inside."""
         return self.encode(value)
 
+    @property
+    def value_shape(self) -> tuple[int, ...]:
+        """The shape of a decoded value (traced, not run)."""
+        return jax.eval_shape(self.decode, jax.ShapeDtypeStruct((self.size,), float)).shape
+
     bounds = None  # (low, high) of each unknown's value, for the transforms with bounds
     width = 1.0  # a value's natural unit at its bound
 

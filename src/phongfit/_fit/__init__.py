@@ -4,11 +4,11 @@ standard errors from the Gauss–Newton covariance (cluster-robust where the res
 correlated) and a plain-words account of what the images cannot determine."""
 
 import dataclasses
+import functools
 import time
 from collections.abc import Sequence
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from .._errors import ArgumentError
@@ -111,7 +111,7 @@ def _solve(setup, optimiser, options: FitOptions, devices, name: str, searched: 
     there are any), the values near a bound held there and solved again, and the result."""
     place = (lambda p: p) if devices is None else (lambda p: shard_pixels(p, devices))
     problem = place(setup.problem)
-    z_starts = jnp.asarray(setup.z_starts, dtype=jnp.result_type(float))
+    z_starts, z0 = jax.device_put((setup.z_starts, setup.z_starts[0]))
     with recording(options.verbose) as (session, recorder):
         t0 = time.perf_counter()
         explore = len(z_starts) > 1 and not searched
@@ -125,7 +125,7 @@ def _solve(setup, optimiser, options: FitOptions, devices, name: str, searched: 
                 False,
                 announce=said(f"the exploration of {len(z_starts)} starts"),
             )
-        starts = z_starts[:1] if explore else z_starts
+        starts = jax.device_put(setup.z_starts[:1]) if explore else z_starts
         compiled, dynamic = compiled_solver(
             problem,
             starts,
@@ -137,12 +137,13 @@ def _solve(setup, optimiser, options: FitOptions, devices, name: str, searched: 
         compile_time = time.perf_counter() - t0
         t0 = time.perf_counter()
 
-        def solve(dynamic_and_starts):
-            return jax.block_until_ready(compiled(dynamic_and_starts, session))
+        def solve(dynamic_and_starts):  # the solutions read back to the host, which picks among them
+            solved, at_best = compiled(dynamic_and_starts, session)
+            return jax.device_get(solved), at_best
 
         if explore:
-            (zs, costs, _, _), _ = explorer(explored, session)
-            dynamic = (dynamic[0], zs[best_index(costs)][None])
+            zs, costs = jax.device_get(explorer(explored, session)[0][:2])
+            dynamic = (dynamic[0], jax.device_put(zs[best_index(costs, np)][None]))
         (zs, costs, results, steps), at_best = solve(dynamic)
         intervals = {}
         if searched:
@@ -158,20 +159,20 @@ def _solve(setup, optimiser, options: FitOptions, devices, name: str, searched: 
         elif devices is not None:  # the solve's residuals were padded for the devices
             rows = own_rows(setup.problem, problem)
             at_best = tuple(np.asarray(x)[rows] for x in at_best)
-        best = int(best_index(costs))
+        best = int(best_index(costs, np))
         z, solved = zs[best], pick((costs, results, steps), best)
-        evaluation = evaluate(setup.problem, z, z_starts[0], at_best)
+        evaluation = evaluate(setup.problem, z, z0, at_best)
         hold = np.zeros(len(z))
         for _ in range(ROUNDS):
             new_hold, z_next = next_hold(setup.problem.parameters, hold, *_host(setup, hold, z, evaluation))
-            if np.array_equal(new_hold, hold) and np.array_equal(z_next, np.asarray(z)):
+            if np.array_equal(new_hold, hold) and np.array_equal(z_next, z):
                 break
             hold = new_hold
             held = _holding(dynamic[0], hold)
-            starts = jnp.broadcast_to(jnp.asarray(z_next, z.dtype), (len(dynamic[1]), len(z)))
+            starts = jax.device_put(np.broadcast_to(np.asarray(z_next, z.dtype), (len(dynamic[1]), len(z))))
             (zs, costs, results, steps), _ = solve((held, starts))
             z, solved = zs[0], pick((costs, results, steps), 0)
-            evaluation = evaluate(_holding(setup.problem, hold), z, z_starts[0], None)
+            evaluation = evaluate(_holding(setup.problem, hold), z, z0, None)
         run_time = time.perf_counter() - t0
     cost, result, num_steps = solved
     return finish(
@@ -191,7 +192,7 @@ def _solve(setup, optimiser, options: FitOptions, devices, name: str, searched: 
 
 def _holding(problem, hold: np.ndarray):
     """`problem` with the unknowns `hold` marks held at their bounds, and not moving."""
-    put = lambda x, like: jax.device_put(jnp.asarray(x, like.dtype), like.sharding)
+    put = lambda x, like: jax.device_put(np.asarray(x, like.dtype), like.sharding)
     return dataclasses.replace(problem, hold=put(hold, problem.hold), moving=put(hold == 0, problem.moving))
 
 
@@ -260,24 +261,25 @@ def fit_many(
     if searched:
         raise ArgumentError("free", searched[0], "is fitted by a search that fit_many does not batch; use fit")
     problems, batch = stacked([s.problem for s in setups], devices)
-    z_starts = jnp.asarray(
-        np.stack([setups[min(k, len(setups) - 1)].z_starts for k in range(batch)]), dtype=jnp.result_type(float)
-    )
-    if devices is not None:
-        z_starts = jax.device_put(z_starts, sharding(devices))
+    starts = np.stack([setups[min(k, len(setups) - 1)].z_starts for k in range(batch)])
+    place = functools.partial(jax.device_put, device=None if devices is None else sharding(devices))
+    z_starts, z0s = place((starts, starts[:, 0]))
     t0 = time.perf_counter()
     explore = z_starts.shape[1] > 1
     if explore:
         explorers = stacked(coarse([s.problem for s in setups]), devices)[0]
         explorer, explored = compiled_solver(explorers, z_starts, optimiser, EXPLORE_STEPS, False, batched=True)
-    compiled, dynamic = compiled_solver(problems, z_starts[:, :1], optimiser, options.max_steps, False, batched=True)
+    compiled, dynamic = compiled_solver(
+        problems, place(starts[:, :1]), optimiser, options.max_steps, False, batched=True
+    )
     compile_time = time.perf_counter() - t0
     t0 = time.perf_counter()
     if explore:
-        (zs, costs, _, _), _ = explorer(explored, jnp.int32(0))
-        dynamic = (dynamic[0], jax.device_put(zs[jnp.arange(batch), best_index(costs)][:, None], dynamic[1].sharding))
-    (zs, costs, results, steps), at_bests = jax.block_until_ready(compiled(dynamic, jnp.int32(0)))
-    evaluations = jax.device_get(evaluate_batch(problems, zs[:, 0], z_starts[:, 0], at_bests))
+        zs, costs = jax.device_get(explorer(explored, np.int32(0))[0][:2])
+        dynamic = (dynamic[0], place(zs[np.arange(batch), best_index(costs, np)][:, None]))
+    solved, at_bests = compiled(dynamic, np.int32(0))
+    zs, costs, results, steps = jax.device_get(solved)
+    evaluations = jax.device_get(evaluate_batch(problems, zs[:, 0], z0s, at_bests))
     holds = np.zeros((batch, zs.shape[-1]))
     for _ in range(ROUNDS):
         moved = [
@@ -285,19 +287,15 @@ def fit_many(
             for k, setup in enumerate(setups)
             for own in [unpadded(evaluations, k, setup.problem, problems)]
         ]
-        if all(
-            np.array_equal(h, holds[k]) and np.array_equal(z, np.asarray(zs[k, 0])) for k, (h, z) in enumerate(moved)
-        ):
+        if all(np.array_equal(h, holds[k]) and np.array_equal(z, zs[k, 0]) for k, (h, z) in enumerate(moved)):
             break
         holds[: len(setups)] = [h for h, _ in moved]
         z_next = np.array(zs[:, 0])
         z_next[: len(setups)] = [z for _, z in moved]
         held = _holding(dynamic[0], holds)
-        (zs, costs, results, steps), _ = jax.block_until_ready(
-            compiled((held, jax.device_put(jnp.asarray(z_next, zs.dtype)[:, None], dynamic[1].sharding)), jnp.int32(0))
-        )
-        evaluations = jax.device_get(evaluate_batch(_holding(problems, holds), zs[:, 0], z_starts[:, 0], None))
-    costs, steps = jax.device_get((costs, steps))
+        solved, _ = compiled((held, place(np.asarray(z_next, zs.dtype)[:, None])), np.int32(0))
+        zs, costs, results, steps = jax.device_get(solved)
+        evaluations = jax.device_get(evaluate_batch(_holding(problems, holds), zs[:, 0], z0s, None))
     run_time = (time.perf_counter() - t0) / len(setups)
     return [
         finish(

@@ -44,7 +44,7 @@ def value_rows(parameters: tuple[Parameter, ...]) -> np.ndarray:
     rows, value = [], 0
     for p in parameters:
         size = p.transform.size
-        components = int(np.prod(np.shape(p.transform.decode(np.zeros(size)))))
+        components = int(np.prod(p.transform.value_shape))
         rows += list(range(value, value + size)) if components == size else [-1] * size
         value += components
     return np.array(rows)
@@ -135,7 +135,7 @@ def next_hold(parameters, hold: np.ndarray, z: np.ndarray, r, J, D, values, cov)
         size = p.transform.size
         current = np.array(values[rows[offset] : rows[offset] + size], dtype=np.float64)
         current[k] = value
-        z[offset + k] = p.transform.inverse(current.reshape(np.shape(p.transform.decode(np.zeros(size)))))[k]
+        z[offset + k] = p.transform.inverse(current.reshape(p.transform.value_shape))[k]
     return new, z
 
 

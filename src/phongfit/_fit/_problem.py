@@ -266,12 +266,12 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
     start_values = {p.path: np.asarray(p.get(views[0].lighting)) for p in parameters}
     problem = Problem(
         tuple(views),
-        tuple(map(jnp.asarray, images)),
-        tuple(map(jnp.asarray, pixels)),
-        tuple(jnp.asarray(s, jnp.int32) for s in sources),
-        tuple(jnp.ones(len(p), jnp.result_type(float)) for p in pixels),
-        jnp.ones(len(encode(start_values)), jnp.result_type(float)),
-        jnp.zeros(len(encode(start_values)), jnp.result_type(float)),
+        tuple(map(jax.device_put, images)),
+        tuple(map(jax.device_put, pixels)),
+        tuple(jax.device_put(s.astype(np.int32)) for s in sources),
+        tuple(jax.device_put(np.ones(len(p))) for p in pixels),
+        jax.device_put(np.ones(len(encode(start_values)))),
+        jax.device_put(np.zeros(len(encode(start_values)))),
         parameters,
         options.loss,
         options.loss_scale,
@@ -310,7 +310,7 @@ def spread_starts(
             for k in range(1, count):
                 starts[k, offset] = t.encode(t.low + (t.high - t.low) * (k - 0.5) / (count - 1))[0]
         elif p.is_light_position:
-            start = np.asarray(p.transform.decode(jnp.asarray(z0[offset : offset + 3])))
+            start = np.asarray(p.transform.decode(z0[offset : offset + 3]))
             half = max(float(np.linalg.norm(start - centre)), 2 * radius)
             for k in range(1, count):
                 starts[k, offset : offset + 3] = p.transform.encode(centre + rng.uniform(-half, half, 3))

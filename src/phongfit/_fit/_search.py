@@ -172,7 +172,7 @@ def _grid(problem: Problem, least: int) -> Problem:
         stride = max(1, int(np.sqrt(len(pixels) / least)))
         y, x = np.divmod(pixels, model.renderer.shape[1])
         keep = np.flatnonzero((y % stride == 0) & (x % stride == 0))
-        views.append([a[keep] for a in arrays])
+        views.append([jax.device_put(np.asarray(a)[keep]) for a in arrays])
     targets, pixels, sources, weights = map(tuple, zip(*views))
     return dataclasses.replace(problem, targets=targets, pixels=pixels, sources=sources, weights=weights)
 

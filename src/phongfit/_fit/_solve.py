@@ -149,7 +149,7 @@ def compiled_solver(
             return (solved, at_best, before) if keeper else (solved, at_best)
 
         program = jax.vmap(solve_starts, in_axes=(0, None)) if batched else solve_starts
-        args = (dynamic, jnp.int32(0))
+        args = (dynamic, np.int32(0))
         if report and keeper is None:  # it calls back to Python, which no cache keeps
             return jax.jit(program).lower(*args).compile()
         return _programs.compiled(key, program, args)
@@ -177,11 +177,13 @@ def _at_solution(problem: Problem, solution: optx.Solution) -> tuple[Float[Array
     return problem.residuals(solution.value), jax.jacfwd(problem.residuals)(solution.value)
 
 
-def best_index(costs):
-    """The index of the least finite cost (along the last axis)."""
-    return jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf), axis=-1)
+def best_index(costs, xp=jnp):
+    """The index of the least finite cost (along the last axis): `xp` is jax.numpy in a traced
+    program, numpy on the host (where jax.numpy would compile a program per operation)."""
+    return xp.argmin(xp.where(xp.isfinite(costs), costs, xp.inf), axis=-1)
 
 
 def pick(results, index):
-    """One solve's outcome from a batch of optimistix RESULTS."""
-    return jax.tree_util.tree_map(lambda x: x[index], results)
+    """One solve's outcome (optimistix RESULTS among them) from a batch of them, on the host, as
+    0-d arrays (RESULTS has no message for a NumPy scalar)."""
+    return jax.tree_util.tree_map(lambda x: np.asarray(np.asarray(x)[index]), results)

@@ -22,10 +22,11 @@ def verdict(outcome, name: str, residual: np.ndarray, jacobian: np.ndarray) -> t
     A solve that ran to `max_steps` is converged all the same when it is stationary: when a full
     Gauss–Newton step δ = J⁺r, here in float64, would lower the cost by ½‖Jδ‖² ≤ `least_decrease`
     (BFGS has no such test of its own; the Gauss–Newton solvers' is `StopWhenStationary`'s)."""
-    if outcome == optx.RESULTS.successful:
+    said = optx.RESULTS[outcome]  # read on the host: comparing the items runs a JAX program
+    if said == optx.RESULTS[optx.RESULTS.successful]:
         return True, name
-    if outcome != optx.RESULTS.nonlinear_max_steps_reached:
-        return False, f"{name} ({optx.RESULTS[outcome]})"
+    if said != optx.RESULTS[optx.RESULTS.nonlinear_max_steps_reached]:
+        return False, f"{name} ({said})"
     step = np.linalg.lstsq(jacobian, residual, rcond=None)[0]
     predicted, cost = 0.5 * float(np.sum((jacobian @ step) ** 2)), 0.5 * float(residual @ residual)
     threshold = least_decrease(cost, *jacobian.shape)
