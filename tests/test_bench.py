@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from phongfit.internals import main
-from phongfit.tools import bench as _bench
+from phongfit.tools import bench as _bench, bench_fit as _bench_fit
 
 
 def test_numpy_reference_is_phongfits_equation():
@@ -78,7 +78,7 @@ def test_bench_refuses_to_replace_json(quick, capsys):
 
 
 def test_the_fit_row_measures_the_default_fit_beside_one_start_and_scipy():
-    row = _bench.fitting(64)
+    row = _bench_fit.fitting(64)
     assert row["default_starts"] > 1 and row["default_s"] > 0 and row["run_s"] > 0
     assert row["default_vs_single"] == row["default_s"] / row["run_s"]
     assert row["default_error"] < 1e-3 and row["error"] < 1e-3
