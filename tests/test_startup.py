@@ -92,7 +92,7 @@ def test_a_warm_fit_runs_no_program_but_its_own(small, tmp_path):
     """A second process's fit looks up in JAX's cache only the programs phongfit's store keeps
     (the exploration, the solve and the evaluation), and finds each: its host code picks among
     the starts and reads the results in NumPy, where each jax.numpy operation on an array would
-    be a program of its own, lowered and looked up (45 of them took a second of a warm fit)."""
+    be a program of its own, lowered and looked up."""
     scene, target = small
     script = (
         "import collections, sys, jax, phongfit; counts = collections.Counter(); "
