@@ -103,7 +103,7 @@ def test_a_declared_encoding_other_than_the_one_asked_for_is_said(tmp_path):
 
 def test_the_8_bit_rounding_of_an_srgb_target_is_its_encoded_step_decoded():
     from phongfit._fit import FitOptions
-    from phongfit._fit._problem import QUANTUM, make_setup
+    from phongfit.internals import QUANTUM, make_setup
 
     scene = phongfit.load_scene(cylinder(size=24))
     image = np.round(255 * srgb_encoded(render(scene, {SHININESS: 30.0}))).astype(np.uint8)

@@ -205,7 +205,7 @@ def _scene(row: Row):
 
 def _readable(row: Row, scene, encoding: str) -> list[str]:
     """Read `row`'s target and mask as the fit will (raising what it would); the warnings."""
-    from ._fit._problem import load_mask, read_target
+    from ._target import load_mask, read_target
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -243,8 +243,7 @@ def _result_row(row: Row, result, said: list[str]) -> dict:
 def check_free(rows: list[Row], free: list[str], solver: str, options: dict) -> None:
     """Refuse, before any fit, options no row could be fitted with: the solver and options, and
     free paths that the first row's scene (when it can be read) does not have."""
-    from ._fit import FitOptions
-    from ._fit._options import solver_of
+    from ._fit import FitOptions, solver_of
     from ._params import resolve
 
     solver_of(solver, FitOptions(**options))

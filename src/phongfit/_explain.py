@@ -14,16 +14,15 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from ._compile import PROGRAMS, structure
 from ._errors import ArgumentError
 from ._fit import FRAMES
-from ._fit._compile import PROGRAMS, structure
-from ._fit._problem import QUANTUM, decoded, decoded_slope, read_target, rounding_variance
-from ._fit._uncertainty import equal_value_regions
 from ._image import prepare
 from ._params import ImageModel, Parameter, flatten, parse, resolve
 from ._plain import fields
 from ._scene import Scene, _keys as keys, load_scene
 from ._state import to_jax
+from ._target import QUANTUM, decoded, decoded_slope, equal_value_regions, read_target, rounding_variance
 from ._transforms import NonNegative, UnitVector
 
 GOOD_REDUCTION = 0.98

@@ -3,7 +3,7 @@
 JAX's persistent compilation cache is keyed by the lowered program, so a process that finds a
 program there has first traced it: for a fit, tracing optimistix's solver around the render is
 most of the time a warm start takes. This store keeps each program as `jax.export` serializes
-it, keyed by the structure phongfit compiles it for (`_fit._compile.structure`), the versions
+it, keyed by the structure phongfit compiles it for (`_compile.structure`), the versions
 of phongfit's source, JAX and jaxlib, and the devices: a hit skips the tracing, and its
 compilation is then found in JAX's persistent cache. It lives in a folder inside that cache's
 folder, and is on exactly when that cache is.

@@ -5,9 +5,9 @@ from . import _lighting as lighting  # noqa: F401 (the evaluator module, whose t
 from ._cache import LRUCache as LRUCache
 from ._cli import FLAGS as FLAGS, main as main
 from ._compilation_cache import default_folder as default_cache_folder  # noqa: F401 (the command's cache folder)
+from ._compile import PROGRAMS as PROGRAMS
 from ._explain import GOOD_REDUCTION as GOOD_REDUCTION, candidate_groups as candidate_groups
-from ._fit import load_target as load_target
-from ._fit._compile import PROGRAMS as PROGRAMS
+from ._fit import QUANTUM as QUANTUM, load_target as load_target
 from ._fit._options import solver_of as solver_of
 from ._fit._problem import make_setup as make_setup
 from ._fit._search import coarse as coarse

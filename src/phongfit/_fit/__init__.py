@@ -14,12 +14,13 @@ import numpy as np
 from .._errors import ArgumentError
 from .._params import parametrize
 from .._scene import Scene, load_scene
+from .._target import ENCODINGS as ENCODINGS, QUANTUM as QUANTUM, load_target as load_target
 from ._bounds import ROUNDS, next_hold
 from ._choices import FRAMES as FRAMES, fit_choice, is_choice, with_choices as with_choices
 from ._devices import shard_pixels, sharding, stacked
 from ._evaluation import evaluate, evaluate_batch, finish, own_rows, unpadded
-from ._options import ENCODINGS as ENCODINGS, LOSSES as LOSSES, FitOptions as FitOptions, Solver, solver_of
-from ._problem import QUANTUM as QUANTUM, load_target as load_target, make_setup
+from ._options import LOSSES as LOSSES, FitOptions as FitOptions, Solver, solver_of
+from ._problem import make_setup
 from ._result import FitResult as FitResult
 from ._search import EXPLORE_STEPS, TRUST_REGION, Trials, coarse, search, searched_paths
 from ._solve import best_index, compiled_solver, pick, recording

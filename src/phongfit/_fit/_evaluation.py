@@ -6,10 +6,10 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float
 
+from .._compile import cached
 from .._lighting import shade_objects
 from .._state import Lighting
 from ._bounds import held_limits
-from ._compile import cached
 from ._finer import discretisation_shift
 from ._problem import Problem, Setup
 from ._result import FitResult

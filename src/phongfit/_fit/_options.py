@@ -6,15 +6,8 @@ from collections.abc import Callable
 import optimistix as optx
 
 from .._errors import ArgumentError
+from .._target import check_encoding
 from ._solvers import SOLVERS
-
-ENCODINGS = ("linear", "srgb")
-
-
-def check_encoding(encoding) -> None:
-    if encoding not in ENCODINGS:
-        raise ArgumentError("encoding", "", f"must be one of {', '.join(ENCODINGS)}; got {encoding!r}")
-
 
 LOSSES = ("linear", "huber", "cauchy")
 

@@ -120,7 +120,7 @@ class FitResult:
         from matplotlib.figure import Figure
 
         from .._render import render
-        from ._problem import load_target
+        from .._target import load_target
 
         fitted = render(self.scene)[..., :3]
         target = self.target if target is None else load_target(target, self.scene, self.encoding)[0]

@@ -14,7 +14,7 @@ import optimistix as optx
 from jaxtyping import Array, Float
 
 from .. import _programs
-from ._compile import PROGRAMS, announced, structure
+from .._compile import PROGRAMS, announced, structure
 from ._problem import Problem
 from ._solvers import StopWhenStationary, keeping_costs, last_accepted
 

@@ -11,7 +11,8 @@ from jaxtyping import Float
 
 from .._params import Parameter, scene_scale
 from .._scene import Scene, _keys as keys
-from ._problem import Problem, Rounding
+from .._target import Rounding, equal_value_regions
+from ._problem import Problem
 from ._search import _light_unknowns
 from ._solvers import STATIONARY, least_decrease
 
@@ -259,23 +260,6 @@ def _equal_value_regions(problem: Problem, held: Sequence[np.ndarray]) -> np.nda
         labels.append(regions + first)
         first += int(regions.max()) + 1 if len(regions) else 0
     return np.concatenate(labels)
-
-
-def equal_value_regions(shape: tuple[int, int], pixels: np.ndarray, held: np.ndarray) -> np.ndarray:
-    """For each residual (pixel, channel) of one view, in that order, a label of its connected
-    region of equal 8-bit value within its channel: 0, 1, … over the three channels together.
-    `pixels` (P,) are the residuals' flat pixel indices, `held` (P, 3) their values in [0, 1]."""
-    from skimage.measure import label
-
-    height, width = shape
-    full = np.full((height * width, 3), -1, np.int64)
-    full[pixels] = np.round(255 * held)
-    per_channel, first = [], 0
-    for c in range(3):
-        regions = label(full[:, c].reshape(height, width), background=-1, connectivity=1).reshape(-1)
-        per_channel.append(regions[pixels] + first)
-        first += int(regions.max()) + 1
-    return np.stack(per_channel, axis=1).ravel()
 
 
 MOVES = 0.05  # an unknown's share of an undetermined combination (unit length) that it moves with

@@ -9,8 +9,8 @@ from collections.abc import Callable, Hashable
 import equinox as eqx
 import jax
 
-from .. import _programs
-from .._cache import LRUCache
+from . import _programs
+from ._cache import LRUCache
 
 KEPT_PROGRAMS = 32  # compiled solves kept; the least recently used is dropped beyond
 PROGRAMS = LRUCache(KEPT_PROGRAMS)
