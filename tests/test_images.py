@@ -206,7 +206,7 @@ def test_a_turned_mesh_is_cast_against_in_its_own_frame_as_a_fresh_one_is():
     # Embree's scene of a mesh is built once, in the mesh's frame, and kept while its model
     # matrix turns: a turn traced with the kept scene equals the same turn traced from scratch
     from phongfit import _visibility
-    from phongfit._image import _prepare  # not prepare, which keeps the Renderers it made
+    from phongfit.internals import build_renderer  # not prepare, which keeps the Renderers it made
     from phongfit.tools.lab.session import rotation, turned
 
     base = phongfit.load_scene(
@@ -229,11 +229,11 @@ def test_a_turned_mesh_is_cast_against_in_its_own_frame_as_a_fresh_one_is():
     _visibility._SCENES.clear()
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(_visibility, "_embree_scene", lambda *mesh: built.append(1) or build(*mesh))
-        kept = [_prepare(turned(base, rotation(np.array([0.6, 0.8, 0.0]), a))) for a in (0.0, 0.7, 2.0)]
+        kept = [build_renderer(turned(base, rotation(np.array([0.6, 0.8, 0.0]), a))) for a in (0.0, 0.7, 2.0)]
     assert len(built) == 2  # once per mesh, for every turn
     for k, angle in enumerate((0.0, 0.7, 2.0)):
         _visibility._SCENES.clear()
-        fresh = _prepare(turned(base, rotation(np.array([0.6, 0.8, 0.0]), angle)))
+        fresh = build_renderer(turned(base, rotation(np.array([0.6, 0.8, 0.0]), angle)))
         assert len(fresh.pixel) > 300
         for name in ("pixel", "gather", "weights"):
             assert np.array_equal(np.asarray(getattr(kept[k], name)), np.asarray(getattr(fresh, name)))

@@ -2,6 +2,7 @@
 structure (its static parts, tree structure, shapes, dtypes and shardings), so that a new
 target or start re-uses what was compiled for the same structure."""
 
+import functools
 import threading
 import time
 from collections.abc import Callable, Hashable
@@ -31,7 +32,10 @@ def _count(event: str, **_) -> None:
         setattr(_LOOKUPS, _EVENTS[event], getattr(_LOOKUPS, _EVENTS[event]) + 1)
 
 
-jax.monitoring.register_event_listener(_count)
+@functools.cache
+def _listen() -> None:
+    """Count this process's persistent-cache lookups from the first announced build on."""
+    jax.monitoring.register_event_listener(_count)
 
 
 def announced(build: Callable[[], object], what: str | None):
@@ -40,6 +44,7 @@ def announced(build: Callable[[], object], what: str | None):
     persistent compilation cache (every lookup meanwhile a hit); silently when `what` is None."""
     if what is None:
         return build()
+    _listen()
     print(f"compiling {what} (first run for this problem's structure)", flush=True)
     hits, misses, loads, start = _LOOKUPS.hits, _LOOKUPS.misses, _programs.LOADS.count, time.perf_counter()
     program = build()

@@ -10,7 +10,7 @@ import pathlib
 
 import numpy as np
 
-from ._io import _replace_atomically, to_8bit
+from ._io import replace_atomically, to_8bit
 
 DPI = 90
 
@@ -51,4 +51,4 @@ def figure_png(figure) -> bytes:
 
 def write_figure(figure, path: str | os.PathLike, force: bool) -> pathlib.Path:
     """Write a matplotlib `Figure` as a PNG, atomically; an existing file is kept unless `force`."""
-    return _replace_atomically(pathlib.Path(path), force, lambda t: figure.savefig(t, dpi=DPI, format="png"))
+    return replace_atomically(pathlib.Path(path), force, lambda t: figure.savefig(t, dpi=DPI, format="png"))

@@ -20,7 +20,7 @@ from ._fit import FRAMES
 from ._image import prepare
 from ._params import ImageModel, Parameter, flatten, parse, resolve
 from ._plain import fields
-from ._scene import Scene, _keys as keys, load_scene
+from ._scene import Scene, keys, load_scene
 from ._state import to_jax
 from ._target import QUANTUM, decoded, decoded_slope, equal_value_regions, read_target, rounding_variance
 from ._transforms import NonNegative, UnitVector

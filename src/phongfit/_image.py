@@ -103,8 +103,8 @@ def _gathered(
 
     Several tables are concatenated into one where that is cheaper than gathering from each on
     its own and masking the pixels that read another: XLA on CPU evaluates the lighting inside
-    the concatenation, at 5-7x its cost (about 25 ns a row and light on the development machine),
-    where each further table costs a gather of every pixel (about 33 ns)."""
+    the concatenation at several times its cost per row and light, where each further table
+    costs a gather of every pixel, of about the same cost (docs/performance.md)."""
     if len(tables) > 1 and sum(map(len, tables)) * lights < len(gather) * (len(tables) - 1):
         tables = [jnp.concatenate(tables)]
     colour, start = jnp.zeros((len(gather), 4), weights.dtype), 0
@@ -132,7 +132,7 @@ def prepare(scene: Scene) -> Renderer:
     So it is kept for the last few geometries: the views of a fitting problem (its targets and
     its fit), the hypotheses of a frame choice and the repeated explains of the quiz cast their
     rays once."""
-    return _RENDERERS.get(_geometry_key(scene), lambda: _prepare(scene))
+    return _RENDERERS.get(_geometry_key(scene), lambda: build_renderer(scene))
 
 
 KEPT_RENDERERS = 8
@@ -180,7 +180,8 @@ def _geometry_key(scene: Scene) -> bytes:
     return digest.digest()
 
 
-def _prepare(scene: Scene) -> Renderer:
+def build_renderer(scene: Scene) -> Renderer:
+    """`prepare` without its cache: the scene's visibility traced now."""
     vertices = vertex_points(scene)
     view = scene.camera.view_matrix()
     visibility = trace(

@@ -29,7 +29,7 @@ def to_8bit(image: Float[np.ndarray, "H W C"]) -> np.ndarray:
     return np.round(255.0 * np.clip(image, 0.0, 1.0)).astype(np.uint8)
 
 
-def _replace_atomically(path: pathlib.Path, force: bool, write) -> pathlib.Path:
+def replace_atomically(path: pathlib.Path, force: bool, write) -> pathlib.Path:
     """Run `write(temporary_path)` on a file beside `path`, then rename it into place: a reader
     sees the old file or the new one, never half of one. An existing file is kept unless
     `force`."""
@@ -49,7 +49,7 @@ def _replace_atomically(path: pathlib.Path, force: bool, write) -> pathlib.Path:
 
 
 def atomic_write_text(path: str | os.PathLike, text: str, force: bool = False) -> pathlib.Path:
-    return _replace_atomically(pathlib.Path(path), force, lambda t: pathlib.Path(t).write_text(text, encoding="utf-8"))
+    return replace_atomically(pathlib.Path(path), force, lambda t: pathlib.Path(t).write_text(text, encoding="utf-8"))
 
 
 def write_image(path: str | os.PathLike, image: Float[np.ndarray, "H W C"], force: bool = False) -> pathlib.Path:
@@ -83,7 +83,7 @@ def write_image(path: str | os.PathLike, image: Float[np.ndarray, "H W C"], forc
         if not ok or output.has_error:
             raise OSError(_one_line(output.geterror() or oiio.geterror()))
 
-    return _replace_atomically(path, force, write)
+    return replace_atomically(path, force, write)
 
 
 def _one_line(error: str) -> str:

@@ -13,7 +13,7 @@ from jaxtyping import Array, Float
 
 from ._errors import ArgumentError
 from ._image import Renderer, prepare
-from ._scene import Scene, _keys as keys
+from ._scene import Scene, keys
 from ._state import Lighting, to_jax
 from ._transforms import AbstractTransform, Interval, NonNegative, Scaled, UnitVector
 

@@ -19,16 +19,26 @@ import threading
 import types
 from collections.abc import Callable, Hashable
 
+import equinox as eqx
 import jax
 import jaxlib
 import jaxlib.lapack
 
-try:
-    from equinox._module._flatten import MISSING  # the sentinel in every Module's tree definition
-except ImportError:  # an equinox that keeps it elsewhere: the store is off
-    MISSING = None
-
 from . import _writes
+
+
+class _Probe(eqx.Module):
+    field: int
+
+
+def _sentinel():
+    """The sentinel equinox writes into a Module's tree definition (it tests it by identity),
+    read from one Module's definition; None where that definition holds no one object."""
+    data = jax.tree_util.tree_structure(_Probe(0)).node_data()[1]
+    return data[0] if isinstance(data, tuple) and len(data) == 1 else None
+
+
+MISSING = _sentinel()
 
 FOLDER = "phongfit-programs"
 

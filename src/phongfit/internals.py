@@ -14,7 +14,7 @@ from ._fit._search import coarse as coarse
 from ._fit._solve import best_index as best_index, compiled_solver as compiled_solver
 from ._fit._solvers import STATIONARY as STATIONARY, stationary as stationary
 from ._gradcheck import DEFAULT_STEP as DEFAULT_STEP, finite_difference_steps as finite_difference_steps
-from ._image import vertex_points as vertex_points
+from ._image import build_renderer as build_renderer, vertex_points as vertex_points
 from ._io import atomic_write_text as atomic_write_text
 from ._lighting import LOOP_MIN_POINTS as LOOP_MIN_POINTS, shade_objects as shade_objects
 from ._params import flatten as flatten, resolve as resolve

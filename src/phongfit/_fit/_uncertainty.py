@@ -10,7 +10,7 @@ import optimistix as optx
 from jaxtyping import Float
 
 from .._params import Parameter, scene_scale
-from .._scene import Scene, _keys as keys
+from .._scene import Scene, keys
 from .._target import Rounding, equal_value_regions
 from ._problem import Problem
 from ._search import _light_unknowns

@@ -1,7 +1,7 @@
-"""The scene file: its vocabulary (`_keys`), the model it is read into (`_model`), the reader
+"""The scene file: its vocabulary (`keys`), the model it is read into (`_model`), the reader
 and the writer."""
 
-from ._keys import FRAMES as FRAMES
+from . import keys as keys
 from ._model import Scene as Scene, SceneObject as SceneObject
 from ._reader import (
     MAX_MAGNITUDE as MAX_MAGNITUDE,
@@ -10,3 +10,4 @@ from ._reader import (
     with_camera as with_camera,
 )
 from ._writer import save_scene as save_scene, scene_to_dict as scene_to_dict, to_toml as to_toml
+from .keys import FRAMES as FRAMES

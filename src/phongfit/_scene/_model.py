@@ -10,7 +10,7 @@ from .._camera import Camera
 from .._meshes import Mesh
 from .._plain import widened
 from .._state import CameraResponse, Light, Lighting, LightModel, Material
-from ._keys import FRAMES
+from .keys import FRAMES
 
 Normalize = bool | Literal["rescale"]
 

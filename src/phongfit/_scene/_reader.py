@@ -18,7 +18,7 @@ from .._errors import SceneError
 from .._limits import over
 from .._meshes import MESH_FORMATS, PRIMITIVES, Mesh, load_mesh_file, vertex_normals
 from .._state import Light, LightModel, Material
-from . import _keys as keys
+from . import keys
 from ._model import Scene, SceneObject
 
 # the largest magnitude a number may have: its square, and the product of two, stay finite in

@@ -6,7 +6,7 @@ import pathlib
 
 from .._io import atomic_write_text
 from .._plain import plain
-from . import _keys as keys
+from . import keys
 from ._model import Scene
 
 

@@ -1,7 +1,7 @@
 """`phongfit bench`: phongfit's speed measured side by side, in one process and one run, against
 a plain NumPy implementation of the same equation and against Mesa's llvmpipe (OpenGL's own
 software pipeline, through OSMesa). A benchmark, not a test: it prints what it measured and the
-ratios, and which of issues 6's and 16's targets they meet; it never fails because of them.
+ratios, and which of its speed targets they meet; it never fails because of them.
 
 Rows: forward lighting throughput (vertex-lights per second, V × L), the cost of a JVP, a VJP
 and a full Jacobian relative to one forward pass, image formation (one-time visibility and the
@@ -18,7 +18,6 @@ import json
 import os
 import pathlib
 import platform
-import sys
 import time
 
 import jax
@@ -27,56 +26,10 @@ import numpy as np
 
 from .._lighting import ShadingPoints, shade
 from .._state import to_jax
+from .bench_common import AMBIENT, FREE, MATERIAL, best_time, cylinder, log, point_lights
 from .bench_report import report, targets
 
-FREE = ["lights.0.position", "objects.cylinder.material.shininess"]
-TRUTH = {"lights.0.position": [40.0, 80.0, 50.0], "objects.cylinder.material.shininess": 25.0}
-MATERIAL = {
-    "ambient": [0.2, 0.2, 0.2, 1.0],
-    "diffuse": [0.6, 0.5, 0.4, 1.0],
-    "specular": [0.5, 0.5, 0.5, 1.0],
-    "emission": [0.02, 0.0, 0.01, 1.0],
-    "shininess": 20.0,
-}
-AMBIENT = [0.2, 0.2, 0.2, 1.0]
-
-
-def _log(*args) -> None:
-    print(*args, file=sys.stderr, flush=True)
-
-
-def best_time(f, seconds: float = 0.5, repeats: int = 3) -> float:
-    """The least wall time of `f()` over at least `repeats` calls and about `seconds` (after one
-    untimed call): the least is the run least disturbed by other work on a shared machine."""
-    f()
-    times, start = [], time.perf_counter()
-    while len(times) < repeats or time.perf_counter() - start < seconds:
-        t0 = time.perf_counter()
-        f()
-        times.append(time.perf_counter() - t0)
-        if len(times) >= 1000:
-            break
-    return min(times)
-
-
 # -- the lighting equation three ways ------------------------------------------------------------
-
-
-def point_lights(count: int, seed: int = 0) -> list[dict]:
-    """`count` attenuated point lights around the points, in eye space."""
-    rng = np.random.default_rng(seed)
-    return [
-        {
-            "position": [*rng.uniform(-5.0, 5.0, 2), rng.uniform(-8.0, 2.0), 1.0],
-            "ambient": [0.05, 0.05, 0.05, 1.0],
-            "diffuse": [*rng.uniform(0.1, 0.4, 3), 1.0],
-            "specular": [*rng.uniform(0.1, 0.3, 3), 1.0],
-            "constant_attenuation": 1.0,
-            "linear_attenuation": 0.05,
-            "quadratic_attenuation": 0.01,
-        }
-        for _ in range(count)
-    ]
 
 
 def points(count: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -171,7 +124,7 @@ def forward(vertex_counts, light_counts, seconds: float) -> list[dict]:
             row["vs_numpy"] = row["numpy_s"] / row["phongfit_s"]
             if "gl_s" in row:
                 row["vs_gl"] = row["gl_s"] / row["phongfit_s"]
-            _log(
+            log(
                 f"  forward V={v:.0e} L={count}: {row['phongfit_vertex_lights_per_s'] / 1e6:.1f} M vertex-lights/s, "
                 f"{row['vs_numpy']:.1f}x NumPy" + (f", {row['vs_gl']:.2f}x llvmpipe" if "vs_gl" in row else "")
             )
@@ -180,12 +133,6 @@ def forward(vertex_counts, light_counts, seconds: float) -> list[dict]:
 
 
 # -- derivatives and images ------------------------------------------------------------------------
-
-
-def cylinder(size: int):
-    from .._scene import default_scene, with_camera
-
-    return with_camera(default_scene(), {"width": size, "height": size})
 
 
 def derivatives(size: int, frees: list[list[str]], seconds: float) -> list[dict]:
@@ -209,7 +156,7 @@ def derivatives(size: int, frees: list[list[str]], seconds: float) -> list[dict]
             row[f"{name}_s"] = best_time(lambda f=f, a=args[name]: jax.block_until_ready(f(*a)), seconds)
         for name in ("jvp", "vjp", "jacfwd"):
             row[f"{name}_vs_forward"] = row[f"{name}_s"] / row["forward_s"]
-        _log(
+        log(
             f"  derivatives P={row['P']}: JVP {row['jvp_vs_forward']:.2f}x, VJP {row['vjp_vs_forward']:.2f}x, "
             f"jacfwd {row['jacfwd_vs_forward']:.2f}x forward"
         )
@@ -221,14 +168,14 @@ def images(sizes, seconds: float) -> list[dict]:
     """prepare (visibility, once; traced afresh, not taken from prepare's cache of recent
     geometries) and one evaluation: all of it, and the vertex shading alone; the gather is the
     difference."""
-    from .._image import _prepare
+    from .._image import build_renderer
     from .._lighting import shade_objects
 
     rows = []
     for size in sizes:
         scene = cylinder(size)
         t0 = time.perf_counter()
-        renderer = _prepare(scene)
+        renderer = build_renderer(scene)
         prepare_s = time.perf_counter() - t0
         lighting = to_jax(scene.lighting)
         image = jax.jit(lambda r, t: r(t))
@@ -243,7 +190,7 @@ def images(sizes, seconds: float) -> list[dict]:
             ),
         }
         row["gather_s"] = max(row["evaluate_s"] - row["shade_vertices_s"], 0.0)
-        _log(f"  image {size}²: prepare {prepare_s * 1e3:.1f} ms, evaluation {row['evaluate_s'] * 1e3:.2f} ms")
+        log(f"  image {size}²: prepare {prepare_s * 1e3:.1f} ms, evaluation {row['evaluate_s'] * 1e3:.2f} ms")
         rows.append(row)
     return rows
 
@@ -282,23 +229,23 @@ def run(quick: bool = False) -> dict:
     seconds = 0.02 if quick else 0.5
     skipped = "skipped: --quick"
     results = {"machine": machine(), "quick": quick}
-    _log("forward lighting")
+    log("forward lighting")
     results["forward"] = forward(
         [1000, 10000] if quick else [1000, 10000, 100000, 1000000], [1, 8] if quick else [1, 4, 8], seconds
     )
-    _log("derivatives")
+    log("derivatives")
     results["derivatives"] = derivatives(
         32 if quick else 256,
         [FREE] if quick else [FREE, FREE + ["objects.cylinder.material.diffuse", "objects.cylinder.material.specular"]],
         seconds,
     )
-    _log("images")
+    log("images")
     results["images"] = images([32, 64] if quick else [64, 128, 256, 512, 1024], seconds)
     from .bench_big_mesh import big_mesh
     from .bench_fit import batched, cold_and_warm, command, fitting, memory
 
     results["big_mesh"] = [big_mesh(32, seconds, ("forward",))] if quick else [big_mesh(n, seconds) for n in (64, 384)]
-    _log("fitting")
+    log("fitting")
     results["fit"] = skipped if quick else fitting(256)
     results["compile"] = skipped if quick else cold_and_warm(256)
     results["command"] = skipped if quick else command(256)

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._state import to_jax
-from .bench import AMBIENT, MATERIAL, _log, best_time, point_lights
+from .bench_common import AMBIENT, MATERIAL, best_time, log, point_lights
 
 
 def grid_scene(size: int, lights: int = 8):
@@ -40,13 +40,13 @@ def big_mesh(size: int, seconds: float, transforms=("forward", "jvp", "vjp", "ja
     """A big mesh's whole image against the lighting of its vertices alone, both jitted with the
     arrays as arguments: the Renderer, and parametrize's model with every light position and the
     material free under each of `transforms`; and llvmpipe drawing the same lit triangles."""
-    from .._image import _prepare, vertex_points
+    from .._image import build_renderer, vertex_points
     from .._lighting import shade_objects
     from .._params import parametrize
     from . import bench_gl
 
     scene = grid_scene(size)
-    renderer, lighting = _prepare(scene), to_jax(scene.lighting)
+    renderer, lighting = build_renderer(scene), to_jax(scene.lighting)
     row = {"size": size, "V": len(renderer.points[0].position), "L": len(scene.lights), "pixels": size * size}
     image = jax.jit(lambda r, t: r(t))
     vertices = jax.jit(lambda r, t: shade_objects(t, r.view, r.light_slots, r.points))
@@ -88,7 +88,7 @@ def big_mesh(size: int, seconds: float, transforms=("forward", "jvp", "vjp", "ja
         row["vs_gl"] = row["gl_s"] / row["image_s"]
     else:
         row["gl"] = f"skipped: {gl_reason}"
-    _log(
+    log(
         f"  big mesh {size}² (V={row['V']}, L={row['L']}): image {row['image_s'] * 1e3:.1f} ms, "
         f"{row['image_vs_lighting']:.2f}x its lighting" + (f", {row['vs_gl']:.2f}x llvmpipe" if "vs_gl" in row else "")
     )

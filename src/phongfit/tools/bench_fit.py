@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .bench import FREE, TRUTH, _log, cylinder
+from .bench_common import FREE, TRUTH, cylinder, log
 
 
 def _target(size: int):
@@ -92,7 +92,7 @@ def fitting(size: int) -> dict:
         scipy_error=_error({FREE[0]: result.x[:3], FREE[1]: result.x[3]}),
     )
     row["vs_scipy"] = row["scipy_s"] / row["run_s"]
-    _log(
+    log(
         f"  fit {size}²: {row['run_s'] * 1e3:.1f} ms after a {row['compile_s']:.1f} s compile; scipy "
         f"{row['scipy_s'] * 1e3:.0f} ms ({row['vs_scipy']:.1f}x); {compiles} compilations in a second fit"
     )
@@ -170,7 +170,7 @@ def cold_and_warm(size: int) -> dict:
             "cache_fill": _child(files, cache),
             "warm": _child(files, cache),
         }
-    _log(f"  cold fit {size}²: {row['cold']['total_s']:.1f} s in all; warm cache {row['warm']['total_s']:.1f} s")
+    log(f"  cold fit {size}²: {row['cold']['total_s']:.1f} s in all; warm cache {row['warm']['total_s']:.1f} s")
     return row
 
 
@@ -199,7 +199,7 @@ def command(size: int) -> dict:
             row[f"{name}_s"] = time.perf_counter() - t0
     out = subprocess.run([sys.executable, "-c", _IMPORTS], capture_output=True, text=True, check=True)
     row.update(json.loads(out.stdout.strip().splitlines()[-1]))
-    _log(f"  phongfit fit {size}², default options: cold {row['cold_s']:.1f} s, warm {row['warm_s']:.1f} s")
+    log(f"  phongfit fit {size}², default options: cold {row['cold_s']:.1f} s, warm {row['warm_s']:.1f} s")
     return row
 
 
@@ -207,7 +207,7 @@ def memory(size: int) -> dict:
     with tempfile.TemporaryDirectory() as folder:
         child = _child(fit_files(size, pathlib.Path(folder)), "")
     peak = (child["maxrss_kib"] - child["baseline_maxrss_kib"]) / 1024
-    _log(f"  memory {size}² fit: {peak:.0f} MiB over the {child['baseline_maxrss_kib'] / 1024:.0f} MiB after imports")
+    log(f"  memory {size}² fit: {peak:.0f} MiB over the {child['baseline_maxrss_kib'] / 1024:.0f} MiB after imports")
     return {
         "size": size,
         "peak_mib": child["maxrss_kib"] / 1024,
@@ -262,7 +262,5 @@ def batched(count: int, size: int) -> dict:
         "speedup": loop_s / many_s,
         "max_relative_difference": agree,
     }
-    _log(
-        f"  batched: {count} fits at {size}², fit_many {many_s:.2f} s vs a loop {loop_s:.2f} s ({row['speedup']:.1f}x)"
-    )
+    log(f"  batched: {count} fits at {size}², fit_many {many_s:.2f} s vs a loop {loop_s:.2f} s ({row['speedup']:.1f}x)")
     return row

@@ -1,14 +1,21 @@
-"""`phongfit bench`'s report: the measurements laid out as tables, and issues 6's and 16's
-targets, each with the ratio measured and whether it is met."""
+"""`phongfit bench`'s report: the measurements laid out as tables, and the speed targets, each
+with the ratio measured and whether it is met."""
 
 
 def targets(results: dict) -> list[dict]:
-    """Issues 6's and 16's targets that this run measured: [{"target", "measured", "met"}]."""
+    """The speed targets that this run measured: [{"target", "measured", "met"}]."""
     out = []
 
     def add(target, measured, met):
         out.append({"target": target, "measured": measured, "met": bool(met)})
 
+    _evaluator_targets(results, add)
+    if not isinstance(results["fit"], str):
+        _fit_targets(results, add)
+    return out
+
+
+def _evaluator_targets(results: dict, add) -> None:
     big = max(results["forward"], key=lambda r: (r["V"], r["L"]))
     where = f"V={big['V']:.0e}, L={big['L']}"
     if "vs_gl" in big:
@@ -32,9 +39,10 @@ def targets(results: dict) -> list[dict]:
     d = results["derivatives"][0]
     add(f"JVP <= 2x forward (P={d['P']})", f"{d['jvp_vs_forward']:.2f}x", d["jvp_vs_forward"] <= 2)
     add(f"VJP <= 3x forward (P={d['P']})", f"{d['vjp_vs_forward']:.2f}x", d["vjp_vs_forward"] <= 3)
+
+
+def _fit_targets(results: dict, add) -> None:
     f = results["fit"]
-    if isinstance(f, str):
-        return out
     add(
         f"default fit ({f['default_starts']} starts) <= 1.5x one start, warm",
         f"{f['default_vs_single']:.2f}x",
@@ -72,10 +80,10 @@ def targets(results: dict) -> list[dict]:
         add(f">= 10x a loop for {b['fits']} small fits", f"{b['speedup']:.1f}x", b["speedup"] >= 10)
     e = results["exponents"]["time_vs_vertex_lights"]
     add("cost linear in V·L (exponent ~1)", f"{e:.2f}", 0.8 <= e <= 1.2)
-    return out
 
 
 def report(results: dict) -> str:
+    """The run's measurements as text: a table per kind of row, then the targets."""
     m = results["machine"]
     lines = [
         f"phongfit bench{' --quick' if results['quick'] else ''}: {m['date']}",
@@ -84,13 +92,28 @@ def report(results: dict) -> str:
             f"GL: {m['gl']}"
         ),
         "",
+        *_forward_lines(results["forward"]),
+        *_image_lines(results),
+        "",
+        *(_fit_lines(results["fit"]) if isinstance(results["fit"], dict) else [f"fit: {results['fit']}"]),
+        *_process_lines(results),
+        *_exponent_lines(results["exponents"]),
+        "",
+        "targets:",
+    ]
+    lines += [f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['measured']}" for t in results["targets"]]
+    return "\n".join(lines)
+
+
+def _forward_lines(forward: list[dict]) -> list[str]:
+    lines = [
         "forward lighting, M vertex-lights/s (best of repeats); ratios phongfit / other; max |diff| vs phongfit",
         (
             f"{'V':>8} {'L':>2} {'phongfit':>9} {'NumPy':>8} {'llvmpipe':>9} {'x NumPy':>8} {'x GL':>6} "
             f"{'diff NumPy':>10} {'diff GL':>8}"
         ),
     ]
-    for r in results["forward"]:
+    for r in forward:
         gl = lambda k, fmt, r=r: format(r[k], fmt) if k in r else "-"
         lines.append(
             f"{r['V']:>8.0e} {r['L']:>2} {r['phongfit_vertex_lights_per_s'] / 1e6:>9.1f} "
@@ -98,9 +121,13 @@ def report(results: dict) -> str:
             f"{r['gl_vertex_lights_per_s'] / 1e6 if 'gl_s' in r else float('nan'):>9.1f} "
             f"{r['vs_numpy']:>8.1f} {gl('vs_gl', '.2f'):>6} {r['numpy_max_diff']:>10.1e} {gl('gl_max_diff', '.1e'):>8}"
         )
-    if any("gl" in r for r in results["forward"]):
-        lines.append(f"  llvmpipe {results['forward'][0].get('gl')}")
-    lines += ["", "derivatives through parametrize's render_fn (ShadedCylinder), time relative to one forward pass"]
+    if any("gl" in r for r in forward):
+        lines.append(f"  llvmpipe {forward[0].get('gl')}")
+    return lines
+
+
+def _image_lines(results: dict) -> list[str]:
+    lines = ["", "derivatives through parametrize's render_fn (ShadedCylinder), time relative to one forward pass"]
     for r in results["derivatives"]:
         lines.append(
             f"  {r['size']}², P={r['P']:>2}: forward {r['forward_s'] * 1e3:.2f} ms; JVP {r['jvp_vs_forward']:.2f}x, "
@@ -131,8 +158,12 @@ def report(results: dict) -> str:
             f"  {r['size']:>4}² (V={r['V']}, L={r['L']}): image {r['image_s'] * 1e3:.2f} ms "
             f"({r['image_vs_lighting']:.2f}x); render_fn, P={r['params']}: {ratios}{gl}"
         )
-    f = results["fit"]
-    lines += ["", *(_fit_lines(f) if isinstance(f, dict) else [f"fit: {f}"])]
+    return lines
+
+
+def _process_lines(results: dict) -> list[str]:
+    """The rows measured in fresh processes: compile times, the command, memory, batching."""
+    lines = []
     c = results["compile"]
     if isinstance(c, dict):
         lines.append(
@@ -162,19 +193,18 @@ def report(results: dict) -> str:
         )
     else:
         lines.append(f"  batched: {b if isinstance(b, str) else b['status']}")
-    e = results["exponents"]
-    lines += [
+    return lines
+
+
+def _exponent_lines(e: dict) -> list[str]:
+    return [
         "",
         (
             f"exponents (log-log fit): forward time ~ (V·L)^{e['time_vs_vertex_lights']:.2f} (the two largest V); "
             f"evaluation ~ pixels^{e['evaluation_vs_pixels']:.2f}, gather ~ pixels^{e['gather_vs_pixels']:.2f} "
             "(the sizes from a sixteenth of the largest's pixels up)"
         ),
-        "",
-        "targets (issues 6 and 16):",
     ]
-    lines += [f"  [{'met' if t['met'] else 'NOT met'}] {t['target']}: {t['measured']}" for t in results["targets"]]
-    return "\n".join(lines)
 
 
 def _cold_line(child: dict) -> str:

@@ -3,7 +3,7 @@
 import numpy as np
 
 from ..._explain import _numbers
-from ..._scene import Scene, _keys as keys
+from ..._scene import Scene, keys
 from ..._state import Light
 
 

@@ -4,7 +4,7 @@ data. The page only builds widgets from this description."""
 
 import copy
 
-from ..._scene import Scene, _keys as keys, scene_to_dict
+from ..._scene import Scene, keys, scene_to_dict
 
 # a slider's span where GL's range is open; a number box beside it takes any value
 COLOUR = {"kind": "colour", "min": 0.0, "max": 1.0}

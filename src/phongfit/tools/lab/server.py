@@ -24,8 +24,7 @@ from ..._errors import SceneError
 from ..._fit import load_target
 from ..._fit._solve import live_steps
 from ..._io import FORMATS
-from ..._scene import Scene, _keys as keys, scene_to_dict
-from ..._scene._writer import to_toml
+from ..._scene import Scene, keys, scene_to_dict, to_toml
 from ..quiz import format_answers, quiz
 from . import code, controls
 from .session import Session, png
