@@ -37,7 +37,7 @@ from ._io import atomic_write_text
 from ._params import ImageModel, Parameter, parametrize
 from ._scene import Scene
 from ._state import Lighting
-from ._transforms import Interval, UnitVector, _Elementwise
+from ._transforms import Interval, UnitVector, Elementwise
 
 _AXES = "xyz"
 _CHANNELS = "rgb"
@@ -72,7 +72,7 @@ def typical_scale(parameter: Parameter, value: np.ndarray) -> float:
     light's distance); 1 (a radian) for a direction; the value itself, at least 1, for shininess
     and spot exponent (a change that doubles the lobe's sharpness)."""
     transform = parameter.transform
-    if isinstance(transform, _Elementwise):
+    if isinstance(transform, Elementwise):
         return float(transform.scale)
     if isinstance(transform, UnitVector):
         return 1.0

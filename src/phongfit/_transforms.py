@@ -52,7 +52,7 @@ class AbstractTransform(eqx.Module):
         return jnp.where(hold != 0, held, value.reshape(-1)).reshape(value.shape)
 
 
-class _Elementwise(AbstractTransform):
+class Elementwise(AbstractTransform):
     """A value of `shape`, one unknown per component, in units of `scale`."""
 
     scale: float = eqx.field(static=True)
@@ -63,7 +63,7 @@ class _Elementwise(AbstractTransform):
         return int(np.prod(self.shape))
 
 
-class Scaled(_Elementwise):
+class Scaled(Elementwise):
     """value = scale·z: unbounded (light positions), z of order one."""
 
     def decode(self, z):
@@ -73,7 +73,7 @@ class Scaled(_Elementwise):
         return np.ravel(np.asarray(value, dtype=np.float64)) / self.scale
 
 
-class NonNegative(_Elementwise):
+class NonNegative(Elementwise):
     """value = scale·(z + √(z² + 4c²))/2 ≥ 0 with c = 0.01 (colours, attenuation): the identity
     from a few c up, so colours keep their meaning as a solver moves them, and near zero a
     hyperbola whose slope decays as c²/z², not exponentially as a softplus's does, so a long
