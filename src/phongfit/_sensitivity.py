@@ -37,7 +37,7 @@ from ._io import atomic_write_text
 from ._params import ImageModel, Parameter, parametrize
 from ._scene import Scene
 from ._state import Lighting
-from ._transforms import Interval, UnitVector, Elementwise
+from ._transforms import Elementwise, Interval, UnitVector
 
 _AXES = "xyz"
 _CHANNELS = "rgb"

@@ -152,32 +152,29 @@ def _object_controls(k: int, obj: dict, o) -> list[dict]:
             )
         )
     for side, material in (("material", o.material), ("back_material", o.back_material)):
-        gl_side = keys.GL_SIDE[side]
-        free = f"objects.{obj['name']}.{side}"
-        values = {n: getattr(material, n).tolist() for n in keys.MATERIAL_VALUES}
-        controls.append(
-            _control(
-                f"{at}.{side}.ambient_and_diffuse",
-                f"{gl_side} GL_AMBIENT_AND_DIFFUSE",
-                values["diffuse"],
-                sets=[f"{at}.{side}.ambient", f"{at}.{side}.diffuse"],  # the widgets showing what it sets
-                **COLOUR,
-            )
-        )
-        controls += [
-            _control(f"{at}.{side}.{c}", f"{gl_side} {keys.GL_MATERIAL[c]}", values[c], free=f"{free}.{c}", **COLOUR)
-            for c in keys.MATERIAL_COLOURS
-        ]
-        controls.append(
-            _control(
-                f"{at}.{side}.shininess",
-                f"{gl_side} GL_SHININESS",
-                values["shininess"],
-                free=f"{free}.shininess",
-                **EXPONENT,
-            )
-        )
+        controls += _material_controls(f"{at}.{side}", f"objects.{obj['name']}.{side}", keys.GL_SIDE[side], material)
     return controls
+
+
+def _material_controls(at: str, free: str, gl_side: str, material) -> list[dict]:
+    """One side's glMaterial controls: `at` its path in the scene, `free` its path to fit."""
+    values = {n: getattr(material, n).tolist() for n in keys.MATERIAL_VALUES}
+    return [
+        _control(
+            f"{at}.ambient_and_diffuse",
+            f"{gl_side} GL_AMBIENT_AND_DIFFUSE",
+            values["diffuse"],
+            sets=[f"{at}.ambient", f"{at}.diffuse"],  # the widgets showing what it sets
+            **COLOUR,
+        ),
+        *(
+            _control(f"{at}.{c}", f"{gl_side} {keys.GL_MATERIAL[c]}", values[c], free=f"{free}.{c}", **COLOUR)
+            for c in keys.MATERIAL_COLOURS
+        ),
+        _control(
+            f"{at}.shininess", f"{gl_side} GL_SHININESS", values["shininess"], free=f"{free}.shininess", **EXPONENT
+        ),
+    ]
 
 
 def paths(scene: Scene) -> dict[str, dict]:

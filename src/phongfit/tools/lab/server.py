@@ -39,13 +39,7 @@ def make_app(scene: Scene, token: str | None = None) -> FastAPI:
     """The lab's ASGI app for `scene`. With a `token`, every request must carry it, as the
     query's `token` or the cookie the page gets with it; the others are refused (403)."""
     app = FastAPI(title="phongfit lab", docs_url=None, redoc_url=None, openapi_url=None)
-    sessions: collections.OrderedDict[str, Session] = collections.OrderedDict()
-
-    def session_of(sid: str) -> Session:
-        if sid not in sessions:
-            raise HTTPException(404, "no such session; reload the page")
-        sessions.move_to_end(sid)
-        return sessions[sid]
+    sessions = _Sessions(scene)
 
     @app.get("/", response_class=HTMLResponse)
     def page(request: Request):
@@ -56,83 +50,113 @@ def make_app(scene: Scene, token: str | None = None) -> FastAPI:
 
     @app.post("/api/session")
     def new_session():
-        sid = secrets.token_urlsafe(16)
-        sessions[sid] = Session(scene)
-        while len(sessions) > KEPT_SESSIONS:
-            sessions.popitem(last=False)
-        return {"session": sid, "controls": controls.describe(scene), "title": scene.source}
+        return {"session": sessions.new(), "controls": controls.describe(scene), "title": scene.source}
 
     @app.get("/api/session/{sid}/frame.png")
     def frame(sid: str):
-        session = session_of(sid)
+        session = sessions[sid]
         with session.lock:
             return Response(session.png(), media_type="image/png")
 
     @app.get("/api/session/{sid}/scene.toml")
     def scene_toml(sid: str):
-        session = session_of(sid)
         return Response(
-            to_toml(scene_to_dict(session.shown)),
+            to_toml(scene_to_dict(sessions[sid].shown)),
             media_type="application/toml",
             headers={"Content-Disposition": 'attachment; filename="lab_scene.toml"'},
         )
 
     @app.post("/api/session/{sid}/target")
     async def upload(sid: str, request: Request, name: str = "target.png"):
-        session = session_of(sid)
-        suffix = pathlib.Path(name).suffix.lower()
-        if suffix not in FORMATS:
-            return _error(f"{name}: a target image ends in {', '.join(FORMATS)}")
-        body = bytearray()
-        async for chunk in request.stream():
-            body += chunk
-            if len(body) > MAX_UPLOAD_BYTES:
-                return _error(f"{name}: over {MAX_UPLOAD_BYTES // 2**20} MiB; a target is at most that", 413)
-        with tempfile.TemporaryDirectory() as folder:
-            path = pathlib.Path(folder) / f"target{suffix}"
-            path.write_bytes(body)
-            try:
-                image, _ = load_target(path, session.shown)
-            except SceneError as error:
-                return _error(str(error).replace(str(path), name))
-        session.target, session.hidden = image, None
-        return Response(png(image), media_type="image/png")
+        return await _upload(sessions[sid], request, name)
 
     @app.websocket("/ws")
     async def socket(websocket: WebSocket, session: str):
-        await websocket.accept()
-        if session not in sessions:
-            await websocket.send_json({"type": "error", "message": "no such session; reload the page"})
-            await websocket.close()
-            return
-        state = sessions[session]
-        loop = asyncio.get_running_loop()
-        outbox: asyncio.Queue = asyncio.Queue()
-
-        def post(message) -> None:  # from any thread
-            loop.call_soon_threadsafe(outbox.put_nowait, message)
-
-        async def sender():
-            while True:
-                message = await outbox.get()
-                if isinstance(message, bytes):
-                    await websocket.send_bytes(message)
-                else:
-                    await websocket.send_json(message)
-
-        sending = asyncio.create_task(sender())
-        try:
-            await outbox.put(await asyncio.to_thread(_locked, state, state.png))
-            while True:
-                message = await websocket.receive_json()
-                await outbox.put(await asyncio.to_thread(_answer, state, message, post))
-        except WebSocketDisconnect:
-            pass
-        finally:
-            sending.cancel()
+        await _converse(websocket, sessions.get(session))
 
     app.mount("/static", StaticFiles(directory=str(STATIC)), name="static")
     return _guarded(app, token) if token else app
+
+
+class _Sessions:
+    """The pages' sessions by their ids, the `KEPT_SESSIONS` most recently used."""
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.kept: collections.OrderedDict[str, Session] = collections.OrderedDict()
+
+    def new(self) -> str:
+        sid = secrets.token_urlsafe(16)
+        self.kept[sid] = Session(self.scene)
+        while len(self.kept) > KEPT_SESSIONS:
+            self.kept.popitem(last=False)
+        return sid
+
+    def get(self, sid: str) -> Session | None:
+        if sid in self.kept:
+            self.kept.move_to_end(sid)
+        return self.kept.get(sid)
+
+    def __getitem__(self, sid: str) -> Session:
+        session = self.get(sid)
+        if session is None:
+            raise HTTPException(404, "no such session; reload the page")
+        return session
+
+
+async def _upload(session: Session, request: Request, name: str) -> Response:
+    """A target image the page uploads, read as a fit reads it; a refused one's error (400, 413)."""
+    suffix = pathlib.Path(name).suffix.lower()
+    if suffix not in FORMATS:
+        return _error(f"{name}: a target image ends in {', '.join(FORMATS)}")
+    body = bytearray()
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > MAX_UPLOAD_BYTES:
+            return _error(f"{name}: over {MAX_UPLOAD_BYTES // 2**20} MiB; a target is at most that", 413)
+    with tempfile.TemporaryDirectory() as folder:
+        path = pathlib.Path(folder) / f"target{suffix}"
+        path.write_bytes(body)
+        try:
+            image, _ = load_target(path, session.shown)
+        except SceneError as error:
+            return _error(str(error).replace(str(path), name))
+    session.target, session.hidden = image, None
+    return Response(png(image), media_type="image/png")
+
+
+async def _converse(websocket: WebSocket, state: Session | None) -> None:
+    """A page's websocket: its first frame, then an answer to each of its messages, and whatever
+    a fit it started posts from its thread, in order."""
+    await websocket.accept()
+    if state is None:
+        await websocket.send_json({"type": "error", "message": "no such session; reload the page"})
+        await websocket.close()
+        return
+    loop = asyncio.get_running_loop()
+    outbox: asyncio.Queue = asyncio.Queue()
+
+    def post(message) -> None:  # from any thread
+        loop.call_soon_threadsafe(outbox.put_nowait, message)
+
+    async def sender():
+        while True:
+            message = await outbox.get()
+            if isinstance(message, bytes):
+                await websocket.send_bytes(message)
+            else:
+                await websocket.send_json(message)
+
+    sending = asyncio.create_task(sender())
+    try:
+        await outbox.put(await asyncio.to_thread(_locked, state, state.png))
+        while True:
+            message = await websocket.receive_json()
+            await outbox.put(await asyncio.to_thread(_answer, state, message, post))
+    except WebSocketDisconnect:
+        pass
+    finally:
+        sending.cancel()
 
 
 def _locked(session: Session, work):
