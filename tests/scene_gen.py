@@ -308,19 +308,11 @@ def lit_normals(scene, obj) -> tuple[np.ndarray, np.ndarray]:
     return eye, n
 
 
-def comparable_vertices(scene, obj, *, dot_margin=1e-4, spot_margin=1e-4, mesa_quirks=True):
+def comparable_vertices(scene, obj, *, dot_margin=1e-4, spot_margin=1e-4):
     """Which vertices to compare: (front (V,) bool, back (V,) bool, reasons), leaving out the
     vertices within a margin of a kink of the equation (n·L = 0, s = cos(cutoff), n·h = 0 for
-    shininess < 1), and those with |n| > 1 unless GL_NORMALIZE is on; `reasons` counts why.
-
-    With `mesa_quirks`, also leaves out where Mesa 22.3's fixed-function vertex program
-    (ffvertex_prog.c) departs from GL at shininess 0, where GL's (n ⊙ h)^0 is 1 wherever n·L > 0:
-    - "mesa_zero_shininess": when the other side (two-sided) has a non-zero shininess, the
-      program uses LIT, whose pow(max(n·h, 0), 0) is 0 where n·h <= 0;
-    - "mesa_degenerate_lit": when no side has a non-zero shininess, a light with attenuation
-      (k != (1, 0, 0)) or a spot cutoff runs LIT on (n·L, n·L, n·L, n·L), so its specular term is
-      att·spot·(n·L)^(n·L) instead of att·spot (n·L > 0 only).
-    """
+    shininess < 1, where the lobe max(n·h, 0)^s is steep, or a step at s = 0), and those with
+    |n| > 1 unless GL_NORMALIZE is on; `reasons` counts why."""
     eye, n = lit_normals(scene, obj)
     length = np.linalg.norm(n, axis=1)
     ok = np.ones(len(eye), bool)
@@ -330,8 +322,6 @@ def comparable_vertices(scene, obj, *, dot_margin=1e-4, spot_margin=1e-4, mesa_q
         "n_dot_L": 0,
         "spot_edge": 0,
         "n_dot_h": 0,
-        "mesa_zero_shininess": 0,
-        "mesa_degenerate_lit": 0,
     }
     if obj.normalize is not True:
         bad = length > 1.0 + 1e-6
@@ -341,7 +331,7 @@ def comparable_vertices(scene, obj, *, dot_margin=1e-4, spot_margin=1e-4, mesa_q
     unit_n = n / np.maximum(length, 1e-30)[:, None]
     two_side = scene.light_model.two_side
     materials = (obj.material, obj.back_material)
-    uses_lit = obj.material.shininess != 0 or (two_side and obj.back_material.shininess != 0)
+    powered = obj.material.shininess != 0 or (two_side and obj.back_material.shininess != 0)
     for i in obj.lights:
         light = by_index[i]
         p, s = _eye_light(scene, light)
@@ -367,25 +357,12 @@ def comparable_vertices(scene, obj, *, dot_margin=1e-4, spot_margin=1e-4, mesa_q
         h = L + viewer
         h = h / np.maximum(np.linalg.norm(h, axis=1, keepdims=True), 1e-30)
         nh = np.einsum("ij,ij->i", unit_n, h)
-        for side, (sign, material) in enumerate(zip((1.0, -1.0), materials)):
+        for side, material in enumerate(materials):
             if side == 1 and not two_side:
                 continue
-            if 0.0 < material.shininess < 1.0:  # (n·h)^s is steep at 0 for s < 1
+            if 0.0 < material.shininess < 1.0 or (material.shininess == 0 and powered):
                 bad = np.abs(nh) < 1e-3
                 why["n_dot_h"] += int((bad & ok & side_ok[side]).sum())
-                side_ok[side] &= ~bad
-            if mesa_quirks and material.shininess == 0 and uses_lit:
-                bad = (sign * nl > -dot_margin) & (sign * nh < 1e-4)
-                why["mesa_zero_shininess"] += int((bad & ok & side_ok[side]).sum())
-                side_ok[side] &= ~bad
-            attenuated = (light.constant_attenuation, light.linear_attenuation, light.quadratic_attenuation) != (
-                1.0,
-                0.0,
-                0.0,
-            )
-            if mesa_quirks and not uses_lit and ((attenuated and p[3] != 0) or light.spot_cutoff != 180.0):
-                bad = sign * nl > -dot_margin
-                why["mesa_degenerate_lit"] += int((bad & ok & side_ok[side]).sum())
                 side_ok[side] &= ~bad
     front, back = ok & side_ok[0], ok & side_ok[1]
     if not two_side:

@@ -211,6 +211,10 @@ def reference(rows, kind, local_viewer, specular, delta=1e-4):
         edge_value = np.maximum(s, 0.0) ** get("spot_exponent")
         factor = [att * np.where(near, 0.0, inside), att * np.where(near, np.maximum(inside, edge_value), inside)]
     viewer = -_unit(vertex) if local_viewer else np.broadcast_to([0.0, 0.0, 1.0], vertex.shape)
+    # Mesa's vertex program: with no side's shininess non-zero it has no power, and a light it
+    # attenuates (a spot, or positional with k != (1, 0, 0)) then gets LIT on (n·L, n·L, n·L, n·L)
+    powerless = (get("shininess") == 0) & (get("back_shininess") == 0)
+    attenuated = spot | (not directional) & np.any(get("attenuation") != [1.0, 0.0, 0.0], axis=1)
     out = [[], []]
     for sign, prefix in ((1.0, ""), (-1.0, "back_")):
         n = sign * get("normal")
@@ -222,8 +226,10 @@ def reference(rows, kind, local_viewer, specular, delta=1e-4):
         else:
             cosine = np.sum(viewer * (2 * nl[:, None] * n - L), axis=1)
             no_half = np.zeros(len(rows), bool)
-        lobe = np.where(cosine > 0, np.maximum(cosine, 0.0) ** shininess, shininess == 0)
-        unsure_lobe = (shininess != 0) & (no_half | (np.abs(cosine) < 1e-3))
+        powered = np.where(cosine > 0, np.maximum(cosine, 0.0) ** shininess, 0.0)
+        without_power = np.where(attenuated, np.maximum(nl, 1e-300) ** nl, 1.0)
+        lobe = np.where(powerless, without_power, powered)
+        unsure_lobe = ~powerless & (no_half | (np.abs(cosine) < 1e-3))
         most = np.maximum(np.linalg.norm(n, axis=1), 1.0) ** shininess
         lobes = [np.where(unsure_lobe, 0.0, lobe), np.where(unsure_lobe, np.maximum(lobe, most), lobe)]
         unsure_lit = np.abs(nl) < delta

@@ -3,14 +3,15 @@
 
 Run with -s to see the counts and maximum differences. See tests/gl_reference.py for how GL
 state is set from a Scene, and tests/scene_gen.py for the generated scenes and for the vertices
-left out of the comparison (kinks of the equation, long normals, and Mesa's departures from GL at
-shininess 0, each tested on its own below).
+left out of the comparison (kinks of the equation, long normals). Mesa's departures from GL's
+text at shininess 0, which phongfit follows, are tested on their own below.
 """
 
 import dataclasses
 import os
 import sys
 
+import jax
 import numpy as np
 import pytest
 
@@ -39,13 +40,13 @@ def _vertex_scene(seed: int) -> dict:
 # -- per-vertex colours --------------------------------------------------------------------------
 
 
-def _compare_vertices(scene, label: str, *, mesa_quirks: bool = True) -> dict:
+def _compare_vertices(scene, label: str) -> dict:
     """Compare shade_vertices with Mesa's feedback colours; returns counts and the worst case."""
     ours = phongfit.shade_vertices(scene)
     mesa = gl.gl_shade_vertices(scene)
     stats = {"vertices": 0, "compared": 0, "max": 0.0, "worst": None, "skipped": {}, "mesa": mesa}
     for obj, (front, back), (our_front, our_back) in zip(scene.objects, mesa, ours):
-        ok_front, ok_back, why = scene_gen.comparable_vertices(scene, obj, mesa_quirks=mesa_quirks)
+        ok_front, ok_back, why = scene_gen.comparable_vertices(scene, obj)
         for name, count in why.items():
             stats["skipped"][name] = stats["skipped"].get(name, 0) + count
         for side, m, o, ok in (("front", front, our_front, ok_front), ("back", back, our_back, ok_back)):
@@ -379,59 +380,62 @@ def _nl_nh(scene):
 
 
 @pytest.mark.mesa
-def test_known_mesa_quirk_zero_shininess_beside_a_nonzero_back_shininess():
-    """Mesa 22.3 departs from GL's (n ⊙ h)^0 = 1 (n·L > 0) when TWO_SIDE is on and only the
-    other side has a non-zero shininess: its program then uses LIT, and pow(max(n·h, 0), 0) is 0
-    where n·h <= 0. phongfit gives GL's 1. The generated comparisons leave this region out
-    ("mesa_zero_shininess"); this pins both behaviours so that the exclusion stays honest."""
+def test_zero_shininess_beside_a_nonzero_back_shininess_matches_mesa():
+    """With TWO_SIDE on and only the other side's shininess non-zero, Mesa's program runs LIT,
+    whose max(n·h, 0)^0 is 0 where n·h <= 0 (GL's text reads 1 wherever n·L > 0); phongfit
+    gives Mesa's 0 there, and 1 where n·h > 0."""
     light = {"index": 0, "position": [0.63, -1.2, 0.41, 0.0], "specular": [1.0, 1.0, 1.0, 1.0]}
     scene = _single_light_scene(light, _SPECULAR_ONLY, dict(_SPECULAR_ONLY, shininess=10.0), two_side=True)
     ((mesa, _),) = gl.gl_shade_vertices(scene)
     ((ours, _),) = phongfit.shade_vertices(scene)
     nl, nh, _ = _nl_nh(scene)
-    quirk = (nl > 1e-4) & (nh < -1e-4)
+    dark = (nl > 1e-4) & (nh < -1e-4)
     lit = (nl > 1e-4) & (nh > 1e-4)
     print(
-        f"\n[Mesa quirk: shininess 0 via LIT] {quirk.sum()} vertices with n·L > 0 >= n·h: "
-        f"Mesa {np.unique(mesa[quirk, 0].round(4))}, phongfit {np.unique(ours[quirk, 0].round(4))}; "
-        f"elsewhere max |diff| {np.abs(mesa - ours)[~quirk].max():.2e}"
+        f"\n[shininess 0 through LIT] {dark.sum()} vertices with n·L > 0 >= n·h: "
+        f"Mesa {np.unique(mesa[dark, 0].round(4))}, phongfit {np.unique(ours[dark, 0].round(4))}"
     )
-    assert quirk.sum() > 10 and lit.sum() > 10
-    assert np.allclose(mesa[quirk, 0], 0.0) and np.allclose(ours[quirk, 0], 0.5)
-    assert np.abs(mesa - ours)[~quirk & (np.abs(nl) > 1e-4) & (np.abs(nh) > 1e-4)].max() <= VERTEX_TOLERANCE
+    assert dark.sum() > 10 and lit.sum() > 10
+    assert np.allclose(mesa[dark, 0], 0.0) and np.allclose(mesa[lit, 0], 0.5)
+    assert np.abs(mesa - ours)[(np.abs(nl) > 1e-4) & (np.abs(nh) > 1e-4)].max() <= VERTEX_TOLERANCE
+
+
+_ATTENUATED = {
+    "position": {"position": [1.0, 2.0, 13.0, 1.0], "linear_attenuation": 0.1},
+    "spot": {"position": [1.0, 2.0, 13.0, 1.0], "spot_direction": [-0.1, -0.2, -1.0], "spot_cutoff": 60.0},
+    "directional spot": {"position": [0.1, 0.2, 1.0, 0.0], "spot_direction": [-0.1, -0.2, -1.0], "spot_cutoff": 60.0},
+    "constant": {"position": [1.0, 2.0, 13.0, 1.0], "constant_attenuation": 2.0},
+    "unattenuated": {"position": [1.0, 2.0, 13.0, 1.0]},
+}
 
 
 @pytest.mark.mesa
-def test_known_mesa_bug_zero_shininess_with_an_attenuated_light():
-    """Mesa 22.3 bug: with shininess 0 on every side (its "shininess is zero" program) and a light
-    that is attenuated (positional, k != (1, 0, 0)) or a spot, the program runs LIT on
-    (n·L, n·L, n·L, n·L), so the specular term is att·(n·L)^(n·L) instead of GL's att. phongfit
-    gives GL's value; the generated comparisons leave this out ("mesa_degenerate_lit")."""
-    light = {
-        "index": 0,
-        "position": [1.0, 2.0, 13.0, 1.0],
-        "linear_attenuation": 0.1,
-        "ambient": [0.0, 0.0, 0.0, 1.0],
-        "diffuse": [0.0, 0.0, 0.0, 1.0],
-        "specular": [1.0, 1.0, 1.0, 1.0],
-    }
+@pytest.mark.parametrize("kind", sorted(_ATTENUATED))
+def test_zero_shininess_with_an_attenuated_light_matches_mesa(kind):
+    """With shininess 0 on every side, Mesa's program has no power (its "shininess is zero"
+    key), and for a light it attenuates (a spot, or positional with k != (1, 0, 0)) it runs LIT
+    on (n·L, n·L, n·L, n·L): the specular term is att·spot·(n·L)^(n·L), not GL's att·spot. For
+    any other light it is att·spot wherever n·L > 0. phongfit gives Mesa's value in each case,
+    and its derivatives there are finite."""
+    light = dict(
+        _ATTENUATED[kind],
+        index=0,
+        ambient=[0.0, 0.0, 0.0, 1.0],
+        diffuse=[0.0, 0.0, 0.0, 1.0],
+        specular=[1.0, 1.0, 1.0, 1.0],
+    )
     scene = _single_light_scene(light, _SPECULAR_ONLY)
     ((mesa, _),) = gl.gl_shade_vertices(scene)
     ((ours, _),) = phongfit.shade_vertices(scene)
-    nl, _, dist = _nl_nh(scene)
-    att = 1.0 / (1.0 + 0.1 * dist)
+    nl, _, _ = _nl_nh(scene)
     lit = nl > 1e-4
-    mesa_formula = np.where(lit, 0.5 * att * np.maximum(nl, 1e-30) ** nl, 0.0)
-    gl_formula = np.where(lit, 0.5 * att, 0.0)
-    print(
-        f"\n[Mesa bug: shininess 0, attenuated light] {lit.sum()} lit vertices: Mesa vs 0.5·att·(n·L)^(n·L) "
-        f"{np.abs(mesa[:, 0] - mesa_formula).max():.2e}, "
-        f"phongfit vs 0.5·att {np.abs(ours[:, 0] - gl_formula).max():.2e}, "
-        f"Mesa vs phongfit up to {np.abs(mesa - ours).max():.3f}"
-    )
+    print(f"\n[shininess 0, {kind} light] {lit.sum()} lit vertices: Mesa vs phongfit {np.abs(mesa - ours).max():.1e}")
     assert lit.sum() > 10
-    assert np.abs(mesa[:, 0] - mesa_formula).max() < 1e-4
-    assert np.abs(ours[:, 0] - gl_formula).max() < 1e-5
+    assert np.abs(mesa - ours)[np.abs(nl) > 1e-4].max() <= VERTEX_TOLERANCE
+    free = ["lights.0.position", "objects.0.material.shininess"]
+    values, render = phongfit.parametrize(scene, free)
+    jacobian = jax.jacfwd(render)(values)
+    assert all(np.all(np.isfinite(np.asarray(j))) for j in jax.tree_util.tree_leaves(jacobian))
 
 
 # -- images --------------------------------------------------------------------------------------

@@ -13,7 +13,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
 
 from . import _lights, _safe
 from ._safe import Vector
@@ -48,20 +48,27 @@ def reflection(direction: Vector, normal: Vector) -> Vector:
 
 def specular_factor(
     light_model: LightModel,
+    light: Light,
     normal: Vector,
     direction: Vector,
     viewer: Vector,
     shininess: Float[Array, ""],
+    powerless: Bool[Array, ""],
 ) -> Float[Array, " N"]:
-    """f_i·(n ⊙ h)^s (or f_i·(v ⊙ r)^s), f_i = [n·L > 0], with 0^0 = 1 as Mesa's LIT gives."""
+    """f_i·(n ⊙ h)^s (or f_i·(v ⊙ r)^s), f_i = [n·L > 0], as Mesa's fixed-function vertex
+    program computes it. Its LIT instruction gives max(n·h, 0)^s, which is 0 where n·h <= 0 for
+    every s, 0 included. When no side's shininess is non-zero (`powerless`), the program has no
+    power: the term is f_i, except for a light it attenuates (`_lights.attenuated`), where it
+    runs LIT on (n·L, n·L, n·L, n·L) and the term is (n·L)^(n·L)."""
     if light_model.specular == "blinn":
         cosine = _safe.dot(normal, half_vector(direction, viewer))
     else:
         cosine = _safe.dot(viewer, reflection(direction, normal))
-    lit = _safe.dot(normal, direction) > 0
-    positive = cosine > 0
-    lobe = jnp.where(positive, _safe.power(cosine, shininess, positive), shininess == 0)
-    return jnp.where(lit, lobe, 0.0)
+    lit_cosine = _safe.dot(normal, direction)
+    lit = lit_cosine > 0
+    lobe = _safe.power(cosine, shininess, cosine > 0)
+    without_power = jnp.where(_lights.attenuated(light), _safe.power(lit_cosine, lit_cosine, lit), 1.0)
+    return jnp.where(lit, jnp.where(powerless, without_power, lobe), 0.0)
 
 
 LOOP_MIN_POINTS = 4096
@@ -71,6 +78,7 @@ def specular_lobes(
     light_model: LightModel,
     lights: Sequence[Light],
     material: Material,
+    powerless: Bool[Array, ""],
     vertex: Vector,
     normal: Vector,
     viewer: Vector,
@@ -87,7 +95,7 @@ def specular_lobes(
         direction = _lights.direction(light, vertex)
         return jnp.stack(
             [
-                specular_factor(light_model, normal, direction, viewer, material.shininess),
+                specular_factor(light_model, light, normal, direction, viewer, material.shininess, powerless),
                 _lights.spot_factor(light, direction),
             ]
         )
@@ -103,17 +111,21 @@ def shade_side(
     lights: Sequence[Light],
     material: Material,
     points: ShadingPoints,
+    powerless: Bool[Array, ""],
 ) -> Float[Array, "N 4"]:
-    """The clamped RGBA colour of one side, for eye-space lights. Vectors and colours are
-    evaluated component by component (see _safe), the specular lobes and spot factors once per
-    light (see specular_lobes)."""
+    """The clamped RGBA colour of one side, for eye-space lights; `powerless` where no side lit
+    has a non-zero shininess (see specular_factor). Vectors and colours are evaluated component
+    by component (see _safe), the specular lobes and spot factors once per light (see
+    specular_lobes)."""
     vertex, normal = _safe.components(points.position), _safe.components(points.normal)
     if light_model.local_viewer:
         viewer = tuple(-c for c in _safe.normalize(vertex))
     else:
         viewer = (0.0, 0.0, 1.0)
     colour = list(material.emission[:3] + material.ambient[:3] * light_model.ambient[:3])
-    for light, (specular, spot) in zip(lights, specular_lobes(light_model, lights, material, vertex, normal, viewer)):
+    for light, (specular, spot) in zip(
+        lights, specular_lobes(light_model, lights, material, powerless, vertex, normal, viewer)
+    ):
         direction = _lights.direction(light, vertex)
         factor = _lights.attenuation_factor(light, vertex) * spot
         diffuse = jnp.maximum(_safe.dot(normal, direction), 0.0)
@@ -137,11 +149,14 @@ def shade(
 ) -> tuple[Float[Array, "N 4"], Float[Array, "N 4"]]:
     """(front, back) colours at `points` lit by eye-space `lights`. With TWO_SIDE the back colour
     is lit with −n and the back material; without it, back faces take the front colour."""
-    front = shade_side(light_model, lights, material, points)
+    powerless = material.shininess == 0
     if not light_model.two_side:
+        front = shade_side(light_model, lights, material, points, powerless)
         return front, front
+    powerless = powerless & (back_material.shininess == 0)
     flipped = ShadingPoints(points.position, -points.normal)
-    return front, shade_side(light_model, lights, back_material, flipped)
+    front = shade_side(light_model, lights, material, points, powerless)
+    return front, shade_side(light_model, lights, back_material, flipped, powerless)
 
 
 def shade_objects(

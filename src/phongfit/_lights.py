@@ -2,7 +2,7 @@
 towards it, its attenuation and its spotlight factor."""
 
 import jax.numpy as jnp
-from jaxtyping import Array, Float
+from jaxtyping import Array, Bool, Float
 
 from . import _safe
 from ._state import Light
@@ -25,6 +25,16 @@ def attenuation_factor(light: Light, vertex: _safe.Vector) -> Float[Array, " N"]
 def spot_factor(light: Light, towards: _safe.Vector) -> Float[Array, " N"]:
     """`spot`, or 1 where the cutoff is 180 (no spot): the cutoff is a value, not a kind."""
     return jnp.where(light.spot_cutoff == 180, 1.0, spot(light, towards))
+
+
+def attenuated(light: Light) -> Bool[Array, ""]:
+    """Whether Mesa's vertex program multiplies the light's terms by an attenuation: for a spot
+    (cutoff not 180), and for a positional light whose (k0, k1, k2) is not (1, 0, 0)."""
+    spot = light.spot_cutoff != 180
+    if light.directional:
+        return spot
+    k = (light.constant_attenuation, light.linear_attenuation, light.quadratic_attenuation)
+    return spot | (k[0] != 1) | (k[1] != 0) | (k[2] != 0)
 
 
 def attenuation(light: Light, distance: Float[Array, " N"]) -> Float[Array, " N"]:
