@@ -438,6 +438,55 @@ def test_zero_shininess_with_an_attenuated_light_matches_mesa(kind):
     assert all(np.all(np.isfinite(np.asarray(j))) for j in jax.tree_util.tree_leaves(jacobian))
 
 
+_FULL_MATERIAL = {
+    "ambient": [0.2, 0.3, 0.1, 1.0],
+    "diffuse": [0.5, 0.4, 0.6, 1.0],
+    "specular": [0.7, 0.7, 0.5, 1.0],
+    "emission": [0.05, 0.0, 0.02, 1.0],
+    "shininess": 20.0,
+}
+_SPOT = {"position": [0.5, 1.0, 12.0, 1.0], "spot_direction": [-0.05, -0.1, -1.0], "spot_cutoff": 60.0}
+_EDGES = {
+    "shininess 0": ({}, {"shininess": 0.0}),
+    "shininess 128": ({}, {"shininess": 128.0}),
+    "spot exponent 0": (dict(_SPOT, spot_exponent=0.0), {}),
+    "spot exponent 128": (dict(_SPOT, spot_exponent=128.0), {}),
+    "cutoff 0": (dict(_SPOT, spot_cutoff=0.0), {}),
+    "cutoff 90": (dict(_SPOT, spot_cutoff=90.0), {}),
+    "cutoff 180": (dict(_SPOT, spot_cutoff=180.0), {}),
+    "k0 0, k1 1": ({"constant_attenuation": 0.0, "linear_attenuation": 1.0}, {}),
+    "k0 0, k2 1": ({"constant_attenuation": 0.0, "quadratic_attenuation": 1.0}, {}),
+    "k0 0, k1 and k2": ({"constant_attenuation": 0.0, "linear_attenuation": 0.2, "quadratic_attenuation": 0.01}, {}),
+    "w 0 with a spot": (
+        {"position": [0.1, 0.2, 1.0, 0.0], "spot_direction": [-0.1, -0.2, -1.0], "spot_cutoff": 30.0},
+        {},
+    ),
+    "colours 0": (
+        {"diffuse": [0.0, 0.0, 0.0, 1.0]},
+        {"specular": [0.0, 0.0, 0.0, 1.0], "ambient": [0.0, 0.0, 0.0, 1.0]},
+    ),
+    "colours over 1": (
+        {"diffuse": [3.0, 1.5, 2.0, 1.0], "specular": [4.0, 4.0, 4.0, 1.0]},
+        {"emission": [0.0, 1.2, 0.0, 1.0]},
+    ),
+}
+
+
+@pytest.mark.mesa
+@pytest.mark.parametrize("edge", list(_EDGES))
+def test_every_key_at_the_ends_of_its_range_matches_mesa(edge):
+    """Each value at an exact end of its range (GL's, or 0 and over 1 for colours), on a light
+    and a material that light every term: per-vertex colours equal Mesa's, the margins at the
+    equation's kinks aside."""
+    light_keys, material_keys = _EDGES[edge]
+    light = {"index": 0, "position": [2.0, 3.0, 12.0, 1.0], "specular": [1.0, 1.0, 1.0, 1.0], **light_keys}
+    scene = _single_light_scene(light, dict(_FULL_MATERIAL, **material_keys))
+    stats = _compare_vertices(scene, edge)
+    print(f"\n[{edge}] {stats['compared']} of {stats['vertices']} compared: max |diff| {stats['max']:.1e}")
+    assert stats["compared"] > 300
+    assert stats["max"] <= VERTEX_TOLERANCE, stats["worst"]
+
+
 # -- images --------------------------------------------------------------------------------------
 
 
