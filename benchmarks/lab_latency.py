@@ -23,9 +23,9 @@ TARGETS_MS = {"lighting change": 50.0, "trackball turn": 150.0}
 
 def measure(count: int) -> dict[str, np.ndarray]:
     """Seconds per round trip, `count` of each kind, after one warm-up of each."""
-    with TestClient(make_app(phongfit.default_scene())) as client:
+    with TestClient(make_app(phongfit.default_scene()), base_url="http://127.0.0.1:8000") as client:
         session = client.post("/api/session").json()["session"]
-        with client.websocket_connect(f"/ws?session={session}") as ws:
+        with client.websocket_connect(f"ws://127.0.0.1:8000/ws?session={session}") as ws:
             ws.receive_bytes()
             changes = {
                 "lighting change": lambda k: {

@@ -23,6 +23,8 @@ from phongfit.tools.lab import session as lab_session
 from phongfit.tools.lab.server import MAX_UPLOAD_BYTES, make_app
 
 SHININESS = "objects.0.material.shininess"
+LAB = "http://127.0.0.1:8000"  # where the command serves it: the lab answers only requests to this machine
+WS = "ws://127.0.0.1:8000"  # the test client sends its websockets to "testserver" unless given the whole URL
 
 
 def decode(png: bytes) -> np.ndarray:
@@ -44,7 +46,7 @@ def scene():
 
 @pytest.fixture(scope="module")
 def client(scene):
-    with TestClient(make_app(scene)) as c:
+    with TestClient(make_app(scene), base_url=LAB) as c:
         yield c
 
 
@@ -80,13 +82,13 @@ def test_page_and_controls(client):
 def test_frame_is_phongfits_render(client, scene):
     sid = open_session(client)
     assert np.array_equal(decode(client.get(f"/api/session/{sid}/frame.png").content), eight_bit(scene))
-    with client.websocket_connect(f"/ws?session={sid}") as ws:
+    with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
         assert np.array_equal(decode(ws.receive_bytes()), eight_bit(scene))
 
 
 def test_lighting_change_equals_a_render_of_the_edited_scene(client, scene):
     sid = open_session(client)
-    with client.websocket_connect(f"/ws?session={sid}") as ws:
+    with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
         before = decode(ws.receive_bytes())
         ws.send_json({"op": "set", "path": SHININESS, "value": 40.0})
         after = decode(ws.receive_bytes())
@@ -102,7 +104,7 @@ def test_lighting_change_equals_a_render_of_the_edited_scene(client, scene):
 
 def test_geometry_change_prepares_again(client, scene):
     sid = open_session(client)
-    with client.websocket_connect(f"/ws?session={sid}") as ws:
+    with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
         ws.receive_bytes()
         ws.send_json({"op": "set", "path": "objects.0.mesh.strips", "value": 5})
         five = decode(ws.receive_bytes())
@@ -113,7 +115,7 @@ def test_geometry_change_prepares_again(client, scene):
 
 def test_bad_value_answers_the_one_line_error_and_the_server_goes_on(client, scene):
     sid = open_session(client)
-    with client.websocket_connect(f"/ws?session={sid}") as ws:
+    with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
         ws.receive_bytes()
         ws.send_json({"op": "set", "path": "lights.0.spot_cutoff", "value": 100.0})
         error = ws.receive_json()
@@ -131,7 +133,7 @@ def test_bad_value_answers_the_one_line_error_and_the_server_goes_on(client, sce
 
 def test_trackball_turns_the_scene_world_lights_with_it(client, scene):
     sid = open_session(client)
-    with client.websocket_connect(f"/ws?session={sid}") as ws:
+    with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
         still = decode(ws.receive_bytes())
         ws.send_json({"op": "turn", "dx": 60, "dy": 0})
         turned = decode(ws.receive_bytes())
@@ -154,9 +156,9 @@ def test_turns_equal_renders_of_the_downloaded_state(scene, tmp_path):
     data = phongfit.scene_to_dict(scene.with_light_frame(0, "world"))
     ball = {"name": "ball", "mesh": {"primitive": "sphere"}, "lighting": "pixel", "material": {"shininess": 40.0}}
     data["objects"].append({**ball, "model_matrix": [[3, 0, 0, 4], [0, 3, 0, 1], [0, 0, 3, 0], [0, 0, 0, 1]]})
-    with TestClient(make_app(phongfit.load_scene(data))) as client:
+    with TestClient(make_app(phongfit.load_scene(data)), base_url=LAB) as client:
         sid = open_session(client)
-        with client.websocket_connect(f"/ws?session={sid}") as ws:
+        with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
             ws.receive_bytes()
             for dx, dy in ((60, 0), (0, -40), (25, 35)):
                 ws.send_json({"op": "turn", "dx": dx, "dy": dy})
@@ -167,7 +169,7 @@ def test_turns_equal_renders_of_the_downloaded_state(scene, tmp_path):
 
 def test_sessions_are_apart(client, scene):
     a, b = open_session(client), open_session(client)
-    with client.websocket_connect(f"/ws?session={a}") as ws:
+    with client.websocket_connect(f"{WS}/ws?session={a}") as ws:
         ws.receive_bytes()
         ws.send_json({"op": "set", "path": SHININESS, "value": 80.0})
         ws.receive_bytes()
@@ -177,22 +179,62 @@ def test_sessions_are_apart(client, scene):
 
 
 def test_token_is_enforced(scene):
-    with TestClient(make_app(scene, token="secret")) as c:
+    with TestClient(make_app(scene, token="secret"), base_url=LAB) as c:
         assert c.get("/").status_code == 403
         assert c.post("/api/session").status_code == 403
         assert c.get("/?token=wrong").status_code == 403
         assert c.get("/?token=secret").status_code == 200  # and sets the cookie the page's requests carry
         assert c.post("/api/session").status_code == 200
-    with TestClient(make_app(scene, token="secret")) as c:
+    with TestClient(make_app(scene, token="secret"), base_url=LAB) as c:
         with pytest.raises(WebSocketDisconnect) as refused:
-            with c.websocket_connect("/ws?session=x") as ws:
+            with c.websocket_connect(f"{WS}/ws?session=x") as ws:
                 ws.receive_json()
         assert refused.value.code == 1008
 
 
+@pytest.mark.parametrize("host", ["127.0.0.1:8000", "localhost:8000", "[::1]:8000", "127.0.0.1"])
+def test_the_machines_own_names_are_answered(scene, host):
+    with TestClient(make_app(scene), base_url=f"http://{host}") as c:
+        assert c.post("/api/session", headers={"Origin": f"http://{host}"}).status_code == 200
+
+
+def test_another_host_name_is_refused(scene):
+    """A page at evil.example whose name a DNS rebinding points at 127.0.0.1 reaches the lab
+    with its own name as the Host: refused, as Jupyter refuses it."""
+    with TestClient(make_app(scene), base_url="http://evil.example:8000") as c:
+        answer = c.post("/api/session", headers={"Origin": "http://evil.example:8000"})
+        assert answer.status_code == 403 and "127.0.0.1" in answer.json()["error"]
+        assert c.get("/").status_code == 403
+        with pytest.raises(WebSocketDisconnect) as refused:
+            with c.websocket_connect("ws://evil.example:8000/ws?session=x") as ws:
+                ws.receive_json()
+        assert refused.value.code == 1008
+
+
+def test_another_sites_page_cannot_drive_the_lab(scene):
+    """A websocket or a state-changing request whose Origin is another site's is refused; the
+    lab's own page (same origin) and clients that send no Origin are answered."""
+    with TestClient(make_app(scene), base_url=LAB) as c:
+        assert c.post("/api/session", headers={"Origin": "http://evil.example"}).status_code == 403
+        sid = c.post("/api/session", headers={"Origin": LAB}).json()["session"]
+        assert c.post("/api/session").status_code == 200
+        with pytest.raises(WebSocketDisconnect) as refused:
+            with c.websocket_connect(f"{WS}/ws?session={sid}", headers={"Origin": "http://evil.example"}) as ws:
+                ws.receive_bytes()
+        assert refused.value.code == 1008
+        with c.websocket_connect(f"{WS}/ws?session={sid}", headers={"Origin": LAB}) as ws:
+            assert ws.receive_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_lab_served_on_every_interface_answers_any_name_but_only_its_own_pages(scene):
+    with TestClient(make_app(scene, host="0.0.0.0"), base_url="http://192.0.2.7:8000") as c:
+        assert c.post("/api/session", headers={"Origin": "http://192.0.2.7:8000"}).status_code == 200
+        assert c.post("/api/session", headers={"Origin": "http://evil.example"}).status_code == 403
+
+
 def test_code_and_toml_are_the_state(client, scene):
     sid = open_session(client)
-    with client.websocket_connect(f"/ws?session={sid}") as ws:
+    with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
         ws.receive_bytes()
         ws.send_json({"op": "set", "path": "lights.0.frame", "value": "world"})
         ws.receive_bytes()
@@ -223,7 +265,7 @@ def test_upload_goes_through_the_fits_checks(client, scene, tmp_path):
 @pytest.mark.slow
 def test_fit_streams_its_steps_and_recovers_the_change(client, scene):
     sid = open_session(client)
-    with client.websocket_connect(f"/ws?session={sid}") as ws:
+    with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
         ws.receive_bytes()
         data = phongfit.scene_to_dict(scene)
         data["objects"][0]["material"]["shininess"] = 30.0
@@ -331,7 +373,7 @@ def test_command_off_loopback_carries_a_token_and_stops_on_ctrl_c():
 
 def test_sensitivity_and_hidden_change(client, scene):
     sid = open_session(client)
-    with client.websocket_connect(f"/ws?session={sid}") as ws:
+    with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
         ws.receive_bytes()
         maps = {}
         for free in ("objects.cylinder.material.shininess", "lights.0.diffuse"):
@@ -357,7 +399,7 @@ def test_quiz_runs_from_the_page_with_its_renders(client, scene):
     from phongfit.tools import quiz
 
     sid = open_session(client)
-    with client.websocket_connect(f"/ws?session={sid}") as ws:
+    with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
         ws.receive_bytes()
         ws.send_json({"op": "quiz"})
         answer = ws.receive_json()

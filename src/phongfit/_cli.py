@@ -278,7 +278,7 @@ def _command_lab(args) -> int:
     print(f"serving {args.scene or 'the built-in ShadedCylinder'}; Ctrl-C stops", flush=True)
     if not args.no_browser:
         webbrowser.open(url)
-    server = uvicorn.Server(uvicorn.Config(make_app(scene, token), log_level="warning"))
+    server = uvicorn.Server(uvicorn.Config(make_app(scene, token, host=args.host), log_level="warning"))
     server.run(sockets=[listener])
     print("phongfit lab: stopped")
     return 0

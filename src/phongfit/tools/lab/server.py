@@ -11,7 +11,7 @@ import secrets
 import tempfile
 import threading
 from http.cookies import SimpleCookie
-from urllib.parse import parse_qs
+from urllib.parse import parse_qs, urlsplit
 
 import numpy as np
 from fastapi import FastAPI, HTTPException, Request, WebSocket, WebSocketDisconnect
@@ -35,9 +35,14 @@ COOKIE = "phongfit_lab_token"
 STATIC = importlib.resources.files(__package__) / "static"
 
 
-def make_app(scene: Scene, token: str | None = None) -> FastAPI:
-    """The lab's ASGI app for `scene`. With a `token`, every request must carry it, as the
-    query's `token` or the cookie the page gets with it; the others are refused (403)."""
+def make_app(scene: Scene, token: str | None = None, *, host: str = "127.0.0.1") -> FastAPI:
+    """The lab's ASGI app for `scene`, served at `host`. It answers only requests whose Host
+    header names this machine as the lab listens on it (127.0.0.1, localhost, [::1], or `host`;
+    any name when `host` is a wildcard address), and refuses a websocket or a state-changing
+    request whose Origin is another site's: a page elsewhere cannot drive the lab through the
+    user's browser (DNS rebinding, cross-site requests). With a `token`, every request must
+    carry it too, as the query's `token` or the cookie the page gets with it. The refused get
+    403 (a websocket: closed with 1008)."""
     app = FastAPI(title="phongfit lab", docs_url=None, redoc_url=None, openapi_url=None)
     sessions = _Sessions(scene)
 
@@ -75,7 +80,7 @@ def make_app(scene: Scene, token: str | None = None) -> FastAPI:
         await _converse(websocket, sessions.get(session))
 
     app.mount("/static", StaticFiles(directory=str(STATIC)), name="static")
-    return _guarded(app, token) if token else app
+    return _local(_guarded(app, token) if token else app, host)
 
 
 class _Sessions:
@@ -341,18 +346,49 @@ def _explain(session: Session) -> dict:
     return answer
 
 
+LOCAL_NAMES = ("127.0.0.1", "localhost", "::1")
+WILDCARDS = ("0.0.0.0", "::", "")
+SAFE_METHODS = ("GET", "HEAD", "OPTIONS")
+
+
+def _local(app, host: str):
+    """`app` answering only requests to this machine's names and from its own pages (see
+    `make_app`)."""
+    names = None if host in WILDCARDS else {*LOCAL_NAMES, host.strip("[]").lower()}
+
+    async def local(scope, receive, send):
+        if scope["type"] in ("http", "websocket"):
+            headers = {k.decode("latin-1"): v.decode("latin-1") for k, v in scope.get("headers", ())}
+            where = headers.get("host", "")
+            checks_origin = scope["type"] == "websocket" or scope.get("method") not in SAFE_METHODS
+            if names is not None and _hostname(where) not in names:
+                return await _refuse(scope, receive, send, f"this lab answers requests to {', '.join(sorted(names))}")
+            if checks_origin and "origin" in headers and urlsplit(headers["origin"]).netloc.lower() != where.lower():
+                return await _refuse(scope, receive, send, "this lab answers only its own pages")
+        await app(scope, receive, send)
+
+    return local
+
+
+def _hostname(host_header: str) -> str:
+    """The name in a Host header, without its port: "[::1]:8000" -> "::1"."""
+    return (urlsplit(f"//{host_header}").hostname or "").lower()
+
+
+async def _refuse(scope, receive, send, message: str) -> None:
+    if scope["type"] == "websocket":
+        await send({"type": "websocket.close", "code": 1008})
+        return
+    await JSONResponse({"error": message}, status_code=403)(scope, receive, send)
+
+
 def _guarded(app, token: str):
     """`app` refusing (403) every HTTP request and websocket without `token` in its query or
     cookie."""
 
     async def guarded(scope, receive, send):
         if scope["type"] in ("http", "websocket") and not _carries(scope, token):
-            if scope["type"] == "websocket":
-                await send({"type": "websocket.close", "code": 1008})
-                return
-            response = JSONResponse({"error": "this lab needs the token its URL carries"}, status_code=403)
-            await response(scope, receive, send)
-            return
+            return await _refuse(scope, receive, send, "this lab needs the token its URL carries")
         await app(scope, receive, send)
 
     return guarded
