@@ -288,7 +288,7 @@ def nested_junk_case(data):
             container = container[key]
         if not isinstance(container, dict):
             return
-    outcome(NESTED, "<dict>", lambda: phongfit.load_scene(replaced(base, where, value)), shade=is_number(value))
+    outcome(NESTED, "the scene", lambda: phongfit.load_scene(replaced(base, where, value)), shade=is_number(value))
 
 
 NESTED = Tally("nested junk")
@@ -337,7 +337,7 @@ def test_broken_inline_meshes(mesh):
     try:
         scene = phongfit.load_scene(data)
     except phongfit.SceneError as error:
-        check_error(error, "<dict>")
+        check_error(error, "the scene")
         assert error.key.startswith("objects[0].mesh")
         return
     check_result(scene)
@@ -363,7 +363,7 @@ def random_mesh_case(vertices, faces, data):
     try:
         scene = phongfit.load_scene({"objects": [{"mesh": mesh}]})
     except phongfit.SceneError as error:
-        check_error(error, "<dict>")
+        check_error(error, "the scene")
         RANDOM_MESHES("clean errors")
         return
     assert all(len(f) == 3 and 0 <= min(f) and max(f) < vertices for f in faces)

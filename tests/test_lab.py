@@ -19,7 +19,7 @@ from starlette.websockets import WebSocketDisconnect
 
 import phongfit
 from phongfit import internals
-from phongfit.tools.lab import session as lab_session
+from phongfit.tools.lab import controls as lab_controls, session as lab_session
 from phongfit.tools.lab.server import MAX_UPLOAD_BYTES, make_app
 
 SHININESS = "objects.0.material.shininess"
@@ -230,6 +230,24 @@ def test_a_lab_served_on_every_interface_answers_any_name_but_only_its_own_pages
     with TestClient(make_app(scene, host="0.0.0.0"), base_url="http://192.0.2.7:8000") as c:
         assert c.post("/api/session", headers={"Origin": "http://192.0.2.7:8000"}).status_code == 200
         assert c.post("/api/session", headers={"Origin": "http://evil.example"}).status_code == 403
+
+
+def test_each_slider_steps_by_a_round_share_of_its_values(scene):
+    """One arrow key moves a value by a step natural to it: a shininess or a cutoff by 1, a
+    colour by 0.01, an attenuation by a hundredth of its span, a position by a round share."""
+    controls = lab_controls.paths(scene)
+    assert controls["objects.0.material.shininess"]["step"] == 1.0
+    assert controls["lights.0.spot_cutoff"]["step"] == 1.0
+    assert controls["objects.0.material.diffuse"]["step"] == 0.01
+    assert controls["lights.0.linear_attenuation"]["step"] == 0.01
+    assert controls["lights.0.quadratic_attenuation"]["step"] == 0.001
+    position = controls["lights.0.position"]
+    assert position["step"] == 10.0 ** np.floor(np.log10((position["max"] - position["min"]) / 100))
+
+
+def test_a_scene_given_as_data_is_named_the_scene():
+    with pytest.raises(phongfit.SceneError, match="^the scene: lights\\[0\\]"):
+        phongfit.load_scene({"lights": [{"positon": [0, 0, 1, 1]}], "objects": []})
 
 
 def test_code_and_toml_are_the_state(client, scene):

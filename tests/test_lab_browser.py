@@ -16,11 +16,13 @@ import numpy as np
 import pytest
 
 import phongfit
+from phongfit import internals
 
 webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed (the test extra)")
 from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.common.action_chains import ActionChains  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
+from selenium.webdriver.common.keys import Keys  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
 
 pytestmark = pytest.mark.browser
@@ -29,8 +31,8 @@ CHROMEDRIVER = "/usr/bin/chromedriver"
 SHOTS = os.environ.get("PHONGFIT_LAB_SCREENSHOTS")  # a folder to keep the page's screenshots in
 
 
-@pytest.fixture(scope="module")
-def server():
+def _serve(scene):
+    """The lab of `scene` served by uvicorn on a free port: its URL, and how to stop it."""
     import uvicorn
 
     from phongfit.tools.lab.server import make_app
@@ -38,14 +40,24 @@ def server():
     listener = socket.socket()
     listener.bind(("127.0.0.1", 0))
     port = listener.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(make_app(phongfit.default_scene()), log_level="warning"))
+    server = uvicorn.Server(uvicorn.Config(make_app(scene), log_level="warning"))
     thread = threading.Thread(target=server.run, kwargs={"sockets": [listener]}, daemon=True)
     thread.start()
     while not server.started:
         time.sleep(0.05)
-    yield f"http://127.0.0.1:{port}/"
-    server.should_exit = True
-    thread.join(10)
+
+    def stop():
+        server.should_exit = True
+        thread.join(10)
+
+    return f"http://127.0.0.1:{port}/", stop
+
+
+@pytest.fixture(scope="module")
+def server():
+    url, stop = _serve(phongfit.default_scene())
+    yield url
+    stop()
 
 
 @pytest.fixture(scope="module")
@@ -162,3 +174,25 @@ def test_hidden_change_is_named_by_what_changed_and_recovered_by_the_fit(server,
     if SHOTS:
         browser.save_screenshot(f"{SHOTS}/lab_fit.png")
     assert [e for e in browser.get_log("browser") if e["level"] == "SEVERE"] == []
+
+
+def test_a_wide_scene_is_shown_in_its_aspect_and_a_slider_steps_naturally(browser):
+    """A 128x96 scene is shown 4:3, not stretched to a square; one arrow key moves the
+    shininess slider by 1."""
+    wide = internals.with_camera(phongfit.default_scene(), {"width": 128, "height": 96})
+    url, stop = _serve(wide)
+    try:
+        browser.get(url)
+        wait_frames(browser, 1)
+        width, height = browser.execute_script(
+            "const r = document.getElementById('frame').getBoundingClientRect(); return [r.width, r.height];"
+        )
+        assert abs(width / height - 128 / 96) < 0.02, (width, height)
+        row = browser.find_element(By.CSS_SELECTOR, '[data-path="objects.0.material.shininess"]')
+        slider = row.find_element(By.CSS_SELECTOR, "input[type=range]")
+        before = float(slider.get_attribute("value"))
+        slider.send_keys(Keys.ARROW_RIGHT)
+        assert float(slider.get_attribute("value")) == before + 1
+        assert [e for e in browser.get_log("browser") if e["level"] == "SEVERE"] == []
+    finally:
+        stop()

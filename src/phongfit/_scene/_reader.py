@@ -34,7 +34,7 @@ def load_scene(source: str | pathlib.Path | Mapping[str, Any]) -> Scene:
     folder for a dict).
     """
     if isinstance(source, Mapping):
-        return _Reader("<dict>", pathlib.Path.cwd()).scene(source)
+        return _Reader("the scene", pathlib.Path.cwd()).scene(source)
     path = pathlib.Path(source)
     name = str(path)
     try:

@@ -1,15 +1,16 @@
-"""The lab's controls, made from the scene file's own vocabulary (`_scene._keys`): one per GL
+"""The lab's controls, made from the scene file's own vocabulary (`_scene.keys`): one per GL
 value, named as GL names it, with GL's valid range, and the edit each makes to the scene's file
 data. The page only builds widgets from this description."""
 
 import copy
+import math
 
 from ..._scene import Scene, keys, scene_to_dict
 
 # a slider's span where GL's range is open; a number box beside it takes any value
 COLOUR = {"kind": "colour", "min": 0.0, "max": 1.0}
-EXPONENT = {"kind": "number", "min": 0.0, "max": 128.0}
-CUTOFF = {"kind": "number", "min": 0.0, "max": 90.0, "special": 180.0}  # [0, 90] or exactly 180
+EXPONENT = {"kind": "number", "min": 0.0, "max": 128.0, "step": 1.0}
+CUTOFF = {"kind": "number", "min": 0.0, "max": 90.0, "special": 180.0, "step": 1.0}  # [0, 90] or exactly 180
 NORMALIZE = (False, True, "rescale")
 GL_NORMALIZE = ("off", "GL_NORMALIZE", "GL_RESCALE_NORMAL")
 ATTENUATION_SPAN = {"constant_attenuation": 2.0, "linear_attenuation": 1.0, "quadratic_attenuation": 0.1}
@@ -17,7 +18,10 @@ ATTENUATION_SPAN = {"constant_attenuation": 2.0, "linear_attenuation": 1.0, "qua
 
 def _control(path: str, gl: str, value, geometry: bool = False, free: str | None = None, **widget) -> dict:
     """`geometry`: the value changes what `prepare` traces (a new Renderer); `free`: the path a
-    fit or the sensitivity names the value by."""
+    fit or the sensitivity names the value by. A slider's `step` (one arrow key) is a round
+    hundredth of its span unless given: 0.01 for a colour, 0.1 for a position within ±10."""
+    if "min" in widget and "step" not in widget and widget.get("kind") != "integer":
+        widget["step"] = 10.0 ** math.floor(math.log10((widget["max"] - widget["min"]) / 100))
     return {"path": path, "gl": gl, "value": value, "geometry": geometry, "free": free, **widget}
 
 

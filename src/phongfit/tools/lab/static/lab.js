@@ -33,10 +33,10 @@ function part(name, control, value, onInput) {
   const range = document.createElement("input");
   range.type = "range";
   range.min = control.min; range.max = control.max;
-  range.step = control.kind === "integer" ? 1 : (control.max - control.min) / 200;
+  range.step = control.kind === "integer" ? 1 : control.step;
   const number = document.createElement("input");
   number.type = "number";
-  number.step = control.kind === "integer" ? 1 : "any";
+  number.step = control.kind === "integer" ? 1 : control.step;
   range.value = number.value = value;
   if (control.special !== undefined) number.title = `[${control.min}, ${control.max}] or exactly ${control.special}`;
   range.addEventListener("input", () => { number.value = range.value; onInput(); });
@@ -111,6 +111,14 @@ function build(groups) {
 }
 
 function showImage(id, png) { const img = $(id); img.src = "data:image/png;base64," + png; img.hidden = false; }
+
+const VIEW = 512; // the frame's longer side on the page, in CSS pixels
+
+function fitFrame() { // the scene's aspect, as its camera renders it, not stretched to a square
+  const img = $("frame"), scale = VIEW / Math.max(img.naturalWidth, img.naturalHeight);
+  img.style.width = `${img.naturalWidth * scale}px`;
+  img.style.height = `${img.naturalHeight * scale}px`;
+}
 
 function receive(event) {
   if (typeof event.data !== "string") {
@@ -215,6 +223,7 @@ async function start() {
   lab.socket.addEventListener("message", receive);
   lab.socket.addEventListener("close", () => showError("the lab's server has gone; restart phongfit lab and reload"));
   trackball();
+  $("frame").addEventListener("load", fitFrame);
   $("reset-view").addEventListener("click", () => ask("reset_view"));
   $("show-code").addEventListener("click", () => ask("code"));
   $("sens-run").addEventListener("click", () => ask("sensitivity", { free: $("sens-value").value }));
