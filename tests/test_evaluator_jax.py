@@ -231,3 +231,42 @@ def test_a_cutoff_set_in_the_pytree_makes_the_light_a_spot():
     image = eqx.filter_jit(renderer)(spot)
     assert not np.allclose(image, renderer(lighting), atol=1e-3)
     np.testing.assert_allclose(image, phongfit.render(small_cylinder(spot_cutoff=5.0)), atol=1e-6)
+
+
+def _compilations(f) -> int:
+    """How many XLA compilations f() started."""
+    count = [0]
+
+    def listen(event, duration, **kwargs):
+        count[0] += event.endswith("backend_compile_duration")
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        f()
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
+    return count[0]
+
+
+def test_a_value_of_the_same_dtype_reuses_the_renderers_program_and_another_dtype_compiles_once_more():
+    """As docs/api.md says: a float32 leaf set with eqx.tree_at, or a NumPy one (made an array
+    of the default dtype), runs the compiled renderer again; a weakly typed one
+    (jnp.asarray(40.0)) compiles once more, and is then kept too; a Python float is static
+    under filter_jit, compiled for each value."""
+    import equinox as eqx
+
+    scene = phongfit.load_scene({"camera": {"width": 16, "height": 16}, "objects": [{"mesh": {"primitive": "sphere"}}]})
+    lighting = phongfit.to_jax(scene.lighting)
+    render = eqx.filter_jit(phongfit.prepare(scene))
+    render(lighting)
+    values = {
+        "float32": jnp.float32(40.0),
+        "weak": jnp.asarray(40.0),
+        "another weak": jnp.asarray(41.0),
+        "numpy": np.float64(40.0),
+        "python": 40.0,
+        "another python": 41.0,
+    }
+    trees = {name: eqx.tree_at(lambda l: l.materials[0].shininess, lighting, v) for name, v in values.items()}
+    compiled = {name: _compilations(lambda tree=tree: render(tree)) for name, tree in trees.items()}
+    assert compiled == {"float32": 0, "weak": 1, "another weak": 0, "numpy": 0, "python": 1, "another python": 1}
