@@ -40,7 +40,8 @@ def test_a_bad_argument_is_an_argument_error_naming_it(small, call, argument, fl
     with pytest.raises(phongfit.ArgumentError) as caught:
         call(*small)
     error = caught.value
-    assert isinstance(error, ValueError) and isinstance(error, phongfit.SceneError)
+    assert isinstance(error, phongfit.PhongfitError) and isinstance(error, ValueError)
+    assert not isinstance(error, phongfit.SceneError)  # a bad argument, not a bad file
     assert error.argument == argument and str(error).startswith(f"{argument}: ")
     assert error.with_flag(internals.FLAGS).startswith(f"{flag}: ")
 

@@ -97,7 +97,7 @@ def test_bad_free_paths_say_what_is_valid(path, message):
     if message is None:
         internals.resolve(scene, path)
         return
-    with pytest.raises(phongfit.SceneError, match=message):
+    with pytest.raises(phongfit.ArgumentError, match=message):
         internals.resolve(scene, path)
 
 
@@ -168,7 +168,7 @@ def test_standard_errors_cover_the_truth_on_noisy_8bit_targets():
 @pytest.mark.parametrize("solver", ["gauss-newton", "bfgs"])
 def test_searched_values_need_a_trust_region_solver(solver):
     scene = phongfit.load_scene(ROOT / "fitting" / "scenes" / "spot_on_sphere.toml")
-    with pytest.raises(phongfit.SceneError, match="lights.0.spot_direction is fitted by a search.*lm or dogleg"):
+    with pytest.raises(phongfit.ArgumentError, match="lights.0.spot_direction is fitted by a search.*lm or dogleg"):
         phongfit.fit(scene, np.zeros((96, 96, 3), np.float32), ["lights.0.spot_direction"], solver=solver)
 
 

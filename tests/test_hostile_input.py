@@ -514,7 +514,7 @@ def test_target_arrays_of_integers_are_read_as_image_files_are(small_fit, tmp_pa
     assert as_array.values[SHININESS] == pytest.approx(as_file.values[SHININESS], rel=1e-6)
     assert as_array.values[SHININESS] == pytest.approx(25.0, rel=1e-2)
     for wrong in (pixels.astype(np.int32), pixels > 0):
-        with pytest.raises(phongfit.SceneError, match=f"target: .*uint8 or uint16; got ndarray of {wrong.dtype}"):
+        with pytest.raises(phongfit.ArgumentError, match=f"target: .*uint8 or uint16; got ndarray of {wrong.dtype}"):
             phongfit.fit(scene, wrong, [SHININESS])
 
 
@@ -927,7 +927,7 @@ def test_a_16_bit_png_target_is_not_taken_as_8_bit(tmp_path):
     for pixel_type, eight_bit in ((oiio.UINT16, False), (oiio.UINT8, True)):
         path = write_raw(tmp_path / f"{pixel_type}.png", np.full((4, 4, 3), 0.3), pixel_type)
         assert internals.load_target(path, scene)[1] is eight_bit
-    with pytest.raises(phongfit.SceneError, match="target: must be an image file or an"):
+    with pytest.raises(phongfit.ArgumentError, match="target: must be an image file or an"):
         internals.load_target([["a"]], scene)
 
 

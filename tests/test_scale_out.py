@@ -71,14 +71,14 @@ def test_fit_many_refuses_scenes_of_different_structure():
     one = phongfit.load_scene(FLOOR)
     other = phongfit.load_scene({**FLOOR, "camera": {**FLOOR["camera"], "width": 20}})
     images = targets(one)[:1] + [np.zeros((24, 20, 3), np.float32)]
-    with pytest.raises(phongfit.SceneError, match="differ in structure"):
+    with pytest.raises(phongfit.ArgumentError, match="differ in structure"):
         phongfit.fit_many([one, other], images, FREE)
 
 
 @pytest.mark.parametrize("path", ["lights.0.spot_cutoff", "lights.0.spot_direction"])
 def test_fit_many_refuses_what_only_fit_searches(path):
     spot = phongfit.load_scene(ROOT / "fitting" / "scenes" / "spot_on_sphere.toml")
-    with pytest.raises(phongfit.SceneError, match=f"{path}.*does not batch; use fit"):
+    with pytest.raises(phongfit.ArgumentError, match=f"{path}.*does not batch; use fit"):
         phongfit.fit_many(spot, [np.zeros((96, 96, 3), np.float32)], [path])
 
 

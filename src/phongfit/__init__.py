@@ -12,6 +12,7 @@ _API = {
     "enable_compilation_cache": "_compilation_cache",
     "Image": "_display",
     "ArgumentError": "_errors",
+    "PhongfitError": "_errors",
     "SceneError": "_errors",
     "TargetEncodingWarning": "_errors",
     "Explanation": "_explain",

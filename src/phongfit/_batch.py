@@ -1,29 +1,22 @@
-"""`phongfit fit-batch`: one fit per row of a manifest (CSV or JSON Lines: a scene, a target, and
-optionally a mask and a view's camera keys), each result appended to a JSON Lines file as it
-comes, so that a re-run fits only the rows the file does not have yet. The rows are fitted in
-chunks of one scene and view by `fit_many`, in this process or as tasks on a Dask cluster (a
-`LocalCluster` of worker processes, or a running scheduler); only this process writes rows, so
-a task that Dask runs again after its worker died writes its rows once. Reading the manifest and
-the results imports only the standard library."""
+"""Batches of fits, as `phongfit fit-batch` runs them: a manifest (CSV or JSON Lines: a scene, a
+target, and optionally a mask and a view's camera keys) read into rows; a results file (JSON
+Lines, a row per fitted row) read for the rows it holds; and the rows fitted in chunks of one
+scene and view by `fit_many`, each chunk one task, here or in a Dask worker process. Writing the
+rows, and Dask's client, are the command's (`_cli/fit_batch.py`). Reading the manifest and the
+results imports only the standard library."""
 
 import collections
-import contextlib
 import csv
 import dataclasses
 import functools
 import json
-import logging
 import os
 import pathlib
-import sys
-import time
 import warnings
 
-from . import _checks, _writes
-from ._errors import SceneError
+from ._errors import PhongfitError, SceneError
 
 COLUMNS = ("scene", "target", "mask", "view")
-RETRIES = 2  # the times Dask runs a task again after it raised (a worker's death is counted apart)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,8 +111,8 @@ def _row(path: pathlib.Path, where: str, record: dict, index: int) -> Row:
 
 def done_rows(path: "str | os.PathLike") -> set[tuple[int, str]]:
     """The keys of the rows a results file holds (none when it does not exist). A last line
-    without its newline is a row whose write was cut off: it is not counted, and `run` removes
-    it before it appends."""
+    without its newline is a row whose write was cut off: it is not counted, and `cut_incomplete`
+    removes it before the command appends."""
     path = pathlib.Path(path)
     if not path.exists():
         return set()
@@ -136,7 +129,7 @@ def done_rows(path: "str | os.PathLike") -> set[tuple[int, str]]:
     return keys
 
 
-def _cut_incomplete(path: pathlib.Path) -> bool:
+def cut_incomplete(path: pathlib.Path) -> bool:
     """Remove a last line without its newline (a write cut off); whether there was one."""
     if not path.exists():
         return False
@@ -164,15 +157,15 @@ def fit_chunk(rows: list[Row], free: list[str], options: dict, size: int) -> lis
     from ._fit import fit_many
 
     try:
-        scene = _scene(rows[0])
-    except (SceneError, OSError) as error:
-        return [_error_row(row, error) for row in rows]
+        scene = scene_of(rows[0])
+    except (PhongfitError, OSError) as error:
+        return [error_row(row, error) for row in rows]
     written, said = {}, {}
     for row in rows:
         try:
             said[row.key] = _readable(row, scene, options.get("encoding", "linear"))
-        except (SceneError, OSError) as error:
-            written[row.key] = _error_row(row, error)
+        except (PhongfitError, OSError) as error:
+            written[row.key] = error_row(row, error)
     good = [row for row in rows if row.key not in written]
     if good:
         padded = good + good[-1:] * (size - len(good))
@@ -182,8 +175,8 @@ def fit_chunk(rows: list[Row], free: list[str], options: dict, size: int) -> lis
                 results = fit_many(
                     scene, [r.target_path for r in padded], free, masks=[r.mask for r in padded], **options
                 )
-        except SceneError as error:  # what this scene cannot be fitted for, e.g. a free path only fit searches
-            return [written.get(row.key) or _error_row(row, error) for row in rows]
+        except PhongfitError as error:  # what this scene cannot be fitted for, e.g. a free path only fit searches
+            return [written.get(row.key) or error_row(row, error) for row in rows]
         written.update({row.key: _result_row(row, result, said[row.key]) for row, result in zip(good, results)})
     return [written[row.key] for row in rows]
 
@@ -196,7 +189,8 @@ def _enable_compilation_cache() -> None:
     enable_compilation_cache()
 
 
-def _scene(row: Row):
+def scene_of(row: Row):
+    """The scene `row` is fitted in: its scene file seen through its view."""
     from ._scene import load_scene, with_camera
 
     scene = load_scene(row.scene_path)
@@ -219,7 +213,8 @@ def _key(row: Row) -> dict:
     return {"row": row.index, "target": row.target, "scene": row.scene_path}
 
 
-def _error_row(row: Row, error: Exception) -> dict:
+def error_row(row: Row, error: Exception) -> dict:
+    """The results row that says why `row` was not fitted."""
     return {**_key(row), "error": str(error)}
 
 
@@ -238,106 +233,3 @@ def _result_row(row: Row, result, said: list[str]) -> dict:
         "message": result.message,
         **({"warnings": said} if said else {}),
     }
-
-
-def check_free(rows: list[Row], free: list[str], solver: str, options: dict) -> None:
-    """Refuse, before any fit, options no row could be fitted with: the solver and options, and
-    free paths that the first row's scene (when it can be read) does not have."""
-    from ._fit import FitOptions, solver_of
-    from ._params import resolve
-
-    solver_of(solver, FitOptions(**options))
-    try:
-        _checks.check([(rows[0].scene_path, "scene")], [], False)
-        scene = _scene(rows[0])
-    except (SceneError, OSError):
-        return  # its rows' error rows say why
-    for path in free:
-        resolve(scene, path)
-
-
-def run(manifest: str, output: str, free: list[str], options: dict, size: int, workers, scheduler) -> int:
-    """Fit the manifest's rows that `output` does not have yet, appending a row to it for each
-    as it is done; the command's exit status."""
-    rows, out = read_manifest(manifest), pathlib.Path(output)
-    done = done_rows(out)
-    todo = [row for row in rows if row.key not in done]
-    check_free(todo or rows, free, options.get("solver", "lm"), {k: v for k, v in options.items() if k != "solver"})
-    if _cut_incomplete(out):
-        print(f"{output}: removed its last line, a row whose write was cut off; fitting that row again", flush=True)
-    print(f"{manifest}: {len(rows)} rows; {len(rows) - len(todo)} in {output} already, {len(todo)} to fit", flush=True)
-    counts, start = collections.Counter(), time.perf_counter()
-    from tqdm import tqdm
-
-    with tqdm(total=len(todo), unit="fit", file=sys.stderr, disable=None, dynamic_ncols=True) as bar:
-
-        def write(written: list[dict]) -> None:
-            for row in written:
-                _writes.append(out, (json.dumps(row) + "\n").encode())
-                counts["error" if "error" in row else "converged" if row["converged"] else "not converged"] += 1
-            bar.update(len(written))
-
-        unreadable, readable = _unreadable(todo)
-        write(unreadable)
-        task = functools.partial(fit_chunk, free=free, options=options, size=size)
-        failed = _execute(chunks(readable, size), task, workers, scheduler, write)
-    seconds = time.perf_counter() - start
-    written = sum(counts.values())
-    print(
-        f"wrote {written} rows to {output} in {seconds:.1f} s ({written / max(seconds, 1e-9):.2f} fits/s): "
-        + ", ".join(f"{counts[k]} {k}" for k in ("converged", "not converged", "error"))
-    )
-    for reason in failed:
-        print(f"not fitted (a re-run tries them again): {reason}", file=sys.stderr)
-    return 1 if failed or counts["error"] or counts["not converged"] else 0
-
-
-def _unreadable(rows: list[Row]) -> tuple[list[dict], list[Row]]:
-    """(an error row for each row whose files the checks refuse, the other rows)."""
-    errors, readable = [], []
-    for row in rows:
-        files = [(row.scene_path, "scene"), (row.target_path, "image")]
-        files += [(row.mask, "image")] if row.mask not in (None, "alpha") else []
-        try:
-            _checks.check(files, [], False)
-            readable.append(row)
-        except (SceneError, OSError) as error:
-            errors.append(_error_row(row, error))
-    return errors, readable
-
-
-def _execute(parts: list[list[Row]], task, workers, scheduler, write) -> list[str]:
-    """`write(task(part))` for each part: here (neither `workers` nor `scheduler`), or as Dask
-    tasks, each part's rows written as its task ends. The parts whose tasks failed, and why."""
-    if workers is None and scheduler is None:
-        for part in parts:
-            write(task(part))
-        return []
-    from distributed import as_completed
-
-    failed = []
-    with _client(workers, scheduler) as client:
-        print(f"dask: {client.scheduler.address}, dashboard {client.dashboard_link}", flush=True)
-        futures = {client.submit(task, part, pure=False, retries=RETRIES): part for part in parts}
-        for future in as_completed(futures):
-            try:
-                write(future.result())
-            except Exception as error:  # noqa: BLE001 (any task's failure: its rows are left for a re-run)
-                rows = ", ".join(str(row.index) for row in futures[future])
-                failed.append(f"rows {rows}: {type(error).__name__}: {error}")
-    return failed
-
-
-@contextlib.contextmanager
-def _client(workers, scheduler):
-    """A Dask client of the running scheduler at `scheduler`, or of a new `LocalCluster` of
-    `workers` processes (one thread each: a worker fits one chunk at a time)."""
-    from distributed import Client, LocalCluster
-
-    if scheduler is not None:
-        with Client(scheduler) as client:
-            yield client
-        return
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, silence_logs=logging.ERROR)
-    with cluster, Client(cluster) as client:
-        yield client

@@ -1,25 +1,31 @@
 """The errors phongfit raises for what it refuses, each one line that names what was wrong."""
 
 
-class SceneError(ValueError):
-    """A scene, mesh or image that phongfit refuses, as GL refuses a call with GL_INVALID_VALUE.
+class PhongfitError(ValueError):
+    """Something phongfit refuses, in one line: `where: key: what is wrong and what is valid`
+    (`key`, when given, is the part at fault). Nothing has been computed or written when it is
+    raised. A `ValueError`, so that code catching those catches it."""
 
-    The message is one line: `file: key: what is wrong and what is valid`, so that the CLI can
-    print it as it is, and nothing has been computed or written when it is raised.
-    """
+    def __init__(self, where: str, key: str, message: str):
+        self.key = key
+        self.message = message
+        super().__init__(f"{where}: {key}: {message}" if key else f"{where}: {message}")
+
+
+class SceneError(PhongfitError):
+    """A scene, mesh or image that phongfit refuses, as GL refuses a call with GL_INVALID_VALUE:
+    `file: key: what is wrong and what is valid`, which the CLI prints as it is."""
 
     def __init__(self, source: str, key: str, message: str):
         self.source = source
-        self.key = key
-        self.message = message
-        super().__init__(f"{source}: {key}: {message}" if key else f"{source}: {message}")
+        super().__init__(source, key, message)
 
 
-class ArgumentError(SceneError):
+class ArgumentError(PhongfitError):
     """A Python argument that phongfit refuses, named as the caller wrote it:
     `argument: key: what is wrong and what is valid` (`key`, when given, is the part of the
     argument at fault, such as one free path). The command line prints it with the argument's
-    flag in its place (`flag`)."""
+    flag in its place (`with_flag`)."""
 
     def __init__(self, argument: str, key: str, message: str):
         self.argument = argument

@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import SceneError
+from ._errors import ArgumentError, SceneError
 from ._fit import FRAMES, LOSSES, SOLVERS, FitResult, fit, with_choices
 from ._params import parametrize, parse, resolve
 from ._scene import Scene, default_scene, load_scene, with_camera
@@ -208,9 +208,7 @@ class _ProblemReader:
                     self.fail(f"truth.{p}", f"must be one of {', '.join(FRAMES)}; got {value!r}")
                 return value
             shape = np.shape(resolve(scene, p).get(scene.lighting))
-        except SceneError as error:
-            if error.source == self.name:
-                raise
+        except ArgumentError as error:  # the path's, from parse or resolve
             self.fail(f"truth.{p}", error.message)
         items = value if isinstance(value, list) else [value]
         if not all(_number(x) for x in items) or np.shape(value) != shape:

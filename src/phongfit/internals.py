@@ -3,7 +3,7 @@ stable API: names here change with the code. Everything a user needs is in `phon
 
 from . import _lighting as lighting  # noqa: F401 (the evaluator module, whose thresholds a test may change)
 from ._cache import LRUCache as LRUCache
-from ._cli import FLAGS as FLAGS, main as main
+from ._cli import COMMANDS as COMMANDS, FLAGS as FLAGS, command as command, main as main
 from ._compilation_cache import default_folder as default_cache_folder  # noqa: F401 (the command's cache folder)
 from ._compile import PROGRAMS as PROGRAMS
 from ._explain import GOOD_REDUCTION as GOOD_REDUCTION, candidate_groups as candidate_groups

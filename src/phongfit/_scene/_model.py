@@ -7,6 +7,7 @@ import jax
 import numpy as np
 
 from .._camera import Camera
+from .._errors import ArgumentError
 from .._meshes import Mesh
 from .._plain import widened
 from .._state import CameraResponse, Light, Lighting, LightModel, Material
@@ -97,7 +98,7 @@ class Scene:
         direction re-expressed so that the `reference` camera (default: the scene's) still sees
         the light where it was: the same light, read in the other frame."""
         if frame not in FRAMES:
-            raise ValueError(f"frame: must be one of {', '.join(FRAMES)}; got {frame!r}")
+            raise ArgumentError("frame", "", f"must be one of {', '.join(FRAMES)}; got {frame!r}")
         k = self.light_position(index)
         light = self.light(index)
         if light.frame == frame:

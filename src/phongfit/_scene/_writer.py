@@ -4,6 +4,7 @@ import json
 import os
 import pathlib
 
+from .._errors import SceneError
 from .._io import atomic_write_text
 from .._plain import plain
 from . import _keys as keys
@@ -52,7 +53,7 @@ def save_scene(scene: Scene, path: str | os.PathLike, force: bool = False) -> pa
     elif path.suffix.lower() == ".toml":
         text = to_toml(data)
     else:
-        raise ValueError(f"{path}: a scene file ends in .toml or .json")
+        raise SceneError(str(path), "", "a scene file ends in .toml or .json")
     return atomic_write_text(path, text, force=force)
 
 

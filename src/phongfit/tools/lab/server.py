@@ -20,7 +20,7 @@ from fastapi.staticfiles import StaticFiles
 
 import phongfit
 
-from ..._errors import SceneError
+from ..._errors import PhongfitError
 from ..._fit import load_target
 from ..._fit._solve import live_steps
 from ..._io import FORMATS
@@ -94,7 +94,7 @@ def make_app(scene: Scene, token: str | None = None) -> FastAPI:
             path.write_bytes(body)
             try:
                 image, _ = load_target(path, session.shown)
-            except SceneError as error:
+            except PhongfitError as error:
                 return _error(str(error).replace(str(path), name))
         session.target, session.hidden = image, None
         return Response(png(image), media_type="image/png")
@@ -176,7 +176,7 @@ def _answer(session: Session, message: dict, post):
                 return _explain(session)
             if op == "quiz":
                 return {"type": "quiz", "answers": [_quiz_answer(a) for a in quiz(session.shown)]}
-        except SceneError as error:
+        except PhongfitError as error:
             return {"type": "error", "message": str(error)}
         except KeyError as error:
             return {"type": "error", "message": f"{error.args[0]}: not a value of this scene"}
@@ -252,7 +252,7 @@ class FitRun:
         try:
             with live_steps():
                 result = phongfit.fit(scene, target, free, verbose=self.step)
-        except SceneError as error:
+        except PhongfitError as error:
             self.post({"type": "fit_error", "message": str(error)})
             return
         self.post({**_fit_message(result, target), "hidden": hidden})

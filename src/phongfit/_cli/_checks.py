@@ -1,13 +1,16 @@
 """What the command checks before any work, so that a mistake in a file name costs nothing: each
 input is a readable, non-empty file its reader takes, and each output a new file (or --force)
 of a format its writer takes, in a folder that exists and can be written; a batch's manifest is
-read, and its results file, appended to rather than replaced, read if it exists. It imports only
-the standard library, and OpenImageIO (through `_io`) where an image is named."""
+read, and its results file, appended to rather than replaced, read if it exists; fit's targets
+are lossless and its masks fit them. It imports only the standard library, and OpenImageIO
+(through `_io`) where an image is named."""
 
+import argparse
 import os
 import pathlib
+from collections.abc import Sequence
 
-from ._errors import SceneError
+from .._errors import ArgumentError, SceneError
 
 # kind: the suffixes its reader and writer take ("image": `_io.FORMATS` to write, whatever
 # OpenImageIO reads to read); a plot is a matplotlib figure written as PNG
@@ -24,7 +27,7 @@ APPENDED = ("results",)
 
 def _suffixes(kind: str) -> tuple[str, ...]:
     if kind == "image":
-        from ._io import FORMATS
+        from .._io import FORMATS
 
         return tuple(FORMATS)
     return SUFFIXES[kind]
@@ -65,11 +68,11 @@ def _input(name: str, kind: str) -> None:
     if path.stat().st_size == 0:
         raise SceneError(name, "", "the file is empty")
     if kind == "image":
-        from ._io import open_image
+        from .._io import open_image
 
         open_image(name).close()
     if kind == "manifest":
-        from ._batch import read_manifest
+        from .._batch import read_manifest
 
         read_manifest(path)
 
@@ -89,7 +92,7 @@ def _output(path: pathlib.Path, kind: str, force: bool) -> None:
     if kind in APPENDED and path.is_file():
         if not os.access(path, os.R_OK | os.W_OK):
             raise PermissionError(f"{path}: cannot be read and appended to (permission denied)")
-        from ._batch import done_rows
+        from .._batch import done_rows
 
         done_rows(path)
     elif path.exists() and not force:
@@ -99,3 +102,40 @@ def _output(path: pathlib.Path, kind: str, force: bool) -> None:
 def _or(kind: str) -> str:
     *rest, last = _suffixes(kind)
     return f"{', '.join(rest)} or {last}" if rest else last
+
+
+def check_files(args: argparse.Namespace, more_inputs: Sequence[tuple[str, str]] = ()) -> None:
+    """`check` the files the options name (the command's `inputs` and `outputs`, option: kind),
+    and `more_inputs`."""
+
+    def named(kinds: dict[str, str]) -> list[tuple[str, str]]:
+        values = {option: getattr(args, option) for option in kinds}
+        return [
+            (str(path), kind)
+            for option, kind in kinds.items()
+            for path in (values[option] if isinstance(values[option], list) else [values[option]])
+            if path
+        ]
+
+    check([*named(args.inputs), *more_inputs], named(args.outputs), getattr(args, "force", False))
+
+
+def check_targets(targets: list[str], masks: list[str]) -> None:
+    """Refuse a lossy target, and a --mask that is not an image of its target's size (or 'alpha'
+    for a target without one), or not one per target."""
+    from .._io import lossless_header, read_header
+
+    if masks and len(masks) != len(targets):
+        raise ArgumentError(
+            "mask", "", f"{len(masks)} masks for {len(targets)} targets; give one per --target, in order"
+        )
+    for target, mask in zip(targets, masks or [None] * len(targets)):
+        header = lossless_header(target)
+        if mask == "alpha" and header.alpha < 0:
+            raise ArgumentError("mask", "alpha", f"{target} has no alpha channel")
+        if mask not in (None, "alpha"):
+            size = read_header(mask)
+            if (size.width, size.height) != (header.width, header.height):
+                raise SceneError(
+                    mask, "", f"is {size.width}x{size.height}; its target {target} is {header.width}x{header.height}"
+                )
