@@ -137,3 +137,18 @@ def test_fit_writes_the_fitted_render(tmp_path, capsys):
     fitted = phongfit.render(phongfit.load_scene(tmp_path / "fitted.toml"))
     np.testing.assert_allclose(rendered, np.asarray(fitted), atol=1e-6)
     assert phongfit.load_scene(tmp_path / "fitted.toml").objects[0].material.shininess == pytest.approx(25.0, rel=1e-3)
+
+
+def test_a_bad_free_path_is_refused_before_the_fit_is_announced(tmp_path):
+    target = str(ROOT / "data_synthetic" / "shaded_cylinder" / "base.exr")
+    ((status, out, err, _),) = light(tmp_path, [["fit", SCENE, "--target", target, "--free", "lights.0.positon"]])
+    assert status == 2 and out == ""
+    assert err.strip().endswith("(did you mean 'position'?)") and len(err.strip().splitlines()) == 1
+
+
+def test_the_default_starts_are_said_alike_in_the_help_and_the_docs(tmp_path):
+    ((status, out, _, _),) = light(tmp_path, [["fit", "--help"]])
+    said = " ".join(out.split())
+    assert status == 0 and "16 with a spot cutoff free, 8 with a positional light's position free, else 1" in said
+    docs = " ".join((ROOT / "docs" / "fitting.md").read_text().split())
+    assert "16 with a spot cutoff free, 8 with a positional light's position free, else 1" in docs

@@ -46,7 +46,10 @@ def solve(parser: argparse.ArgumentParser) -> None:
         "--solver", metavar="NAME", help="lm (Levenberg-Marquardt, the default), dogleg, gauss-newton or bfgs"
     )
     parser.add_argument(
-        "--starts", type=at_least_one, help="multi-start count (default: 8 with a light position free, else 1)"
+        "--starts",
+        type=at_least_one,
+        help="multi-start count (default: 16 with a spot cutoff free, 8 with a positional light's position free, "
+        "else 1)",
     )
     parser.add_argument(
         "--loss", metavar="NAME", help="robust loss for targets with outliers: huber or cauchy (default: linear)"

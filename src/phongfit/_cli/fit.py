@@ -95,6 +95,7 @@ def _problem_files(args: argparse.Namespace, problem) -> list[tuple[str, str]]:
 def _fit_files(args: argparse.Namespace, options: dict):
     """The fit of the scene files to the --target images; its report printed."""
     from .._fit import fit
+    from .._params import parse
     from .._scene import load_scene
 
     free = needs_free(args)
@@ -103,9 +104,12 @@ def _fit_files(args: argparse.Namespace, options: dict):
         raise ArgumentError(
             "target", "", f"{len(args.target)} targets for {len(scenes)} scenes; give one --target per scene"
         )
+    loaded = [load_scene(s) for s in scenes]
+    for path in free:  # a free path the scene does not have is refused before the fit is announced
+        parse(loaded[0], path)
     print(f"fitting {', '.join(free)} to {', '.join(args.target)}", flush=True)
     with warning_lines("fit"):
-        result = fit([load_scene(s) for s in scenes], list(args.target), free, mask=args.mask or None, **options)
+        result = fit(loaded, list(args.target), free, mask=args.mask or None, **options)
     print(result.report())
     return result
 
