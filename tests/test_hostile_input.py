@@ -748,17 +748,17 @@ def test_ctrl_c_writes_nothing_partial_and_says_so(unconverged, small_fit, tmp_p
     def interrupted(*args, **kw):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(phongfit, "fit", interrupted)
+    monkeypatch.setattr("phongfit._fit.fit", interrupted)
     status, _, err = cli(capsys, "fit", scene, "--target", target, *FIT_ARGS, *outputs)
     assert (status, err) == (130, "phongfit fit: interrupted; nothing was written\n")
     assert folder_state(tmp_path) == {}
-    monkeypatch.setattr(phongfit, "fit", lambda *args, **kw: unconverged)
+    monkeypatch.setattr("phongfit._fit.fit", lambda *args, **kw: unconverged)
     failing_midway(monkeypatch, "text", KeyboardInterrupt)
     status, _, err = cli(capsys, "fit", scene, "--target", target, *FIT_ARGS, *outputs)
     assert (status, err) == (130, "phongfit fit: interrupted; nothing was written\n")
     assert folder_state(tmp_path) == {}
     monkeypatch.undo()
-    monkeypatch.setattr(phongfit, "fit", lambda *args, **kw: unconverged)
+    monkeypatch.setattr("phongfit._fit.fit", lambda *args, **kw: unconverged)
     failing_midway(monkeypatch, "text", KeyboardInterrupt, after=1)
     status, _, err = cli(capsys, "fit", scene, "--target", target, *FIT_ARGS, *outputs)
     assert (status, err) == (130, f"phongfit fit: interrupted; wrote only {tmp_path / 'fitted.toml'}, each whole\n")

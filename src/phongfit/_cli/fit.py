@@ -94,7 +94,7 @@ def _problem_files(args: argparse.Namespace, problem) -> list[tuple[str, str]]:
 
 def _fit_files(args: argparse.Namespace, options: dict):
     """The fit of the scene files to the --target images; its report printed."""
-    from .. import fit  # the public name, as a user (or a test) may have replaced it
+    from .._fit import fit
     from .._params import parse
     from .._scene import load_scene
 
