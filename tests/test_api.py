@@ -2,6 +2,7 @@
 fit_many, solvers by name or as optimistix instances, results as JSON data, lights by GL index,
 state that checks its shapes, and caches that stay bounded."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -66,6 +67,34 @@ def test_options_as_a_type_or_as_keywords_give_one_fit(small):
     assert many[0].values[SHININESS] == pytest.approx(by_options.values[SHININESS], rel=1e-5)
     with pytest.raises(phongfit.ArgumentError, match="options: must be a phongfit.FitOptions"):
         phongfit.fit(scene, target, [SHININESS], options={"max_steps": 3})
+
+
+def test_a_result_groups_its_fields_in_four_records_each_field_also_the_results_own(small):
+    scene, target = small
+    result = phongfit.fit(scene, target, [SHININESS], history=True)
+    names = []
+    for record in ("fitted", "stats", "quality", "uncertainty"):
+        fields = dataclasses.fields(getattr(result, record))
+        assert fields
+        for field in fields:
+            assert getattr(result, field.name) is getattr(getattr(result, record), field.name)
+            names.append(field.name)
+    assert sorted(names) == sorted(result.to_dict())  # the JSON is flat, by the same names
+    assert result.stats.cost == result.cost and result.fitted.values is result.values
+    with pytest.raises(AttributeError):
+        result.cost = 0.0
+
+
+def test_fit_and_fit_many_of_one_give_the_same_fit(small):
+    scene, target = small
+    free = ["lights.0.position", SHININESS]
+    one = phongfit.fit(scene, target, free, starts=2)
+    (many,) = phongfit.fit_many(scene, [target], free, starts=2)
+    assert many.converged == one.converged and many.starts == one.starts == 2
+    for path in free:
+        np.testing.assert_allclose(many.values[path], one.values[path], rtol=1e-5)
+        np.testing.assert_allclose(many.stderr[path], one.stderr[path], rtol=1e-3)
+    assert many.entangled == one.entangled and many.limits.keys() == one.limits.keys()
 
 
 def test_a_solver_instance_is_used_as_given(small):

@@ -394,7 +394,8 @@ def test_the_jacobian_a_solve_returns_is_the_one_at_its_best_solution(solver):
     optimiser = internals.solver_of(solver, options)
     z_starts = jnp.asarray(setup.z_starts, jnp.float32)
     compiled, dynamic = internals.compiled_solver(setup.problem, z_starts, optimiser, 30, False)
-    (zs, costs, _, _), (residual, jacobian) = compiled(dynamic, jnp.int32(0))
+    solved = compiled(dynamic, jnp.int32(0))
+    (zs, costs), (residual, jacobian) = (solved.z, solved.cost), solved.at_solution
     best = int(internals.best_index(costs))
     assert len(set(np.round(np.asarray(costs), 6))) > 1  # the starts end apart: picking the best matters
     at_best = setup.problem.residuals(zs[best])

@@ -7,12 +7,17 @@ from ._cli import FLAGS as FLAGS, main as main
 from ._compilation_cache import default_folder as default_cache_folder  # noqa: F401 (the command's cache folder)
 from ._compile import PROGRAMS as PROGRAMS
 from ._explain import GOOD_REDUCTION as GOOD_REDUCTION, candidate_groups as candidate_groups
-from ._fit import QUANTUM as QUANTUM, load_target as load_target
-from ._fit._options import solver_of as solver_of
-from ._fit._problem import make_setup as make_setup
-from ._fit._search import coarse as coarse
-from ._fit._solve import best_index as best_index, compiled_solver as compiled_solver
-from ._fit._solvers import STATIONARY as STATIONARY, stationary as stationary
+from ._fit import (
+    QUANTUM as QUANTUM,
+    STATIONARY as STATIONARY,
+    best_index as best_index,
+    coarse as coarse,
+    compiled_solver as compiled_solver,
+    load_target as load_target,
+    make_setup as make_setup,
+    solver_of as solver_of,
+    stationary as stationary,
+)
 from ._gradcheck import DEFAULT_STEP as DEFAULT_STEP, finite_difference_steps as finite_difference_steps
 from ._image import vertex_points as vertex_points
 from ._io import atomic_write_text as atomic_write_text

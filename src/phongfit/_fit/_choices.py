@@ -8,7 +8,7 @@ import numpy as np
 from .._errors import ArgumentError
 from .._params import parse
 from .._scene import FRAMES, Scene
-from ._result import FitResult
+from ._result import FitResult, Fitted
 
 __all__ = ["FRAMES", "fit_choice", "is_choice", "with_choices"]
 
@@ -45,8 +45,10 @@ def fit_choice(fit, path: str, scenes: list[Scene], targets, free: Sequence[str]
     start = scenes[0].light(parse(scenes[0], path).index).frame
     return dataclasses.replace(
         r,
-        values={path: best, **r.values},
-        stderr={path: np.nan, **r.stderr},
-        start={path: start, **r.start},
-        hypotheses={path: {f: results[f].cost for f in FRAMES}},
+        fitted=Fitted(
+            values={path: best, **r.values},
+            stderr={path: np.nan, **r.stderr},
+            start={path: start, **r.start},
+            hypotheses={path: {f: results[f].cost for f in FRAMES}},
+        ),
     )

@@ -1,4 +1,4 @@
-"""The model at a solve's solution, and the FitResult made from it."""
+"""The model at a solve's solution: what a fit's result is made from, and the fitted render's quality."""
 
 import equinox as eqx
 import jax
@@ -9,11 +9,7 @@ from jaxtyping import Array, Float
 from .._compile import cached
 from .._lighting import shade_objects
 from .._state import Lighting
-from ._bounds import held_limits
-from ._finer import discretisation_shift
 from ._problem import Problem, Setup
-from ._result import FitResult
-from ._uncertainty import interval_text, uncertainty, verdict, widened
 
 
 class Evaluation(eqx.Module):
@@ -55,8 +51,7 @@ def evaluation_at(problem: Problem, z, z0, at_z=None) -> Evaluation:
 
 
 # Programs that run once per fit: XLA's backend optimisations (LLVM -O3) would cost them more
-# compile time (about 0.2 s of the evaluation's 0.7 s in a fresh process) than they save in
-# their one run.
+# compile time than they save in their one run.
 RUN_ONCE = {"xla_backend_optimization_level": 0}
 
 
@@ -98,85 +93,6 @@ def unpadded(evaluation: Evaluation, k: int, problem: Problem, padded: Problem) 
         evaluation.clamped[k],
         pick(evaluation.values),
         pick(evaluation.lighting),
-    )
-
-
-def finish(
-    setup: Setup,
-    cost: float,
-    outcome,
-    num_steps: int,
-    evaluation: Evaluation,
-    intervals: dict,
-    name: str,
-    compile_time: float,
-    run_time: float,
-    history: list[float],
-    hold: np.ndarray,
-) -> FitResult:
-    """The FitResult of a solve whose solution's `evaluation` is given: values, standard errors,
-    identifiability and image quality."""
-    problem = setup.problem
-    # in the order of the free paths, as D's rows are: a dict comes back from jit with its keys sorted
-    values = {p.path: np.asarray(evaluation.values[p.path]) for p in problem.parameters}
-    r0 = np.asarray(evaluation.start_residual, dtype=np.float64)
-    jacobian = np.asarray(evaluation.jacobian, dtype=np.float64)
-    residual = np.asarray(evaluation.residual, dtype=np.float64)
-    converged, message = verdict(outcome, name, residual, jacobian * (hold == 0))
-    D = np.asarray(evaluation.units, dtype=np.float64)
-    rounding = setup.rounding if setup.eight_bit else None
-    shift = lambda: discretisation_shift(  # noqa: E731
-        problem, setup.scenes, evaluation.lighting, evaluation.renders, jacobian, hold
-    )
-    stderr, entangled, mismatch, cov = uncertainty(
-        problem, residual, jacobian, D, values, rounding, setup.scenes[0], hold, shift
-    )
-    limits = held_limits(problem.parameters, hold, residual, jacobian, cov, stderr)
-    intervals = {path: widened(problem, path, interval, stderr) for path, interval in intervals.items()}
-    lighting = evaluation.lighting
-    for path, ((low, high), why) in intervals.items():
-        p = next(p for p in problem.parameters if p.path == path)
-        if high >= p.transform.high:  # the cone's edge may lie anywhere up to GL's bound: reported there
-            values[path], stderr[path] = np.asarray(p.transform.high), np.asarray(np.nan)
-            limits[path] = np.asarray(low)
-            lighting = p.set(lighting, values[path])
-            how = f"reported at GL's bound {p.transform.high:g}, with its lower limit"
-        else:
-            values[path] = np.asarray((low + high) / 2)
-            stderr[path] = np.asarray((high - low) / (2 * np.sqrt(3.0)))
-            how = "reported as its middle ± a uniform error"
-        entangled.append(
-            f"{path} changes the image only in steps, as the cone passes a vertex: it lies in "
-            f"{interval_text(low, high)}{why}, {how}"
-        )
-    intervals = {path: interval for path, (interval, _) in intervals.items()}
-    fitted_scene = setup.scenes[0].with_lighting(lighting)
-    psnr, ssim, saturated = quality(setup, evaluation, residual, jacobian)
-    return FitResult(
-        scene=fitted_scene,
-        values=values,
-        stderr=stderr,
-        start=setup.start_values,
-        converged=converged,
-        message=message,
-        num_steps=num_steps,
-        cost=cost,
-        start_cost=float(0.5 * r0 @ r0),
-        residuals=int(sum(t.size for t in problem.targets)),
-        starts=len(setup.z_starts),
-        compile_time=compile_time,
-        run_time=run_time,
-        psnr=psnr,
-        ssim=ssim,
-        saturated=saturated,
-        entangled=entangled,
-        eight_bit=setup.eight_bit,
-        history=history,
-        intervals=intervals,
-        limits=limits,
-        mismatch=mismatch,
-        encoding=setup.encoding,
-        target=setup.shown,
     )
 
 

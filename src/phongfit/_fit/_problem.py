@@ -114,6 +114,23 @@ def _through_jacobian(f, moving):
     return through
 
 
+def holding(problem: Problem, hold: np.ndarray) -> Problem:
+    """`problem` (or its arrays, or a batch of problems with `hold` one row per fit) with the
+    unknowns `hold` marks held at their bounds (−1 low, +1 high), and not moving."""
+    put = lambda x, like: jax.device_put(np.asarray(x, like.dtype), like.sharding)
+    return dataclasses.replace(problem, hold=put(hold, problem.hold), moving=put(hold == 0, problem.moving))
+
+
+def light_unknowns(problem: Problem) -> dict[tuple[int, str], tuple[int, Parameter]]:
+    """(light index, key) → where the free light value's unknowns start in z, and its parameter."""
+    offsets = np.cumsum([0] + [p.transform.size for p in problem.parameters])
+    return {
+        (p.slots[0].index, p.target.key): (int(o), p)
+        for p, o in zip(problem.parameters, offsets)
+        if p.target.kind == "light"
+    }
+
+
 @dataclasses.dataclass(frozen=True)
 class Setup:
     """One fit's problem before solving: the residuals, the views they come from, the start, and

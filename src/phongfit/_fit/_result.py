@@ -13,8 +13,76 @@ from ._uncertainty import Mismatch
 
 
 @dataclasses.dataclass(frozen=True)
+class Fitted:
+    """The fitted `values`, their standard errors `stderr` and the `start` values (path → value in
+    the scene file's units), and, for a light's frame fitted as a choice, each frame's cost
+    (`hypotheses`)."""
+
+    values: dict[str, np.ndarray]
+    stderr: dict[str, np.ndarray]
+    start: dict[str, np.ndarray]
+    hypotheses: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
+
+
+@dataclasses.dataclass(frozen=True)
+class Stats:
+    """How the solve went: whether it `converged` and why it stopped (`message`), its steps, the
+    cost ½Σr² at the end and at the start over the `residuals`, how many `starts` it tried, the
+    time it took to compile and to run, and the cost per step (`history`, where kept)."""
+
+    converged: bool
+    message: str
+    num_steps: int
+    cost: float
+    start_cost: float
+    residuals: int
+    starts: int
+    compile_time: float
+    run_time: float
+    history: list[float] = dataclasses.field(default_factory=list)
+
+
+@dataclasses.dataclass(frozen=True)
+class Quality:
+    """How the fitted render matches the target (`psnr`, `ssim`, what `saturated`), and how the
+    targets were read (`eight_bit`, `encoding`)."""
+
+    psnr: float
+    ssim: float
+    saturated: dict[str, int]
+    eight_bit: bool
+    encoding: str = "linear"
+
+
+@dataclasses.dataclass(frozen=True)
+class Uncertainty:
+    """What the images do not determine: in words (`entangled`), the one-sided `limits` of the
+    values held at a bound, the `intervals` of the stepwise values, and how far the residuals
+    are from independent noise (`mismatch`)."""
+
+    entangled: list[str]
+    limits: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
+    intervals: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
+    mismatch: Mismatch | None = None
+
+
+def _read(record: str, name: str) -> property:
+    return property(lambda self: getattr(getattr(self, record), name), doc=f"`{record}.{name}`")
+
+
+# to_dict()'s keys, in order
+FIELDS = (
+    *("values", "stderr", "start", "converged", "message", "num_steps", "cost", "start_cost", "residuals"),
+    *("starts", "compile_time", "run_time", "psnr", "ssim", "saturated", "entangled", "eight_bit", "history"),
+    *("hypotheses", "intervals", "limits", "mismatch", "encoding"),
+)
+
+
+@dataclasses.dataclass(frozen=True)
 class FitResult:
-    """What a fit found, and how well the images determine it.
+    """What a fit found, and how well the images determine it: the fitted `scene`, and four
+    records, `fitted` (`Fitted`), `stats` (`Stats`), `quality` (`Quality`) and `uncertainty`
+    (`Uncertainty`), whose fields it also has, read-only, under their own names.
 
     `values` and `stderr` map each free path to its fitted value and standard error in the scene
     file's units; `cost` is ½Σr² over the fitted pixels (RGB, [0, 1] units); `entangled` lists,
@@ -28,30 +96,35 @@ class FitResult:
     """
 
     scene: Scene
-    values: dict[str, np.ndarray]
-    stderr: dict[str, np.ndarray]
-    start: dict[str, np.ndarray]
-    converged: bool
-    message: str
-    num_steps: int
-    cost: float
-    start_cost: float
-    residuals: int
-    starts: int
-    compile_time: float
-    run_time: float
-    psnr: float
-    ssim: float
-    saturated: dict[str, int]
-    entangled: list[str]
-    eight_bit: bool
-    history: list[float] = dataclasses.field(default_factory=list)
-    hypotheses: dict[str, dict[str, float]] = dataclasses.field(default_factory=dict)
-    intervals: dict[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
-    limits: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
-    mismatch: Mismatch | None = None
-    encoding: str = "linear"
+    fitted: Fitted
+    stats: Stats
+    quality: Quality
+    uncertainty: Uncertainty
     target: np.ndarray | None = dataclasses.field(default=None, repr=False, compare=False)
+
+    values = _read("fitted", "values")
+    stderr = _read("fitted", "stderr")
+    start = _read("fitted", "start")
+    hypotheses = _read("fitted", "hypotheses")
+    converged = _read("stats", "converged")
+    message = _read("stats", "message")
+    num_steps = _read("stats", "num_steps")
+    cost = _read("stats", "cost")
+    start_cost = _read("stats", "start_cost")
+    residuals = _read("stats", "residuals")
+    starts = _read("stats", "starts")
+    compile_time = _read("stats", "compile_time")
+    run_time = _read("stats", "run_time")
+    history = _read("stats", "history")
+    psnr = _read("quality", "psnr")
+    ssim = _read("quality", "ssim")
+    saturated = _read("quality", "saturated")
+    eight_bit = _read("quality", "eight_bit")
+    encoding = _read("quality", "encoding")
+    entangled = _read("uncertainty", "entangled")
+    limits = _read("uncertainty", "limits")
+    intervals = _read("uncertainty", "intervals")
+    mismatch = _read("uncertainty", "mismatch")
 
     def report(self) -> str:
         """A Ceres-style summary: parameters, then the solve, then what to watch."""
@@ -107,7 +180,7 @@ class FitResult:
     def to_dict(self) -> dict:
         """The result as JSON data (the fitted scene and the target left out: `phongfit.save_scene`
         writes the scene)."""
-        return fields(self, [f.name for f in dataclasses.fields(self) if f.name not in ("scene", "target")])
+        return fields(self, FIELDS)
 
     def plot(self, path: str | os.PathLike, target=None, force: bool = False) -> pathlib.Path:
         """Write `figure` as a PNG, atomically; an existing file is kept unless `force`. `target`

@@ -14,8 +14,8 @@ from .. import _lights, _safe
 from .._image import Renderer
 from .._params import Parameter
 from .._transforms import Interval
-from ._problem import Problem
-from ._solve import best_index
+from ._problem import Problem, light_unknowns
+from ._solve import Solved, best_index
 
 
 class Trials:
@@ -201,20 +201,10 @@ CONE_STEPS = (
 )  # first direction step (tangent units ≈ radians), first cutoff step (degrees), last direction step
 
 
-def _light_unknowns(problem: Problem) -> dict[tuple[int, str], tuple[int, Parameter]]:
-    """(light index, key) → where the free light value's unknowns start in z, and its parameter."""
-    offsets = np.cumsum([0] + [p.transform.size for p in problem.parameters])
-    return {
-        (p.slots[0].index, p.target.key): (int(o), p)
-        for p, o in zip(problem.parameters, offsets)
-        if p.target.kind == "light"
-    }
-
-
 def _cones(problem: Problem) -> list[tuple[int, int | None, Interval | None]]:
     """For each light whose spot direction is free: where its two unknowns start in z, and where
     its cutoff's does with the cutoff's transform (None, None when the cutoff is held)."""
-    unknowns = _light_unknowns(problem)
+    unknowns = light_unknowns(problem)
     cones = []
     for (light, key), (offset, _) in unknowns.items():
         if key == "spot_direction":
@@ -277,41 +267,37 @@ def searched_paths(problem: Problem) -> list[str]:
     ]
 
 
-def search(problem: Problem, solve, dynamic: Problem, solved, trials: Trials):
+def search_and_solve(problem: Problem, solve, dynamic: Problem, solved: Solved, trials: Trials) -> tuple[Solved, dict]:
     """What the gradient cannot find: from every start, alternate a search of the stepwise
-    values (the rest held) with the solve (all starts at once, through the same compiled
-    program); then, from the best, alternate each free spot axis's joint search with its cutoff
-    (`_search_cone`) with the solve of the rest, the axis held; last, each stepwise value's
-    interval. Returns `solved` at the end, with the best start's result in every row, and the
-    intervals."""
-    zs, costs, results, steps = solved
+    values (the rest held) with the solve (all starts at once: `solve(dynamic, starts)`, the
+    compiled program's `Solved` on the host, of `dynamic`, the arrays of `problem`, or of that
+    problem with other unknowns held); then, from the best, alternate each free spot axis's
+    joint search with its cutoff (`_search_cone`) with the solve of the rest, the axis held;
+    last, each stepwise value's interval. Returns the `Solved` at the end, with the best
+    start's result in every row, and the intervals."""
     if any(p.stepwise for p in problem.parameters):
         for first in [True] + [False] * (STEP_ROUNDS - 1):
-            refined = np.array(zs, dtype=np.float64)
-            for k in np.argsort(np.asarray(costs))[: None if first else STEP_KEPT]:
+            refined = np.array(solved.z, dtype=np.float64)
+            for k in np.argsort(solved.cost)[: None if first else STEP_KEPT]:
                 refined[k] = _refine_steps(problem, refined[k], trials)[0]
-            zs, costs, results, steps = jax.block_until_ready(solve((dynamic, jnp.asarray(refined, zs.dtype)))[0])
-    best = int(best_index(costs))
-    zs, costs, results, steps = jax.tree_util.tree_map(
-        lambda x: jnp.broadcast_to(x[best], x.shape), (zs, costs, results, steps)
-    )
+            solved = solve(dynamic, refined.astype(solved.z.dtype))
+    best = int(best_index(solved.cost, np))
+    solved = solved.map(lambda x: np.broadcast_to(np.asarray(x)[best], np.shape(x)))
     cones = _cones(problem)
     if cones:
-        moving = np.ones(zs.shape[1])
+        moving = np.ones(solved.z.shape[1])
         for direction, *_ in cones:
             moving[direction : direction + 2] = 0
-        held = eqx.tree_at(lambda d: d.moving, dynamic, jnp.asarray(moving, zs.dtype))
+        held = eqx.tree_at(lambda d: d.moving, dynamic, jnp.asarray(moving, solved.z.dtype))
         searched = dataclasses.replace(problem, moving=held.moving)
         for _ in range(CONE_ROUNDS):
-            z, before = np.asarray(zs[0]), float(costs[0])
+            z, before = np.asarray(solved.z[0]), float(solved.cost[0])
             for cone in cones:
                 z = _search_cone(searched, z, trials, *cone)
-            zs, costs, results, steps = jax.block_until_ready(
-                solve((held, jnp.broadcast_to(jnp.asarray(z, zs.dtype), zs.shape)))[0]
-            )
-            if costs[0] > (1 - CONE_GAIN) * before:
+            solved = solve(held, np.broadcast_to(np.asarray(z, solved.z.dtype), solved.z.shape))
+            if solved.cost[0] > (1 - CONE_GAIN) * before:
                 break
-    z, intervals = _refine_steps(problem, zs[0], trials)
-    zs = jnp.broadcast_to(jnp.asarray(z, dtype=zs.dtype), zs.shape)
-    costs = jnp.broadcast_to(_costs(problem, zs[:1])[0], costs.shape)
-    return zs, costs, results, steps, intervals
+    z, intervals = _refine_steps(problem, solved.z[0], trials)
+    zs = np.broadcast_to(np.asarray(z, dtype=solved.z.dtype), solved.z.shape)
+    cost = np.broadcast_to(np.asarray(_costs(problem, zs[:1])[0]), solved.cost.shape)
+    return Solved(zs, cost, solved.result, solved.steps), intervals

@@ -1,10 +1,13 @@
-"""The multi-start solve as one compiled XLA program, and the cost per step sent back to the
-fit that asked for it."""
+"""The multi-start solve as one compiled XLA program (`compiled_solver`) around one call of
+optimistix's least squares (`least_squares`), and the cost per step sent back to the fit that
+asked for it."""
 
 import contextlib
 import contextvars
+import functools
 import itertools
 import threading
+from typing import Any
 
 import equinox as eqx
 import jax
@@ -88,12 +91,12 @@ def _replay(program):
     them step by step: at step k the least over the starts of the cost then, a start that has
     stopped (after n steps) counting with its final cost."""
 
-    def run(dynamic, session):
-        (zs, costs, results, steps), at_best, before = program(dynamic, session)
-        before, final, n = np.asarray(before), np.asarray(costs), np.asarray(steps)
+    def run(dynamic, session) -> Solved:
+        solved, before = program(dynamic, session)
+        before, final, n = np.asarray(before), np.asarray(solved.cost), np.asarray(solved.steps)
         for k in range(1, int(n.max(initial=0))):
             _deliver(session, k, np.min(np.where(k < n, before[:, k], final)))
-        return (zs, costs, results, steps), at_best
+        return solved
 
     return run
 
@@ -116,47 +119,85 @@ def _reporting(solver, session):
         return solver
 
 
+class Solved(eqx.Module):
+    """What a solve found, start by start: the solution `z`, its cost ½‖r‖², optimistix's
+    `result` and the number of `steps`; and `at_solution`, the residuals and their Jacobian at
+    the best start's solution (None where they are not known: a search moved it)."""
+
+    z: Float[Array, "*starts N"]
+    cost: Float[Array, "*starts"]
+    result: optx.RESULTS
+    steps: Array
+    at_solution: tuple[Float[Array, " M"], Float[Array, "M N"]] | None = None
+
+    def map(self, f) -> "Solved":
+        """`f` applied to `z`, `cost`, `result` and `steps` (each a leading axis of starts, or of
+        fits), `at_solution` kept as it is."""
+        z, cost, result, steps = jax.tree_util.tree_map(f, (self.z, self.cost, self.result, self.steps))
+        return Solved(z, cost, result, steps, self.at_solution)
+
+    def on_host(self) -> "Solved":
+        """`z`, `cost`, `result` and `steps` read back to the host, which picks among them;
+        `at_solution` left on the device, where the evaluation takes it."""
+        return Solved(*jax.device_get((self.z, self.cost, self.result, self.steps)), self.at_solution)
+
+
+def least_squares(problem: Problem, solver, z, max_steps: int) -> tuple[Solved, Any]:
+    """One solve of `problem` by optimistix from `z`, in at most `max_steps` steps: its `Solved`,
+    with the residuals and Jacobian at its solution, and the solver's final state."""
+    solution = optx.least_squares(problem, solver, z, max_steps=max_steps, throw=False)
+    r, jacobian = _at_solution(problem, solution)
+    solved = Solved(solution.value, 0.5 * jnp.sum(r * r), solution.result, solution.stats["num_steps"], (r, jacobian))
+    return solved, solution.state
+
+
+def _solve_starts(dynamic, session, *, static, solver, max_steps: int, report: bool, keeper):
+    """Every start of a problem solved (`least_squares`), in one program: the `Solved` of each,
+    with the best one's residuals and Jacobian (and, with a `keeper`, each start's costs before
+    each step)."""
+    problem, z_starts = eqx.combine(dynamic, static)
+    optimiser = keeper if keeper is not None else _reporting(solver, session) if report else solver
+
+    def from_start(z):
+        solved, state = least_squares(problem, optimiser, z, max_steps)
+        return solved, state.costs if keeper is not None else None
+
+    if len(z_starts) == 1:  # batching the solver's loop would cost a third of its tracing and compiling
+        solved, before = from_start(z_starts[0])
+        solved, before = solved.map(lambda x: x[None]), jax.tree_util.tree_map(lambda x: x[None], before)
+    else:
+        solved, before = jax.vmap(from_start)(z_starts)
+        at_best = jax.tree_util.tree_map(lambda x: x[best_index(solved.cost)], solved.at_solution)
+        solved = Solved(solved.z, solved.cost, solved.result, solved.steps, at_best)
+    return (solved, before) if keeper is not None else solved
+
+
 def compiled_solver(
     problem: Problem, z_starts, solver, max_steps: int, report: bool, batched: bool = False, announce: str | None = None
 ):
-    """The whole multi-start solve as one compiled XLA program, compiled once per structure
-    (parameters, scene layout, shapes, shardings, the solver and whether it reports its steps):
-    a new target or start re-uses it. Called with `(dynamic, session)`, it returns every start's
-    solution, cost, outcome and steps, and the residuals and Jacobian at the best start's
-    solution (`_at_solution`). `batched`: `problem` and `z_starts` carry a leading axis of
-    independent fits, all solved in the one program. `announce`: what to call the program in
-    the lines that say it is compiled, and in how long (none when it is None)."""
+    """The whole multi-start solve as one compiled XLA program (`_solve_starts`), compiled once
+    per structure (parameters, scene layout, shapes, shardings, the solver and whether it
+    reports its steps): a new target or start re-uses it. Called with `(dynamic, session)`, it
+    returns the `Solved` of every start. `batched`: `problem` and `z_starts` carry a leading
+    axis of independent fits, all solved in the one program. `announce`: what to call the
+    program in the lines that say it is compiled, and in how long (none when it is None).
+    Returns the program and `dynamic`, the arrays of `(problem, z_starts)` it takes."""
     dynamic, key = structure((problem, z_starts))
-    static = key[0]
     keeper = keeping_costs(solver, max_steps) if report and not batched and not _LIVE.get() else None
+    program = functools.partial(
+        _solve_starts, static=key[0], solver=solver, max_steps=max_steps, report=report, keeper=keeper
+    )
+    program = jax.vmap(program, in_axes=(0, None)) if batched else program
+    key = ("solve", key, _solver_key(solver), max_steps, report, keeper is None, batched)
 
     def build():
-        def solve(problem, z, session):
-            optimiser = keeper if keeper is not None else _reporting(solver, session) if report else solver
-            solution = optx.least_squares(problem, optimiser, z, max_steps=max_steps, throw=False)
-            r, jacobian = _at_solution(problem, solution)
-            solved = (solution.value, 0.5 * jnp.sum(r * r), solution.result, solution.stats["num_steps"])
-            return solved, (r, jacobian), solution.state.costs if keeper else ()
-
-        def solve_starts(dynamic, session):
-            problem, z_starts = eqx.combine(dynamic, static)
-            if len(z_starts) == 1:  # batching the solver's loop would cost a third of its tracing and compiling
-                solved, at_best, before = solve(problem, z_starts[0], session)
-                solved, before = jax.tree_util.tree_map(lambda x: x[None], (solved, before))
-            else:
-                solved, at_solutions, before = jax.vmap(lambda z: solve(problem, z, session))(z_starts)
-                at_best = jax.tree_util.tree_map(lambda x: x[best_index(solved[1])], at_solutions)
-            return (solved, at_best, before) if keeper else (solved, at_best)
-
-        program = jax.vmap(solve_starts, in_axes=(0, None)) if batched else solve_starts
         args = (dynamic, np.int32(0))
         if report and keeper is None:  # it calls back to Python, which no cache keeps
             return jax.jit(program).lower(*args).compile()
         return _programs.compiled(key, program, args)
 
-    key = ("solve", key, _solver_key(solver), max_steps, report, keeper is None, batched)
-    program = PROGRAMS.get(key, lambda: announced(build, announce))
-    return (_replay(program) if keeper else program), dynamic
+    compiled = PROGRAMS.get(key, lambda: announced(build, announce))
+    return (_replay(compiled) if keeper is not None else compiled), dynamic
 
 
 def _solver_key(solver):

@@ -5,6 +5,7 @@ import dataclasses
 import functools
 from collections.abc import Callable, Sequence
 
+import equinox as eqx
 import numpy as np
 import optimistix as optx
 from jaxtyping import Float
@@ -12,8 +13,7 @@ from jaxtyping import Float
 from .._params import Parameter, scene_scale
 from .._scene import Scene, _keys as keys
 from .._target import Rounding, equal_value_regions
-from ._problem import Problem
-from ._search import _light_unknowns
+from ._problem import Problem, light_unknowns
 from ._solvers import STATIONARY, least_decrease
 
 
@@ -49,7 +49,7 @@ def widened(problem: Problem, path: str, interval: tuple[float, float], stderr: 
     the cone's edge by at most α, and the cutoff that keeps it in place with it. Also the words
     that say so (empty when the axis is held)."""
     light = next(p.slots[0].index for p in problem.parameters if p.path == path)
-    axis = _light_unknowns(problem).get((light, "spot_direction"))
+    axis = light_unknowns(problem).get((light, "spot_direction"))
     if axis is None:
         return interval, ""
     angle = 3 * np.degrees(np.sqrt(np.sum(np.square(stderr[axis[1].path]))))
@@ -131,25 +131,49 @@ def covariance(
     return independent * np.outer(widen, widen) + np.outer(step, step), widen, length, tile
 
 
-def uncertainty(
+class Spread(eqx.Module):
+    """The unknowns' covariance at a solution and what it rests on (`covariance`): the factor by
+    which the cluster-robust errors widened each unknown's, the residuals' correlation length and
+    the tile size; and the unknowns the images do not determine, with the words that say why
+    (`identifiability`)."""
+
+    cov: np.ndarray
+    widen: np.ndarray
+    length: float
+    tile: int
+    undetermined: np.ndarray
+    entangled: list[str]
+
+
+def spread(
     problem: Problem,
     r: Float[np.ndarray, " M"],
     jacobian: Float[np.ndarray, "M N"],
-    D: Float[np.ndarray, "K N"],
-    values: dict[str, np.ndarray],
     rounding: Rounding | None,
-    scene: Scene,
     hold: np.ndarray,
-    shift: Callable[[], np.ndarray | None] = lambda: None,
-):
-    """Standard errors from the unknowns' `covariance` Σ_z, mapped to the file's units through
-    the reparameterisation's Jacobian D: Σ = D·Σ_z·Dᵀ; what the images do not determine; how
-    much the residuals' correlation widened the errors (with its length and tile size); and Σ_z.
-    Where that shows a model mismatch, `shift()` is the unknowns' discretisation shift δ (see
-    `_finer`), or None: δδᵀ is added to Σ_z."""
+    scene: Scene,
+    values: dict[str, np.ndarray],
+) -> Spread:
+    """The `Spread` at a solution: r and J there, in float64, the values held (`hold`), the fitted
+    `values` (path → value, for the words)."""
     cov, widen, length, tile = covariance(problem, r, jacobian, rounding, hold)
     owners = [p for p in problem.parameters for _ in range(p.transform.size)]
     undetermined, entangled = identifiability(jacobian.T @ jacobian, owners, scene, values)
+    return Spread(cov, widen, length, tile, undetermined, entangled)
+
+
+def standard_errors(
+    spread: Spread,
+    D: Float[np.ndarray, "K N"],
+    values: dict[str, np.ndarray],
+    shift: Callable[[], np.ndarray | None] = lambda: None,
+):
+    """Standard errors from the unknowns' covariance Σ_z (`spread`), mapped to the file's units
+    through the reparameterisation's Jacobian D: Σ = D·Σ_z·Dᵀ; what the images do not determine;
+    how much the residuals' correlation widened the errors (with its length and tile size); and
+    Σ_z. Where that shows a model mismatch, `shift()` is the unknowns' discretisation shift δ
+    (see `_finer`), or None: δδᵀ is added to Σ_z."""
+    cov, widen, undetermined = spread.cov.copy(), spread.widen, spread.undetermined
     live = np.setdiff1d(np.arange(len(widen)), undetermined)
     most = float(np.max(widen[live])) if len(live) else 1.0
     delta = shift() if most > WIDENED else None
@@ -166,7 +190,32 @@ def uncertainty(
         size = int(np.size(value))
         stderr[path] = np.sqrt(np.maximum(variance[offset : offset + size], 0.0)).reshape(np.shape(value))
         offset += size
-    return stderr, entangled, Mismatch(length, tile, most, grown), cov
+    return stderr, list(spread.entangled), Mismatch(spread.length, spread.tile, most, grown), cov
+
+
+def cutoff_estimates(problem: Problem, intervals: dict, values: dict, stderr: dict, limits: dict, lighting):
+    """Each searched cutoff's interval (`widened`) as its estimate, in `values`, `stderr` and
+    `limits` (changed in place): at GL's bound with its lower limit where the interval reaches
+    it (the cone's edge may lie anywhere up to the bound), else its middle ± a uniform error.
+    Returns `lighting` with those values, the words that say so, and the intervals."""
+    intervals = {path: widened(problem, path, interval, stderr) for path, interval in intervals.items()}
+    words = []
+    for path, ((low, high), why) in intervals.items():
+        p = next(p for p in problem.parameters if p.path == path)
+        if high >= p.transform.high:
+            values[path], stderr[path] = np.asarray(p.transform.high), np.asarray(np.nan)
+            limits[path] = np.asarray(low)
+            lighting = p.set(lighting, values[path])
+            how = f"reported at GL's bound {p.transform.high:g}, with its lower limit"
+        else:
+            values[path] = np.asarray((low + high) / 2)
+            stderr[path] = np.asarray((high - low) / (2 * np.sqrt(3.0)))
+            how = "reported as its middle ± a uniform error"
+        words.append(
+            f"{path} changes the image only in steps, as the cone passes a vertex: it lies in "
+            f"{interval_text(low, high)}{why}, {how}"
+        )
+    return lighting, words, {path: interval for path, (interval, _) in intervals.items()}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -21,8 +21,7 @@ from fastapi.staticfiles import StaticFiles
 import phongfit
 
 from ..._errors import SceneError
-from ..._fit import load_target
-from ..._fit._solve import live_steps
+from ..._fit import live_steps, load_target
 from ..._io import FORMATS
 from ..._scene import Scene, _keys as keys, scene_to_dict
 from ..._scene._writer import to_toml

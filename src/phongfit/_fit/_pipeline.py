@@ -1,0 +1,219 @@
+"""A batch of fits (`Fits`: one fit, or `fit_many`'s) through one pipeline of stages, each
+handing the next its record:
+
+    compile_programs -> Programs    the exploration's and the solve's compiled programs
+    explore          -> starts      each fit's best start after a few steps on a coarse grid
+    solve            -> Solved      every start solved on all the pixels
+    search           -> Searched    the values the gradient does not see, searched between solves
+    hold             -> [Held]      values near a bound held there and solved again, each fit's
+                                    solution with the model and the unknowns' covariance there
+    finish           -> FitResult   values, standard errors, what the images do not determine
+
+`run` is the pipeline; `fit` and `fit_many` make the batch and call it."""
+
+import time
+
+import equinox as eqx
+import numpy as np
+
+from ._bounds import ROUNDS, held_limits, next_hold
+from ._evaluation import Evaluation, quality
+from ._finer import discretisation_shift
+from ._fits import Fits, Program
+from ._options import FitOptions
+from ._problem import Setup
+from ._result import FitResult, Fitted, Quality, Stats, Uncertainty
+from ._search import EXPLORE_STEPS, Trials, coarse, search_and_solve
+from ._solve import Solved, best_index, pick, recording
+from ._solvers import solver_name
+from ._uncertainty import Spread, cutoff_estimates, spread, standard_errors, verdict
+
+
+class Programs(eqx.Module):
+    """A batch's compiled programs: the exploration of its starts (None with one start, or where
+    a search fits every start), the solve, and how long they took to compile."""
+
+    explore: Program | None
+    solve: Program
+    compile_time: float
+
+
+class Searched(eqx.Module):
+    """The solve after the searches of the values the gradient does not see (as it was where
+    there are none), the intervals those values lie in, and the solver's message."""
+
+    solved: Solved
+    intervals: dict[str, tuple[float, float]]
+    message: str
+
+
+class Held(eqx.Module):
+    """One fit at its solution, the values near a bound held there: the solution (`Solved` of
+    the one start), the model there, which unknowns are held (−1 at the low bound, +1 at the
+    high, 0 free), the residuals and Jacobian in float64, the fitted values (path → value, in
+    the free paths' order) and the unknowns' covariance (`Spread`)."""
+
+    solution: Solved
+    evaluation: Evaluation
+    hold: np.ndarray
+    residual: np.ndarray
+    jacobian: np.ndarray
+    values: dict[str, np.ndarray]
+    spread: Spread
+
+
+class Run(eqx.Module):
+    """How a batch ran: the solver's message, the time to compile its programs and to run a fit,
+    and the cost per step (where the fit kept it)."""
+
+    message: str
+    compile_time: float
+    run_time: float
+    history: list[float]
+
+
+def run(fits: Fits, optimiser, options: FitOptions) -> list[FitResult]:
+    """Each fit of `fits` through the stages, solved with `optimiser`: one `FitResult` a fit."""
+    with recording(options.verbose if fits.report else False) as (session, recorder):
+        programs = compile_programs(fits, optimiser, options.max_steps, session)
+        t0 = time.perf_counter()
+        searched = search(fits, programs, solve(programs, explore(programs, fits.z_starts)), solver_name(optimiser))
+        held = hold(fits, programs, searched.solved)
+        run_time = (time.perf_counter() - t0) / len(fits.setups)
+    ran = Run(searched.message, programs.compile_time, run_time, list(recorder.costs))
+    return [finish(setup, h, searched.intervals, ran) for setup, h in zip(fits.setups, held)]
+
+
+def compile_programs(fits: Fits, optimiser, max_steps: int, session: int) -> Programs:
+    """The exploration of the starts, EXPLORE_STEPS on a coarse grid of the pixels (`coarse`),
+    where there are several and no search; and the solve, from the exploration's best or from
+    every start: each compiled once per structure."""
+    t0 = time.perf_counter()
+    count = fits.z_starts.shape[1]
+    explorer = None
+    if count > 1 and not fits.searched:
+        explored = fits.layout(coarse([s.problem for s in fits.setups]))
+        explorer = fits.program(
+            explored, fits.z_starts, optimiser, EXPLORE_STEPS, f"the exploration of {count} starts", session
+        )
+    starts = fits.z_starts[:, :1] if explorer is not None else fits.z_starts
+    solver = fits.program(fits.problem, starts, optimiser, max_steps, "the solve", session, fits.report)
+    return Programs(explorer, solver, time.perf_counter() - t0)
+
+
+def explore(programs: Programs, z_starts: np.ndarray) -> np.ndarray:
+    """The starts the solve takes (B, S, N): each fit's best after the exploration, or all of
+    them where there is none."""
+    if programs.explore is None:
+        return z_starts
+    explored = programs.explore(z_starts)
+    return explored.z[np.arange(len(z_starts)), best_index(explored.cost, np)][:, None]
+
+
+def solve(programs: Programs, starts: np.ndarray) -> Solved:
+    """Every start solved on all the pixels, the best one's residuals and Jacobian with them."""
+    return programs.solve(starts)
+
+
+def search(fits: Fits, programs: Programs, solved: Solved, message: str) -> Searched:
+    """For a fit with values the gradient does not see (spot cutoffs and axes), their searches
+    alternated with the solve (`search_and_solve`); else the solve as it is."""
+    if not fits.searched:
+        return Searched(solved, {}, message)
+    trials = Trials()
+    one = lambda problem, starts: programs.solve(starts[None], problem).map(lambda x: x[0])
+    found, intervals = search_and_solve(
+        fits.setups[0].problem, one, programs.solve.problem, solved.map(lambda x: x[0]), trials
+    )
+    return Searched(
+        found.map(lambda x: x[None]),
+        intervals,
+        f"{message} (the last of its solves, between searches of the values the gradient does not see: "
+        f"{trials.count} trial points)",
+    )
+
+
+def hold(fits: Fits, programs: Programs, solved: Solved) -> list[Held]:
+    """Each fit's best start, then in at most ROUNDS rounds of the active set (`next_hold`) its
+    values near a bound held there, those the KKT test lets go freed, and every fit of the batch
+    solved again while any moved."""
+    best = best_index(solved.cost, np)
+    chosen = solved.map(lambda x: np.asarray(x)[np.arange(len(best)), best])
+    holds = np.zeros(chosen.z.shape)
+    held = _held(fits, holds, chosen, solved.at_solution)
+    for _ in range(ROUNDS):
+        moved = [next_hold(s.problem.parameters, h.hold, *_at_bounds(h)) for s, h in zip(fits.setups, held)]
+        if all(np.array_equal(new, h.hold) and np.array_equal(z, h.solution.z) for (new, z), h in zip(moved, held)):
+            break
+        holds[: len(moved)] = [new for new, _ in moved]
+        z_next = np.array(chosen.z)
+        z_next[: len(moved)] = [z for _, z in moved]
+        starts = np.broadcast_to(z_next[:, None], (len(z_next), programs.solve.starts, z_next.shape[1]))
+        chosen = programs.solve(starts, programs.solve.holding(holds)).map(lambda x: x[:, 0])
+        held = _held(fits, holds, chosen, None)
+    return held
+
+
+def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution) -> list[Held]:
+    """Each fit's `Held` at its `chosen` solution (B, ...), the unknowns `holds` marks held."""
+    held = []
+    for k, (setup, evaluation) in enumerate(zip(fits.setups, fits.evaluations(holds, chosen.z, at_solution))):
+        r, J = _as64(evaluation.residual), _as64(evaluation.jacobian)
+        # in the order of the free paths, as D's rows are: a dict comes back from jit with its keys sorted
+        values = {p.path: np.asarray(evaluation.values[p.path]) for p in setup.problem.parameters}
+        rounding = setup.rounding if setup.eight_bit else None
+        around = spread(setup.problem, r, J, rounding, holds[k], setup.scenes[0], values)
+        solution = Solved(*pick((chosen.z, chosen.cost, chosen.result, chosen.steps), k))
+        held.append(Held(solution, evaluation, holds[k].copy(), r, J, values, around))
+    return held
+
+
+def _at_bounds(held: Held) -> tuple:
+    """`next_hold`'s view of a fit: z, r, J, D, the flat values and the unknowns' covariance, in
+    float64; the covariance infinite at the values the images do not determine, which are not
+    held."""
+    cov = held.spread.cov.copy()
+    cov[held.spread.undetermined] = np.inf
+    values = np.concatenate([np.ravel(_as64(v)) for v in held.values.values()])
+    return _as64(held.solution.z), held.residual, held.jacobian, _as64(held.evaluation.units), values, cov
+
+
+def _as64(x) -> np.ndarray:
+    return np.asarray(x, dtype=np.float64)
+
+
+def finish(setup: Setup, held: Held, intervals: dict, ran: Run) -> FitResult:
+    """A fit's `FitResult` from its `Held` solution: values, standard errors (and one-sided limits
+    of the values held at a bound, intervals of the searched ones), what the images do not
+    determine, the solve's outcome and the fitted render's quality."""
+    problem, evaluation, at_bound = setup.problem, held.evaluation, held.hold
+    converged, message = verdict(held.solution.result, ran.message, held.residual, held.jacobian * (at_bound == 0))
+    shift = lambda: discretisation_shift(
+        problem, setup.scenes, evaluation.lighting, evaluation.renders, held.jacobian, at_bound
+    )
+    values = dict(held.values)
+    stderr, entangled, mismatch, cov = standard_errors(held.spread, _as64(evaluation.units), values, shift)
+    limits = held_limits(problem.parameters, at_bound, held.residual, held.jacobian, cov, stderr)
+    lighting, words, intervals = cutoff_estimates(problem, intervals, values, stderr, limits, evaluation.lighting)
+    psnr, ssim, saturated = quality(setup, evaluation, held.residual, held.jacobian)
+    r0 = _as64(evaluation.start_residual)
+    solution = held.solution
+    return FitResult(
+        scene=setup.scenes[0].with_lighting(lighting),
+        fitted=Fitted(values, stderr, setup.start_values),
+        stats=Stats(
+            converged=converged,
+            message=message,
+            num_steps=int(solution.steps),
+            cost=float(solution.cost),
+            start_cost=float(0.5 * r0 @ r0),
+            residuals=int(sum(t.size for t in problem.targets)),
+            starts=len(setup.z_starts),
+            compile_time=ran.compile_time,
+            run_time=ran.run_time,
+            history=ran.history,
+        ),
+        quality=Quality(psnr, ssim, saturated, setup.eight_bit, setup.encoding),
+        uncertainty=Uncertainty(entangled + words, limits, intervals, mismatch),
+        target=setup.shown,
+    )
