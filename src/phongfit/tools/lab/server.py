@@ -21,8 +21,7 @@ from fastapi.staticfiles import StaticFiles
 import phongfit
 
 from ..._errors import PhongfitError
-from ..._fit import load_target
-from ..._fit._solve import live_steps
+from ..._fit import live_steps, load_target
 from ..._io import FORMATS
 from ..._scene import Scene, keys, scene_to_dict, to_toml
 from ..quiz import format_answers, quiz
