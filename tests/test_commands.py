@@ -91,6 +91,6 @@ def test_the_library_never_imports_the_command_nor_the_checks_the_batches():
             continue
         assert not {m for m in imported if m.startswith("phongfit._cli")}, name
     assert not {m for m in modules["phongfit._batch"] if m.startswith(("phongfit._cli", "phongfit._checks"))}
-    for name, imported in modules.items():  # a command's module imports no module above it
+    for name, imported in modules.items():  # a command's module imports the API, not its own package
         if name.startswith("phongfit._cli."):
-            assert not {"phongfit", "phongfit._cli"} & imported, name
+            assert "phongfit._cli" not in imported, name

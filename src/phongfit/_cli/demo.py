@@ -24,7 +24,7 @@ def add(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from .._fit import fit
+    from .. import fit
     from .._params import parametrize
     from .._scene import default_scene
 

@@ -93,8 +93,9 @@ def _problem_files(args: argparse.Namespace, problem) -> list[tuple[str, str]]:
 
 
 def _fit_files(args: argparse.Namespace, options: dict):
-    """The fit of the scene files to the --target images; its report printed."""
-    from .._fit import fit
+    """The fit of the scene files to the --target images (by the API's `phongfit.fit`); its
+    report printed."""
+    from .. import fit
     from .._scene import load_scene
 
     free = needs_free(args)
