@@ -9,6 +9,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Float
 
+from .._least_squares import covariance as gauss_newton, sums
 from .._params import Parameter, scene_scale
 from .._scene import Scene, _keys as keys
 from .._target import Rounding, equal_value_regions
@@ -108,22 +109,17 @@ def covariance(
     owners = [p for p in problem.parameters for _ in range(p.transform.size)]
     J = jacobian * ~np.array([p.stepwise for p in owners])  # stepwise values' errors are their steps
     m, n = J.shape
-    inverse = np.linalg.pinv(J.T @ J, rcond=1e-12, hermitian=True)
-    pseudo_inverse = inverse @ J.T  # J⁺ = (JᵀJ)⁺Jᵀ
+    regions = None if rounding is None else (_equal_value_regions(problem, rounding.held), rounding.step)
+    independent, inverse, pseudo_inverse = gauss_newton(J, float(r @ r) / max(m - n, 1), regions)
     free = J * (hold == 0)
     step = np.linalg.pinv(free.T @ free, rcond=1e-12, hermitian=True) @ (free.T @ r)
-    independent = float(r @ r) / max(m - n, 1) * inverse
-    if rounding is not None:
-        regions = _equal_value_regions(problem, rounding.held)
-        moved = _sums(regions, pseudo_inverse.T * rounding.step[:, None])
-        independent = independent + moved.T @ moved / 12
     rms = np.sqrt(np.mean(r * r))
     if rms <= ROUNDING:  # an exact fit: what is left is float32's rounding, not a mismatch
         floor = np.abs(pseudo_inverse) @ np.full(m, rms)
         return independent + np.outer(step, step) + np.diag(floor**2), np.ones(n), 0.0, 0
     length = correlation_length(problem, r)
     tile = max(8, int(np.ceil(4 * length)))
-    scores = _sums(_tiles(problem, tile), J * r[:, None])
+    scores = sums(_tiles(problem, tile), J * r[:, None])
     count = len(scores)
     robust = count / max(count - 1, 1) * inverse @ (scores.T @ scores) @ inverse
     scale = np.sqrt(np.maximum(np.diag(robust), 0.0) / np.maximum(np.diag(independent), 1e-300))
@@ -230,11 +226,6 @@ def correlation_length(problem: Problem, r: np.ndarray) -> float:
             return float(lag - 1 + (before - np.exp(-1)) / (before - now))
         before = now
     return float(longest)
-
-
-def _sums(labels: np.ndarray, rows: np.ndarray) -> np.ndarray:
-    """The sum of `rows` (M, N) over each label (M,): (labels.max() + 1, N)."""
-    return np.stack([np.bincount(labels, weights=column, minlength=labels.max() + 1) for column in rows.T], axis=1)
 
 
 def _tiles(problem: Problem, size: int) -> np.ndarray:

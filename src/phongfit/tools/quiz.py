@@ -9,10 +9,11 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 
-from .._explain import Explanation, candidate_groups, explain, format_explanations, levenberg_marquardt
-from .._fit import FRAMES, QUANTUM, with_choices
+from .._explain import Explanation, candidate_groups, explain, format_explanations
+from .._fit import FRAMES, QUANTUM, SOLVERS, FitOptions, with_choices
 from .._geometry import eye_normals, eye_positions, normalized
 from .._image import prepare
+from .._least_squares import solve
 from .._lighting import ShadingPoints, shade
 from .._params import parametrize
 from .._plain import fields
@@ -263,14 +264,15 @@ def trackball_views(scene: Scene) -> list[Scene]:
 
 @eqx.filter_jit
 def _frame_cost(models, targets, z0):
-    """½Σr² over all views after Levenberg–Marquardt on the light's position from z0."""
+    """½Σr² over all views after the fit's Levenberg–Marquardt on the light's position from z0."""
     p = models[0].parameters[0]
 
-    def residuals(delta):
-        value = p.transform.decode(z0 + delta)
+    def residuals(z, _):
+        value = p.transform.decode(z)
         return jnp.concatenate([(m({p.path: value})[..., :3] - t).ravel() for m, t in zip(models, targets)])
 
-    return levenberg_marquardt(residuals, jnp.zeros_like(z0), 30)[1]
+    options = FitOptions()
+    return solve(residuals, SOLVERS["lm"](rtol=options.rtol, atol=options.atol), z0, max_steps=30).cost
 
 
 def _fit_frame(views: list[Scene], targets, frame: str, index: int) -> float:

@@ -2,14 +2,14 @@
 
 import numpy as np
 
-from ..._explain import _numbers
+from ..._explain import gl_numbers
 from ..._scene import Scene, _keys as keys
 from ..._state import Light
 
 
 def _fv(values) -> str:
     """A C99 compound literal, (GLfloat[]){...}, of the values."""
-    return f"(GLfloat[]){_numbers(values)}" if np.size(values) > 1 else f"{float(values):.4g}"
+    return f"(GLfloat[]){gl_numbers(values)}" if np.size(values) > 1 else f"{float(values):.4g}"
 
 
 def _bool(value: bool) -> str:
@@ -35,6 +35,13 @@ def _placement(light: Light) -> list[str]:
 def gl_program(scene: Scene, rotation: np.ndarray) -> str:
     """init() and display() in the lecture's C for `scene` turned by the trackball's `rotation`
     (applied after gluLookAt, as CTrackball does)."""
+    init, display = _init(scene), _display(scene, rotation)
+    return "\n".join(["void init(void)", "{", *_body(init), "}", "", "void display(void)", "{", *_body(display), "}"])
+
+
+def _init(scene: Scene) -> list[str]:
+    """init()'s statements: the projection, the light model, each light's values, and the
+    eye-frame lights' placement under the identity modelview."""
     c, model = scene.camera, scene.light_model
     init = [
         f"glClearColor({', '.join(f'{v:.4g}' for v in c.clear_color)})",
@@ -61,6 +68,13 @@ def gl_program(scene: Scene, rotation: np.ndarray) -> str:
     if eye:
         init += ["glMatrixMode(GL_MODELVIEW)", "glLoadIdentity()", "// eye-frame lights: they move with the viewer"]
         init += [line for light in eye for line in _placement(light)]
+    return init
+
+
+def _display(scene: Scene, rotation: np.ndarray) -> list[str]:
+    """display()'s statements: the camera and the trackball's rotation, the world-frame lights'
+    placement, then each object drawn."""
+    c = scene.camera
     display = [
         "glClear(GL_COLOR_BUFFER_BIT | GL_DEPTH_BUFFER_BIT)",
         "glMatrixMode(GL_MODELVIEW)",
@@ -75,31 +89,36 @@ def gl_program(scene: Scene, rotation: np.ndarray) -> str:
         display += [line for light in world for line in _placement(light)]
     enabled = {light.index for light in scene.lights if light.enabled}
     for o in scene.objects:
-        display += [f"// {o.name}", "glPushMatrix()"]
-        if not np.array_equal(o.model_matrix, np.eye(4)):
-            display.append(f"glMultMatrixf({_matrix(o.model_matrix)})")
-        for index in sorted(enabled ^ set(o.lights)):
-            display.append(f"{'glEnable' if index in o.lights else 'glDisable'}(GL_LIGHT{index})")
-        display.append(f"glShadeModel({'GL_FLAT' if o.shade_model == 'flat' else 'GL_SMOOTH'})")
-        if o.normalize:
-            display.append(f"glEnable({'GL_RESCALE_NORMAL' if o.normalize == 'rescale' else 'GL_NORMALIZE'})")
-        if o.lighting == "pixel":
-            display.append(
-                "// lit per pixel: the same equation at each fragment, a shader's work, not fixed-function GL"
-            )
-        display += _material("GL_FRONT_AND_BACK", o.material)
-        if o.back_keys:
-            display += _material("GL_BACK", o.back_material, o.back_keys)
-        source = o.mesh_source
-        if isinstance(source, dict) and source.get("primitive") == "cylinder":
-            display.append(f"drawCylinder({source.get('strips', 10)})")
-        else:
-            display.append(f"// draw {o.name}'s {len(o.mesh.faces)} triangles: glBegin(GL_TRIANGLES) ... glEnd()")
-        if o.normalize:
-            display.append(f"glDisable({'GL_RESCALE_NORMAL' if o.normalize == 'rescale' else 'GL_NORMALIZE'})")
-        display.append("glPopMatrix()")
+        display += _object(o, enabled)
     display.append("glutSwapBuffers()")
-    return "\n".join(["void init(void)", "{", *_body(init), "}", "", "void display(void)", "{", *_body(display), "}"])
+    return display
+
+
+def _object(o, enabled: set[int]) -> list[str]:
+    """One object's statements in display(): its model matrix, lights, shading and materials,
+    and its draw."""
+    lines = [f"// {o.name}", "glPushMatrix()"]
+    if not np.array_equal(o.model_matrix, np.eye(4)):
+        lines.append(f"glMultMatrixf({_matrix(o.model_matrix)})")
+    for index in sorted(enabled ^ set(o.lights)):
+        lines.append(f"{'glEnable' if index in o.lights else 'glDisable'}(GL_LIGHT{index})")
+    lines.append(f"glShadeModel({'GL_FLAT' if o.shade_model == 'flat' else 'GL_SMOOTH'})")
+    if o.normalize:
+        lines.append(f"glEnable({'GL_RESCALE_NORMAL' if o.normalize == 'rescale' else 'GL_NORMALIZE'})")
+    if o.lighting == "pixel":
+        lines.append("// lit per pixel: the same equation at each fragment, a shader's work, not fixed-function GL")
+    lines += _material("GL_FRONT_AND_BACK", o.material)
+    if o.back_keys:
+        lines += _material("GL_BACK", o.back_material, o.back_keys)
+    source = o.mesh_source
+    if isinstance(source, dict) and source.get("primitive") == "cylinder":
+        lines.append(f"drawCylinder({source.get('strips', 10)})")
+    else:
+        lines.append(f"// draw {o.name}'s {len(o.mesh.faces)} triangles: glBegin(GL_TRIANGLES) ... glEnd()")
+    if o.normalize:
+        lines.append(f"glDisable({'GL_RESCALE_NORMAL' if o.normalize == 'rescale' else 'GL_NORMALIZE'})")
+    lines.append("glPopMatrix()")
+    return lines
 
 
 def _material(side: str, material, names=keys.MATERIAL_VALUES) -> list[str]:
