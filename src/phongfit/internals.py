@@ -12,10 +12,10 @@ from ._fit._options import solver_of as solver_of
 from ._fit._problem import make_setup as make_setup
 from ._fit._search import coarse as coarse
 from ._fit._solve import best_index as best_index, compiled_solver as compiled_solver
-from ._fit._solvers import STATIONARY as STATIONARY, stationary as stationary
 from ._gradcheck import DEFAULT_STEP as DEFAULT_STEP, finite_difference_steps as finite_difference_steps
 from ._image import vertex_points as vertex_points
 from ._io import atomic_write_text as atomic_write_text
+from ._least_squares import STATIONARY as STATIONARY, stationary as stationary
 from ._lighting import LOOP_MIN_POINTS as LOOP_MIN_POINTS, shade_objects as shade_objects
 from ._params import flatten as flatten, resolve as resolve
 from ._scene import with_camera as with_camera
