@@ -34,7 +34,8 @@ class Explanation:
     (`residuals` of them) after and before; `cost_reduction` = 1 − cost/start_cost, clipped to
     [0, 1]. `bic` = n·log(2·cost/n) + k·log n for k unknowns; `evidence` = BIC(no change) − bic,
     how strongly the change beats leaving the scene as it is. `good`: the group explains the
-    difference (see `explain`). `gl`: the change as GL calls, one per value that moved, each
+    difference (see `explain`). `converged`: the fit's stationary test (or its tolerances) holds
+    after the last step. `gl`: the change as GL calls, one per value that moved, each
     value written as a person would: at a bound when it lies within 2 standard errors of it, else
     rounded to its standard error's leading digit (at most 4 significant digits).
     """
