@@ -9,18 +9,17 @@ from ._compile import PROGRAMS as PROGRAMS
 from ._explain import GOOD_REDUCTION as GOOD_REDUCTION, candidate_groups as candidate_groups
 from ._fit import (
     QUANTUM as QUANTUM,
-    STATIONARY as STATIONARY,
     best_index as best_index,
     coarse as coarse,
     compiled_solver as compiled_solver,
     load_target as load_target,
     make_setup as make_setup,
     solver_of as solver_of,
-    stationary as stationary,
 )
 from ._gradcheck import DEFAULT_STEP as DEFAULT_STEP, finite_difference_steps as finite_difference_steps
 from ._image import build_renderer as build_renderer, vertex_points as vertex_points
 from ._io import atomic_write_text as atomic_write_text
+from ._least_squares import STATIONARY as STATIONARY, stationary as stationary
 from ._lighting import LOOP_MIN_POINTS as LOOP_MIN_POINTS, shade_objects as shade_objects
 from ._params import flatten as flatten, resolve as resolve
 from ._scene import with_camera as with_camera
