@@ -1,50 +1,77 @@
+"""The suite's fixtures and hooks; what test files share besides is in helpers.py.
+
+One compilation cache for the whole session, so that what one pytest-xdist worker, test file or
+`phongfit` command compiles, the others load: the controlling process makes a temporary folder
+(removed at the end), or takes $PHONGFIT_TEST_CACHE_DIR (kept; "off": no cache), and its workers
+inherit it through that variable. Every process of the session keeps its programs there: each
+that runs tests, each command the tests run ($PHONGFIT_CACHE_DIR), each script (JAX's variables).
+Tests of what a first run does, or of how long one takes, give their processes a folder of their
+own (test_startup.py, test_bench.py) or none (`cache_off`)."""
+
 import os
+import shutil
+import tempfile
 
 import numpy as np
 import pytest
+from helpers import COUNTED
 
 import phongfit
 
-# The command turns on JAX's persistent compilation cache in the user's cache folder: not in tests
-# (those of the cache give their subprocesses a folder of their own).
-os.environ["PHONGFIT_CACHE_DIR"] = "off"
+SESSION_CACHE = "PHONGFIT_TEST_CACHE_DIR"  # "off": the session without one
+JAX_KEEPS_ALL = ("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES")
 
 
-def one_vertex_scene(
-    *,
-    vertex=(0.0, 0.0, 0.0),
-    normal=(0.0, 0.0, 1.0),
-    lights=(),
-    material=None,
-    light_model=None,
-    camera=None,
-    **obj,
-):
-    """A scene whose first object's vertex 0 is `vertex` with `normal` (object coordinates);
-    the camera looks down −z from (0, 0, 10) unless given, so world = eye + (0, 0, −10)."""
-    far = [[100.0, 0.0, 0.0], [0.0, 100.0, 0.0]]
-    scene = {
-        "camera": camera or {"eye": [0.0, 0.0, 10.0], "center": [0.0, 0.0, 0.0], "width": 8, "height": 8},
-        "light_model": {"ambient": [0.0, 0.0, 0.0, 1.0], **(light_model or {})},
-        "lights": list(lights),
-        "objects": [
-            {
-                "mesh": {
-                    "vertices": [list(vertex), *far],
-                    "normals": [list(normal), [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]],
-                    "faces": [[0, 1, 2]],
-                },
-                "material": material or {},
-                **obj,
-            }
-        ],
-    }
-    return scene
+def pytest_configure(config):
+    if not hasattr(config, "workerinput") and not os.environ.get(SESSION_CACHE):
+        os.environ[SESSION_CACHE] = config.phongfit_made_cache = tempfile.mkdtemp(prefix="phongfit-test-cache-")
+    os.environ["PHONGFIT_CACHE_DIR"] = os.environ[SESSION_CACHE]
+    if _session_folder() is not None:  # and JAX's configuration in every process the tests start
+        os.environ.update(dict.fromkeys(JAX_KEEPS_ALL, "0"), JAX_COMPILATION_CACHE_DIR=_session_folder())
 
 
-def lit(scene, side=0):
-    """RGBA at vertex 0 of object 0: front (side 0) or back (side 1)."""
-    return phongfit.shade_vertices(scene)[0][side][0]
+def pytest_unconfigure(config):
+    if made := getattr(config, "phongfit_made_cache", None):
+        shutil.rmtree(made, ignore_errors=True)
+
+
+def _use_cache(folder: str | None) -> None:
+    """JAX's persistent cache (and phongfit's store in it) in `folder` in this process; none if None."""
+    import jax
+    from jax.experimental.compilation_cache import compilation_cache
+
+    if jax.config.jax_compilation_cache_dir == folder:
+        return
+    if folder is None:
+        jax.config.update("jax_compilation_cache_dir", None)
+        compilation_cache.reset_cache()
+    else:
+        phongfit.enable_compilation_cache(folder)
+
+
+def _session_folder() -> str | None:
+    return None if os.environ[SESSION_CACHE] == "off" else os.environ[SESSION_CACHE]
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _session_cache():
+    """The session's cache in each process that runs tests, before any module's fixtures."""
+    _use_cache(_session_folder())
+
+
+@pytest.fixture(autouse=True)
+def _session_cache_kept(_session_cache):
+    """The session's cache back after a test that moved it (the bench turns it off)."""
+    yield
+    _use_cache(_session_folder())
+
+
+@pytest.fixture
+def cache_off(monkeypatch):
+    """No persistent cache in the test, nor in the processes it starts: each compiles all it runs."""
+    monkeypatch.setenv("PHONGFIT_CACHE_DIR", "off")
+    monkeypatch.delenv("JAX_COMPILATION_CACHE_DIR", raising=False)
+    _use_cache(None)
 
 
 @pytest.fixture
@@ -52,7 +79,6 @@ def approx():
     return lambda expected: pytest.approx(np.asarray(expected, dtype=float), abs=2e-6)
 
 
-COUNTED = "counted: "
 _COUNTS: dict[tuple[str, str], str] = {}
 
 

@@ -2,7 +2,6 @@
 same equation as phongfit's evaluator (so that its ratios compare the same work)."""
 
 import json
-import os
 
 import jax.numpy as jnp
 import numpy as np
@@ -33,11 +32,9 @@ def quick(tmp_path_factory):
     """The quick bench's JSON, run with the command's compilation cache in a folder of its own
     (`bench_cache`), which it must leave empty: its compile times are compilations."""
     out = tmp_path_factory.mktemp("bench") / "bench.json"
-    os.environ["PHONGFIT_CACHE_DIR"] = str(tmp_path_factory.mktemp("bench_cache"))
-    try:
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setenv("PHONGFIT_CACHE_DIR", str(tmp_path_factory.mktemp("bench_cache")))
         assert main(["bench", "--quick", "--json", str(out)]) == 0
-    finally:
-        os.environ["PHONGFIT_CACHE_DIR"] = "off"  # conftest's
     return out
 
 

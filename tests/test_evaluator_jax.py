@@ -14,7 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import one_vertex_scene
+from helpers import one_vertex_scene
 
 import phongfit
 from phongfit import internals

@@ -9,7 +9,7 @@ import tempfile
 
 import numpy as np
 import pytest
-from conftest import COUNTED
+from helpers import COUNTED
 from test_targets import srgb_encoded
 
 import phongfit

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import COUNTED
+from helpers import COUNTED
 from hypothesis import given, settings, strategies as st
 from hypothesis.extra.numpy import arrays
 

@@ -13,7 +13,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import COUNTED
+from helpers import COUNTED
 
 import phongfit
 from phongfit import internals, load_problem

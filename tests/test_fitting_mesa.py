@@ -49,7 +49,7 @@ import pytest
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import gl_reference as gl  # noqa: E402
-from conftest import COUNTED
+from helpers import COUNTED
 
 import phongfit  # noqa: E402
 from phongfit import load_problem  # noqa: E402

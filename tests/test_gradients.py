@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import jax.test_util
 import numpy as np
 import pytest
-from conftest import COUNTED, one_vertex_scene
+from helpers import COUNTED, one_vertex_scene
 
 import phongfit
 from phongfit.internals import DEFAULT_STEP, finite_difference_steps, main

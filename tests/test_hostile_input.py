@@ -14,7 +14,7 @@ import tomllib
 import jax
 import numpy as np
 import pytest
-from conftest import COUNTED
+from helpers import COUNTED
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 import phongfit

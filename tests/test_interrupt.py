@@ -104,6 +104,7 @@ def check_outcome(folder: pathlib.Path, status: int, last: str) -> str:
 
 
 @pytest.mark.slow
+@pytest.mark.usefixtures("cache_off")  # every run as long as the one measured: each compiles all it runs
 def test_ctrl_c_at_random_moments_exits_130_and_leaves_whole_files(problem, tmp_path):
     """SIGINT at delays uniform from 0 to past the end of a run (its length measured first)."""
     folder = tmp_path / "measured"

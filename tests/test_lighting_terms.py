@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import lit, one_vertex_scene
+from helpers import lit, one_vertex_scene
 
 import phongfit
 
