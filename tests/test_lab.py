@@ -125,8 +125,8 @@ def test_bad_value_answers_the_one_line_error_and_the_server_goes_on(client, sce
             phongfit.load_scene(data)
         assert error == {"type": "error", "message": str(raised.value)}
         assert "\n" not in error["message"] and "spot_cutoff" in error["message"]
-        ws.send_json({"op": "set", "path": "camera.eye", "value": [0, 0, 0]})  # not a control: no path from the page
-        assert ws.receive_json()["message"] == "camera.eye: not a value of this scene"
+        ws.send_json({"op": "set", "path": "camera.width", "value": 64})  # not a control: no path from the page
+        assert ws.receive_json()["message"] == "camera.width: not a value of this scene"
         ws.send_json({"op": "set", "path": SHININESS, "value": 10.0})
         assert np.array_equal(decode(ws.receive_bytes()), eight_bit(scene))
 
@@ -248,6 +248,24 @@ def test_each_slider_steps_by_a_round_share_of_its_values(scene):
 def test_a_scene_given_as_data_is_named_the_scene():
     with pytest.raises(phongfit.SceneError, match="^the scene: lights\\[0\\]"):
         phongfit.load_scene({"lights": [{"positon": [0, 0, 1, 1]}], "objects": []})
+
+
+def test_the_camera_is_a_control(client, scene):
+    """gluLookAt's eye and gluPerspective's fovy set from the page: the frame is the render of
+    the scene with that camera, and an eye on the point looked at is refused in one line."""
+    sid = open_session(client)
+    with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
+        ws.receive_bytes()
+        ws.send_json({"op": "set", "path": "camera.eye", "value": [3.0, 2.0, 9.0]})
+        ws.receive_bytes()
+        ws.send_json({"op": "set", "path": "camera.fovy", "value": 45.0})
+        frame = decode(ws.receive_bytes())
+        ws.send_json({"op": "set", "path": "camera.eye", "value": [0.0, 0.0, 0.0]})
+        refused = ws.receive_json()
+    data = phongfit.scene_to_dict(scene)
+    data["camera"].update(eye=[3.0, 2.0, 9.0], fovy=45.0)
+    assert np.abs(frame.astype(int) - eight_bit(phongfit.load_scene(data))).max() <= 1
+    assert refused["type"] == "error" and "camera" in refused["message"]
 
 
 def test_code_and_toml_are_the_state(client, scene):

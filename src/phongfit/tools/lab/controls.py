@@ -54,11 +54,27 @@ def describe(scene: Scene) -> list[dict]:
             ],
         }
     ]
+    groups.append({"title": "gluLookAt, gluPerspective", "controls": _camera_controls(data["camera"])})
     for k, light in enumerate(data["lights"]):
         groups.append({"title": f"GL_LIGHT{light['index']}", "controls": _light_controls(k, light)})
     for k, (obj, o) in enumerate(zip(data["objects"], scene.objects)):
         groups.append({"title": f"object {obj['name']}", "controls": _object_controls(k, obj, o)})
     return groups
+
+
+def _camera_controls(camera: dict) -> list[dict]:
+    """The eye, the point looked at and the up vector (gluLookAt), and the field of view
+    (gluPerspective's fovy): each changes what is traced (a new Renderer)."""
+    scale = max(20.0, 2 * max(abs(x) for x in [*camera["eye"], *camera["center"]]))
+    place = {"kind": "vector", "min": -scale, "max": scale, "names": "xyz"}
+    return [
+        _control("camera.eye", "gluLookAt eye", camera["eye"], True, **place),
+        _control("camera.center", "gluLookAt center", camera["center"], True, **place),
+        _control("camera.up", "gluLookAt up", camera["up"], True, kind="vector", min=-1.0, max=1.0, names="xyz"),
+        _control(
+            "camera.fovy", "gluPerspective fovy", camera["fovy"], True, kind="number", min=1.0, max=179.0, step=1.0
+        ),
+    ]
 
 
 def _light_controls(k: int, light: dict) -> list[dict]:
@@ -193,8 +209,8 @@ def edit(data: dict, path: str, value) -> dict:
     true, false or "rescale"."""
     data = copy.deepcopy(data)
     section, *rest = path.split(".")
-    if section == "light_model":
-        data["light_model"][rest[0]] = value
+    if section in ("light_model", "camera"):
+        data[section][rest[0]] = value
         return data
     table = data[section][int(rest[0])]
     if rest[1] in keys.SIDES:
