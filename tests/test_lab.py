@@ -430,6 +430,52 @@ def test_sensitivity_and_hidden_change(client, scene):
     assert refused == {"type": "error", "message": "tick at least one value to fit"}
 
 
+def test_a_hidden_change_may_be_any_group_explain_names_and_shows():
+    """Over draws, the hidden change reaches other lights and objects than the first, a spot and
+    an attenuation, as explain's groups do; each shows in the image and stays in GL's ranges."""
+    from phongfit.tools.lab.hidden import VISIBLE, hidden_change
+
+    raised = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 1.0], [0.0, 0.0, 0.0, 1.0]]
+    scene = phongfit.load_scene(
+        {
+            "camera": {"eye": [0.0, -4.0, 9.0], "width": 24, "height": 24},
+            "lights": [
+                {"frame": "world", "position": [2.0, -2.0, 5.0, 1.0], "linear_attenuation": 0.05},
+                {
+                    "frame": "world",
+                    "position": [0.0, 0.0, 5.0, 1.0],
+                    "spot_direction": [0.0, 0.0, -1.0],
+                    "spot_cutoff": 40.0,
+                    "diffuse": [0.8, 0.8, 0.8, 1.0],  # GL_LIGHT1's default is black
+                    "specular": [0.5, 0.5, 0.5, 1.0],
+                },
+            ],
+            "objects": [
+                {
+                    "name": "ball",
+                    "mesh": {"primitive": "sphere"},
+                    "model_matrix": raised,
+                    "material": {"specular": [0.5, 0.5, 0.5, 1.0], "shininess": 20.0},
+                },
+                {"name": "floor", "mesh": {"primitive": "plane", "size": [6.0, 6.0], "subdivisions": 12}},
+            ],
+        }
+    )
+    seen, rng, before = set(), np.random.default_rng(0), phongfit.render(scene)
+    for _ in range(60):
+        group, values, image = hidden_change(scene, rng)
+        seen.add(group)
+        assert np.abs(image - before).max() > VISIBLE
+        for path, value in values.items():
+            if path.endswith(("diffuse", "specular", "ambient")):
+                assert np.all((0 <= value) & (value <= 1)), (path, value)
+            if path.endswith(("shininess", "spot_exponent")):
+                assert 0 <= value <= 128
+    names = " ".join(seen)
+    for part in ("lights.1", "objects.floor", "spot", "attenuation", "shininess", "position"):
+        assert part in names, (part, sorted(seen))
+
+
 @pytest.mark.slow
 def test_quiz_runs_from_the_page_with_its_renders(client, scene):
     from phongfit.tools import quiz

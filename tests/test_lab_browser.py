@@ -168,8 +168,9 @@ def test_hidden_change_is_named_by_what_changed_and_recovered_by_the_fit(server,
     fitted = browser.execute_script("return window.lab.fitted")
     hidden = fitted["hidden"]
     assert sorted(ticked) == sorted(hidden["values"])
-    for row in fitted["rows"]:
-        assert np.allclose(row["value"], hidden["values"][row["path"]], rtol=0.02, atol=0.01), row
+    for row in fitted["rows"]:  # a value the image cannot tell from another (attenuation's terms) is said so
+        if row["determined"]:
+            assert np.allclose(row["value"], hidden["values"][row["path"]], rtol=0.02, atol=0.01), row
     assert "step" in browser.find_element(By.ID, "fit-log").text
     if SHOTS:
         browser.save_screenshot(f"{SHOTS}/lab_fit.png")

@@ -24,9 +24,10 @@ from ..._errors import SceneError
 from ..._fit import load_target
 from ..._fit._solve import live_steps
 from ..._io import FORMATS
-from ..._scene import Scene, keys, scene_to_dict, to_toml
+from ..._scene import Scene, scene_to_dict, to_toml
 from ..quiz import format_answers, quiz
 from . import code, controls
+from .hidden import hidden_change
 from .session import Session, png
 
 MAX_UPLOAD_BYTES = 16 * 2**20
@@ -234,36 +235,15 @@ def _sensitivity(session: Session, free: str) -> dict:
     return _image_message("sensitivity", image, free=free, limit=limit, labels=list(result.labels))
 
 
-HIDDEN_CHANGES = ("position", "colours", "shininess", "ambient")
-
-
 def _hidden(session: Session) -> dict:
-    """A random change of one group of the shown scene's values, as `explain` groups them (the
-    first light's position or colours, the first object's shininess, the light-model ambient),
-    kept from the page: only its image is sent. Each change is large enough to see and inside
-    GL's ranges."""
-    rng = np.random.default_rng()
-    scene = session.shown
-    light, obj = scene.lights[0], scene.objects[0]
-    at = f"lights.{light.index}"
-    kind = HIDDEN_CHANGES[rng.integers(len(HIDDEN_CHANGES))]
-    dim = lambda colour: np.clip(np.asarray(colour[:3]) * rng.uniform(0.4, 0.9, 3), 0.0, 1.0)
-    if kind == "position":
-        shift = rng.uniform(-0.5, 0.5, 3) * np.maximum(np.abs(light.position[:3]), 5.0)
-        values = {f"{at}.position": np.asarray(light.position[:3]) + shift}
-    elif kind == "colours":
-        values = {
-            f"{at}.{c}": dim(getattr(light, c)) if c != "ambient" else np.asarray(light.ambient[:3])
-            for c in keys.LIGHT_COLOURS
-        }
-    elif kind == "shininess":
-        values = {f"objects.{obj.name}.material.shininess": np.float64(rng.uniform(5.0, 60.0))}
-    else:
-        values = {"light_model.ambient": dim(scene.light_model.ambient)}
-    _, render = phongfit.parametrize(scene, list(values))
-    image = np.asarray(render({p: np.asarray(v, np.float32) for p, v in values.items()}))
+    """A random change of one group of the shown scene's values (`hidden.hidden_change`), kept
+    from the page: only its image is sent, until the page's fit has recovered it."""
+    try:
+        group, values, image = hidden_change(session.shown, np.random.default_rng())
+    except ValueError as error:
+        return {"type": "error", "message": str(error)}
     session.target = image[..., :3]
-    session.hidden = {"group": kind, "values": {p: np.asarray(v).tolist() for p, v in values.items()}}
+    session.hidden = {"group": group, "values": {p: np.asarray(v).tolist() for p, v in values.items()}}
     return _image_message("target", image, hidden=True)
 
 
