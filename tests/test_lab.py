@@ -268,6 +268,33 @@ def test_the_camera_is_a_control(client, scene):
     assert refused["type"] == "error" and "camera" in refused["message"]
 
 
+def test_a_light_is_marked_where_it_projects_and_dragged_at_its_depth(tmp_path):
+    """The spot over the floor is marked where gluPerspective·gluLookAt put its position; dragged
+    to (0.3, 0.6) of the image, it is marked there, at its depth in eye space as before, and the
+    frame is the render of the scene with the light there."""
+    root = pathlib.Path(__file__).parents[1]
+    scene = phongfit.load_scene(root / "examples" / "spot_on_floor.toml")
+    camera = scene.camera
+    clip = camera.projection_matrix() @ camera.view_matrix() @ np.append(scene.lights[0].position, 1.0)
+    expected = ((clip[0] / clip[3] + 1) / 2, (1 - clip[1] / clip[3]) / 2)
+    with TestClient(make_app(scene), base_url=LAB) as client:
+        sid = open_session(client)
+        with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
+            ws.receive_bytes()
+            ws.send_json({"op": "watch_lights"})
+            (marker,) = ws.receive_json()["markers"]
+            ws.send_json({"op": "drag_light", "light": 0, "x": 0.3, "y": 0.6})
+            (moved,) = ws.receive_json()["markers"]
+            frame = decode(ws.receive_bytes())
+        (tmp_path / "shown.toml").write_text(client.get(f"/api/session/{sid}/scene.toml").text)
+    state = phongfit.load_scene(tmp_path / "shown.toml")
+    assert marker["light"] == 0 and np.allclose([marker["x"], marker["y"]], expected)
+    assert np.allclose([moved["x"], moved["y"]], [0.3, 0.6])
+    depth = lambda s: (s.camera.view_matrix() @ np.append(s.lights[0].position, 1.0))[2]
+    assert np.isclose(depth(state), depth(scene))
+    assert np.abs(frame.astype(int) - eight_bit(state)).max() <= 1
+
+
 def test_code_and_toml_are_the_state(client, scene):
     sid = open_session(client)
     with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:

@@ -197,3 +197,25 @@ def test_a_wide_scene_is_shown_in_its_aspect_and_a_slider_steps_naturally(browse
         assert [e for e in browser.get_log("browser") if e["level"] == "SEVERE"] == []
     finally:
         stop()
+
+
+def test_a_lights_marker_is_dragged_to_move_the_light(browser):
+    """The spot over the floor has a marker on the frame; dragging it moves the light (the
+    frame changes, and the marker comes back where it was dropped)."""
+    scene = phongfit.load_scene(pathlib.Path(__file__).parents[1] / "examples" / "spot_on_floor.toml")
+    url, stop = _serve(scene)
+    try:
+        browser.get(url)
+        wait_frames(browser, 1)
+        WebDriverWait(browser, 30).until(lambda d: d.find_elements(By.CSS_SELECTOR, ".marker"))
+        before, frames = shown(browser), browser.execute_script("return window.lab.frames")
+        marker = browser.find_element(By.CSS_SELECTOR, ".marker")
+        start = marker.rect
+        ActionChains(browser).click_and_hold(marker).move_by_offset(-60, 120).release().perform()
+        wait_frames(browser, frames + 1)
+        assert np.abs(shown(browser) - before).max() > 10
+        moved = browser.find_element(By.CSS_SELECTOR, ".marker").rect
+        assert abs(moved["x"] - (start["x"] - 60)) <= 3 and abs(moved["y"] - (start["y"] + 120)) <= 3, (start, moved)
+        assert [e for e in browser.get_log("browser") if e["level"] == "SEVERE"] == []
+    finally:
+        stop()

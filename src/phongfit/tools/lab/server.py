@@ -155,7 +155,7 @@ async def _converse(websocket: WebSocket, state: Session | None) -> None:
 
     sending = asyncio.create_task(sender())
     try:
-        await outbox.put(await asyncio.to_thread(_locked, state, state.png))
+        await outbox.put(await asyncio.to_thread(_answer, state, {"op": "frame"}, post))
         while True:
             message = await websocket.receive_json()
             await outbox.put(await asyncio.to_thread(_answer, state, message, post))
@@ -163,11 +163,6 @@ async def _converse(websocket: WebSocket, state: Session | None) -> None:
         pass
     finally:
         sending.cancel()
-
-
-def _locked(session: Session, work):
-    with session.lock:
-        return work()
 
 
 def _error(message: str, status: int = 400) -> JSONResponse:
@@ -179,37 +174,48 @@ def _image_message(kind: str, image: np.ndarray, **fields) -> dict:
 
 
 def _answer(session: Session, message: dict, post):
-    """What the page's `message` asks of `session`: a frame (bytes) after an edit or a turn, or a
+    """What the page's `message` asks of `session`: a frame (bytes) after an edit, a turn or a
+    light's drag (the lights' markers posted just before it, once the page watches them); or a
     JSON message; a refused value's one-line error as {"type": "error"}."""
     op = message.get("op") if isinstance(message, dict) else None
     with session.lock:
         try:
-            if op == "set":
-                session.set(str(message.get("path")), message.get("value"))
+            if op in FRAMES:
+                FRAMES[op](session, message)
+                if session.watching:
+                    post({"type": "markers", "markers": session.markers()})
                 return session.png()
-            if op == "turn":
-                session.turn(float(message.get("dx", 0)), float(message.get("dy", 0)))
-                return session.png()
-            if op == "reset_view":
-                session.reset_view()
-                return session.png()
-            if op == "code":
-                return {"type": "code", "text": code.gl_program(session.scene, session.rotation)}
-            if op == "sensitivity":
-                return _sensitivity(session, str(message.get("free")))
-            if op == "hidden":
-                return _hidden(session)
-            if op == "fit":
-                return _start_fit(session, message.get("free"), post)
-            if op == "explain":
-                return _explain(session)
-            if op == "quiz":
-                return {"type": "quiz", "answers": [_quiz_answer(a) for a in quiz(session.shown)]}
+            if op in ANSWERS:
+                return ANSWERS[op](session, message, post)
         except SceneError as error:
             return {"type": "error", "message": str(error)}
         except KeyError as error:
             return {"type": "error", "message": f"{error.args[0]}: not a value of this scene"}
     return {"type": "error", "message": f"unknown request {op!r}"}
+
+
+FRAMES = {  # the requests answered by a new frame
+    "set": lambda s, m: s.set(str(m.get("path")), m.get("value")),
+    "turn": lambda s, m: s.turn(float(m.get("dx", 0)), float(m.get("dy", 0))),
+    "reset_view": lambda s, m: s.reset_view(),
+    "drag_light": lambda s, m: s.drag_light(int(m.get("light")), float(m.get("x")), float(m.get("y"))),
+    "frame": lambda s, m: None,
+}
+ANSWERS = {  # the requests answered by a JSON message
+    "code": lambda s, m, post: {"type": "code", "text": code.gl_program(s.scene, s.rotation)},
+    "sensitivity": lambda s, m, post: _sensitivity(s, str(m.get("free"))),
+    "hidden": lambda s, m, post: _hidden(s),
+    "fit": lambda s, m, post: _start_fit(s, m.get("free"), post),
+    "explain": lambda s, m, post: _explain(s),
+    "quiz": lambda s, m, post: {"type": "quiz", "answers": [_quiz_answer(a) for a in quiz(s.shown)]},
+    "watch_lights": lambda s, m, post: _watch(s),
+}
+
+
+def _watch(session: Session) -> dict:
+    """From now on, each frame comes after the lights' markers; these are the current ones."""
+    session.watching = True
+    return {"type": "lights", "markers": session.markers()}
 
 
 def _quiz_answer(answer) -> dict:

@@ -53,6 +53,7 @@ class Session:
         self.fit = None  # the session's running or finished fit
         self.target = None  # (H, W, 3) float target the fit and explain compare with
         self.hidden = None  # the hidden change, in words, told once it is fitted
+        self.watching = False  # whether the page shows the lights' markers
         self._drawn: Renderer | None = None  # the shown scene's, padded
 
     @property
@@ -82,6 +83,38 @@ class Session:
         self.rotation = rotation(world_axis, np.radians(TRACKBALL_DEGREES_PER_PIXEL * length)) @ self.rotation
         self._drawn = None
 
+    def markers(self) -> list[dict]:
+        """Where each enabled positional light in front of the eye projects in the shown image,
+        as fractions of its width and height from the top left (outside [0, 1] where it is
+        outside the view): {"light", "x", "y"}. A light behind the eye has no marker."""
+        shown, found = self.shown, []
+        view, projection = shown.camera.view_matrix(), shown.camera.projection_matrix()
+        for light in shown.lights:
+            if light.directional or not light.enabled:
+                continue
+            eye = _eye_position(light, view)
+            clip = projection @ np.append(eye, 1.0)
+            if eye[2] < 0 and clip[3] > 0:
+                x, y = clip[:2] / clip[3]
+                found.append({"light": light.index, "x": float((x + 1) / 2), "y": float((1 - y) / 2)})
+        return found
+
+    def drag_light(self, index: int, x: float, y: float) -> None:
+        """Move GL light `index` to where the shown image's point (x, y) (fractions, from the top
+        left) looks, at the light's depth in eye space, in the light's own frame."""
+        shown = self.shown
+        k = shown.light_position(index)
+        if k is None or shown.lights[k].directional:
+            raise KeyError(f"lights.{index}")
+        light, view = shown.lights[k], shown.camera.view_matrix()
+        depth = _eye_position(light, view)[2]
+        inverse = np.linalg.inv(shown.camera.projection_matrix())
+        ray = inverse @ np.array([2 * x - 1, 1 - 2 * y, -1.0, 1.0])
+        eye = ray[:3] / ray[3] * (depth / (ray[2] / ray[3]))
+        to_eye = (view if light.frame == "world" else np.eye(4)) @ np.asarray(light.model_matrix, np.float64)
+        own = np.linalg.solve(to_eye, np.append(eye, 1.0))
+        self.set(f"lights.{k}.position", [*(own[:3] / own[3] * light.w).tolist(), light.w])
+
     def reset_view(self) -> None:
         self.rotation = np.eye(4)
         self._drawn = None
@@ -110,6 +143,13 @@ def _frame(renderer: Renderer, lighting) -> jax.Array:
         .set(renderer.colours(lighting), mode="drop")
     )
     return jnp.round(255.0 * jnp.clip(image, 0.0, 1.0)).astype(jnp.uint8).reshape(height, width, 4)
+
+
+def _eye_position(light, view: np.ndarray) -> np.ndarray:
+    """A positional light's point in eye space (`Light.in_eye_space`, in NumPy)."""
+    m = (view if light.frame == "world" else np.eye(4)) @ np.asarray(light.model_matrix, np.float64)
+    point = m @ light.homogeneous
+    return point[:3] / point[3]
 
 
 def padded(renderer: Renderer) -> Renderer:

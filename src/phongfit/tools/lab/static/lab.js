@@ -131,6 +131,7 @@ function receive(event) {
     return;
   }
   const m = JSON.parse(event.data);
+  if (m.type === "markers") { showMarkers(m.markers); return; }
   if (m.type === "fit_step") { $("fit-log").textContent += `step ${m.step}  cost ${m.cost.toPrecision(6)}\n`; return; }
   if (m.type === "fit_done") { fitDone(m); return; }
   if (m.type === "fit_error") { showError(m.message); return; }
@@ -142,6 +143,7 @@ function receive(event) {
     $("sens-note").textContent = `σ·∂(R+G+B)/∂${m.free}: red up, blue down, white no change; ±${m.limit.toPrecision(3)} at full colour`;
   } else if (m.type === "target") showImage("target", m.png);
   else if (m.type === "quiz") showQuiz(m.answers);
+  else if (m.type === "lights") showMarkers(m.markers);
   else if (m.type === "fit_started") $("fit-log").textContent = `fitting ${m.free.join(", ")}\n`;
   else if (m.type === "explain") {
     $("explain-out").textContent = m.text;
@@ -193,6 +195,31 @@ function fitDone(m) {
   lab.fitted = m;
 }
 
+function showMarkers(markers) { // each positional light where it projects; drag one to move the light
+  const view = $("markers");
+  view.replaceChildren(...markers.map((m) => {
+    const dot = document.createElement("div");
+    dot.className = "marker";
+    dot.dataset.light = m.light;
+    dot.title = `GL_LIGHT${m.light}: drag to move it (at its depth in eye space)`;
+    dot.style.left = `${100 * Math.min(Math.max(m.x, 0), 1)}%`;
+    dot.style.top = `${100 * Math.min(Math.max(m.y, 0), 1)}%`;
+    dot.addEventListener("pointerdown", (e) => { e.stopPropagation(); dot.setPointerCapture(e.pointerId); dot.dragging = true; });
+    dot.addEventListener("pointermove", (e) => {
+      if (!dot.dragging) return;
+      const box = $("frame").getBoundingClientRect();
+      dot.style.left = `${e.clientX - box.left}px`;
+      dot.style.top = `${e.clientY - box.top}px`;
+    });
+    dot.addEventListener("pointerup", (e) => {
+      dot.dragging = false;
+      const box = $("frame").getBoundingClientRect();
+      ask("drag_light", { light: m.light, x: (e.clientX - box.left) / box.width, y: (e.clientY - box.top) / box.height });
+    });
+    return dot;
+  }));
+}
+
 function trackball() {
   const img = $("frame");
   let last = null;
@@ -224,6 +251,7 @@ async function start() {
   lab.socket.addEventListener("close", () => showError("the lab's server has gone; restart phongfit lab and reload"));
   trackball();
   $("frame").addEventListener("load", fitFrame);
+  ask("watch_lights");
   $("reset-view").addEventListener("click", () => ask("reset_view"));
   $("show-code").addEventListener("click", () => ask("code"));
   $("sens-run").addEventListener("click", () => ask("sensitivity", { free: $("sens-value").value }));
