@@ -295,6 +295,39 @@ def test_a_light_is_marked_where_it_projects_and_dragged_at_its_depth(tmp_path):
     assert np.abs(frame.astype(int) - eight_bit(state)).max() <= 1
 
 
+def test_lights_and_objects_are_added_and_removed_from_the_page(tmp_path):
+    """A light is added with GL's lowest free index and an object at the point looked at; each
+    comes with the page's controls made anew and a frame that is the render of the new scene;
+    each is removed again; a ninth light is refused in one line."""
+    scene = internals.with_camera(phongfit.default_scene(), {"width": 48, "height": 48})
+    with TestClient(make_app(scene), base_url=LAB) as client:
+        sid = open_session(client)
+        with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
+            ws.receive_bytes()
+            titles = []
+            for op in ({"op": "add_light"}, {"op": "add_object"}):
+                ws.send_json(op)
+                titles.append([g["title"] for g in ws.receive_json()["controls"]])
+                frame = decode(ws.receive_bytes())
+            (tmp_path / "added.toml").write_text(client.get(f"/api/session/{sid}/scene.toml").text)
+            added = phongfit.load_scene(tmp_path / "added.toml")
+            ws.send_json({"op": "remove_light", "light": 1})
+            after_light = [g["title"] for g in ws.receive_json()["controls"]]
+            ws.receive_bytes()
+            ws.send_json({"op": "remove_object", "object": "sphere1"})
+            after_object = [g["title"] for g in ws.receive_json()["controls"]]
+            removed = decode(ws.receive_bytes())
+    full = phongfit.scene_to_dict(scene)
+    full["lights"] = [{"index": i, "position": [0.0, 0.0, 1.0, 0.0]} for i in range(8)]
+    with pytest.raises(phongfit.SceneError, match="all 8 of GL's lights are in use"):
+        lab_session.Session(phongfit.load_scene(full)).add_light()
+    assert "GL_LIGHT1" in titles[0] and "object sphere1" in titles[1]
+    assert [light.index for light in added.lights] == [0, 1] and added.objects[1].name == "sphere1"
+    assert np.abs(frame.astype(int) - eight_bit(added)).max() <= 1
+    assert "GL_LIGHT1" not in after_light and "object sphere1" not in after_object
+    assert np.abs(removed.astype(int) - eight_bit(scene)).max() <= 1
+
+
 def test_code_and_toml_are_the_state(client, scene):
     sid = open_session(client)
     with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:

@@ -26,8 +26,9 @@ def _control(path: str, gl: str, value, geometry: bool = False, free: str | None
 
 
 def describe(scene: Scene) -> list[dict]:
-    """The controls of every GL value of `scene`, in groups: the light model, each light, each
-    object. Each control's `path` is where `edit` writes it."""
+    """The controls of every GL value of `scene`, in groups: the light model, the camera, each
+    light, each object (a light's and an object's group with the request that removes it). Each
+    control's `path` is where `edit` writes it."""
     data = scene_to_dict(scene)
     model = data["light_model"]
     groups = [
@@ -56,9 +57,11 @@ def describe(scene: Scene) -> list[dict]:
     ]
     groups.append({"title": "gluLookAt, gluPerspective", "controls": _camera_controls(data["camera"])})
     for k, light in enumerate(data["lights"]):
-        groups.append({"title": f"GL_LIGHT{light['index']}", "controls": _light_controls(k, light)})
+        remove = {"op": "remove_light", "light": light["index"]}
+        groups.append({"title": f"GL_LIGHT{light['index']}", "controls": _light_controls(k, light), "remove": remove})
     for k, (obj, o) in enumerate(zip(data["objects"], scene.objects)):
-        groups.append({"title": f"object {obj['name']}", "controls": _object_controls(k, obj, o)})
+        remove = {"op": "remove_object", "object": obj["name"]}
+        groups.append({"title": f"object {obj['name']}", "controls": _object_controls(k, obj, o), "remove": remove})
     return groups
 
 

@@ -182,6 +182,8 @@ def _answer(session: Session, message: dict, post):
         try:
             if op in FRAMES:
                 FRAMES[op](session, message)
+                if op in REBUILT:
+                    post({"type": "controls", "controls": controls.describe(session.scene)})
                 if session.watching:
                     post({"type": "markers", "markers": session.markers()})
                 return session.png()
@@ -200,7 +202,12 @@ FRAMES = {  # the requests answered by a new frame
     "reset_view": lambda s, m: s.reset_view(),
     "drag_light": lambda s, m: s.drag_light(int(m.get("light")), float(m.get("x")), float(m.get("y"))),
     "frame": lambda s, m: None,
+    "add_light": lambda s, m: s.add_light(),
+    "remove_light": lambda s, m: s.remove_light(int(m.get("light"))),
+    "add_object": lambda s, m: s.add_object(),
+    "remove_object": lambda s, m: s.remove_object(str(m.get("object"))),
 }
+REBUILT = ("add_light", "remove_light", "add_object", "remove_object")  # the page's controls made anew
 ANSWERS = {  # the requests answered by a JSON message
     "code": lambda s, m, post: {"type": "code", "text": code.gl_program(s.scene, s.rotation)},
     "sensitivity": lambda s, m, post: _sensitivity(s, str(m.get("free"))),

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..._display import png_bytes
+from ..._errors import SceneError
 from ..._image import Renderer, prepare
 from ..._scene import Scene, load_scene, scene_to_dict
 from ..._state import to_jax
@@ -40,6 +41,7 @@ def rotation(axis: np.ndarray, radians: float) -> np.ndarray:
 
 
 TRACKBALL_DEGREES_PER_PIXEL = 0.5
+MAX_LIGHTS = 8  # GL_LIGHT0 to GL_LIGHT7
 
 
 class Session:
@@ -71,6 +73,56 @@ class Session:
             self._drawn = None
             self.controls = controls.paths(scene)
         self.scene = scene
+
+    def add_light(self) -> None:
+        """A point light in the eye frame, beside the viewer, white, with GL's lowest free index."""
+        used = {light.index for light in self.scene.lights}
+        free = [i for i in range(MAX_LIGHTS) if i not in used]
+        if not free:
+            raise SceneError(self.scene.source, "lights", f"all {MAX_LIGHTS} of GL's lights are in use")
+        white = [1.0, 1.0, 1.0, 1.0]
+        light = {"index": free[0], "position": [2.0, 2.0, 0.0, 1.0], "diffuse": white, "specular": white}
+
+        def add(data):
+            data["lights"].append(light)
+            for obj in data["objects"]:
+                if "lights" in obj:  # an object that lists the lights it is lit by: this one too
+                    obj["lights"] = [*obj["lights"], free[0]]
+
+        self._rebuilt(add)
+
+    def remove_light(self, index: int) -> None:
+        if self.scene.light_position(index) is None:
+            raise KeyError(f"lights.{index}")
+
+        def remove(data):
+            data["lights"] = [light for light in data["lights"] if light["index"] != index]
+            for obj in data["objects"]:
+                if "lights" in obj:
+                    obj["lights"] = [i for i in obj["lights"] if i != index]
+
+        self._rebuilt(remove)
+
+    def add_object(self, primitive: str = "sphere") -> None:
+        """A unit `primitive` at the point the camera looks at, in GL's default material."""
+        names = {o.name for o in self.scene.objects}
+        name = next(f"{primitive}{k}" for k in range(1, len(names) + 2) if f"{primitive}{k}" not in names)
+        placed = np.eye(4)
+        placed[:3, 3] = self.scene.camera.center
+        obj = {"name": name, "mesh": {"primitive": primitive}, "model_matrix": placed.tolist()}
+        self._rebuilt(lambda data: data["objects"].append(obj))
+
+    def remove_object(self, name: str) -> None:
+        if name not in {o.name for o in self.scene.objects}:
+            raise KeyError(f"objects.{name}")
+        self._rebuilt(lambda data: data.update(objects=[o for o in data["objects"] if o["name"] != name]))
+
+    def _rebuilt(self, change) -> None:
+        """The scene with `change` made to its file data, checked as a file's; its controls anew."""
+        data = scene_to_dict(self.scene)
+        change(data)
+        scene = load_scene(data)
+        self.scene, self.controls, self._drawn = scene, controls.paths(scene), None
 
     def turn(self, dx: float, dy: float) -> None:
         """Drag by (dx, dy) pixels (y down): turn about the axis at right angles to the drag in

@@ -104,6 +104,14 @@ function build(groups) {
     const set = document.createElement("fieldset");
     const legend = document.createElement("legend");
     legend.textContent = group.title;
+    if (group.remove) {
+      const remove = document.createElement("button");
+      remove.type = "button";
+      remove.className = "remove";
+      remove.textContent = "remove";
+      remove.addEventListener("click", () => ask(group.remove.op, group.remove));
+      legend.append(" ", remove);
+    }
     set.append(legend, ...group.controls.map(widget));
     root.append(set);
     group.controls.filter((c) => c.free).forEach((c) => sensitivity.add(new Option(`${c.free} (${c.gl})`, c.free)));
@@ -132,6 +140,7 @@ function receive(event) {
   }
   const m = JSON.parse(event.data);
   if (m.type === "markers") { showMarkers(m.markers); return; }
+  if (m.type === "controls") { build(m.controls); return; }
   if (m.type === "fit_step") { $("fit-log").textContent += `step ${m.step}  cost ${m.cost.toPrecision(6)}\n`; return; }
   if (m.type === "fit_done") { fitDone(m); return; }
   if (m.type === "fit_error") { showError(m.message); return; }
@@ -253,6 +262,8 @@ async function start() {
   $("frame").addEventListener("load", fitFrame);
   ask("watch_lights");
   $("reset-view").addEventListener("click", () => ask("reset_view"));
+  $("add-light").addEventListener("click", () => ask("add_light"));
+  $("add-object").addEventListener("click", () => ask("add_object"));
   $("show-code").addEventListener("click", () => ask("code"));
   $("sens-run").addEventListener("click", () => ask("sensitivity", { free: $("sens-value").value }));
   $("hidden").addEventListener("click", () => ask("hidden"));
