@@ -125,8 +125,8 @@ def test_bad_value_answers_the_one_line_error_and_the_server_goes_on(client, sce
             phongfit.load_scene(data)
         assert error == {"type": "error", "message": str(raised.value)}
         assert "\n" not in error["message"] and "spot_cutoff" in error["message"]
-        ws.send_json({"op": "set", "path": "camera.eye", "value": [0, 0, 0]})  # not a control: no path from the page
-        assert ws.receive_json()["message"] == "camera.eye: not a value of this scene"
+        ws.send_json({"op": "set", "path": "camera.width", "value": 64})  # not a control: no path from the page
+        assert ws.receive_json()["message"] == "camera.width: not a value of this scene"
         ws.send_json({"op": "set", "path": SHININESS, "value": 10.0})
         assert np.array_equal(decode(ws.receive_bytes()), eight_bit(scene))
 
@@ -248,6 +248,84 @@ def test_each_slider_steps_by_a_round_share_of_its_values(scene):
 def test_a_scene_given_as_data_is_named_the_scene():
     with pytest.raises(phongfit.SceneError, match="^the scene: lights\\[0\\]"):
         phongfit.load_scene({"lights": [{"positon": [0, 0, 1, 1]}], "objects": []})
+
+
+def test_the_camera_is_a_control(client, scene):
+    """gluLookAt's eye and gluPerspective's fovy set from the page: the frame is the render of
+    the scene with that camera, and an eye on the point looked at is refused in one line."""
+    sid = open_session(client)
+    with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
+        ws.receive_bytes()
+        ws.send_json({"op": "set", "path": "camera.eye", "value": [3.0, 2.0, 9.0]})
+        ws.receive_bytes()
+        ws.send_json({"op": "set", "path": "camera.fovy", "value": 45.0})
+        frame = decode(ws.receive_bytes())
+        ws.send_json({"op": "set", "path": "camera.eye", "value": [0.0, 0.0, 0.0]})
+        refused = ws.receive_json()
+    data = phongfit.scene_to_dict(scene)
+    data["camera"].update(eye=[3.0, 2.0, 9.0], fovy=45.0)
+    assert np.abs(frame.astype(int) - eight_bit(phongfit.load_scene(data))).max() <= 1
+    assert refused["type"] == "error" and "camera" in refused["message"]
+
+
+def test_a_light_is_marked_where_it_projects_and_dragged_at_its_depth(tmp_path):
+    """The spot over the floor is marked where gluPerspective·gluLookAt put its position; dragged
+    to (0.3, 0.6) of the image, it is marked there, at its depth in eye space as before, and the
+    frame is the render of the scene with the light there."""
+    root = pathlib.Path(__file__).parents[1]
+    scene = phongfit.load_scene(root / "examples" / "spot_on_floor.toml")
+    camera = scene.camera
+    clip = camera.projection_matrix() @ camera.view_matrix() @ np.append(scene.lights[0].position, 1.0)
+    expected = ((clip[0] / clip[3] + 1) / 2, (1 - clip[1] / clip[3]) / 2)
+    with TestClient(make_app(scene), base_url=LAB) as client:
+        sid = open_session(client)
+        with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
+            ws.receive_bytes()
+            ws.send_json({"op": "watch_lights"})
+            (marker,) = ws.receive_json()["markers"]
+            ws.send_json({"op": "drag_light", "light": 0, "x": 0.3, "y": 0.6})
+            (moved,) = ws.receive_json()["markers"]
+            frame = decode(ws.receive_bytes())
+        (tmp_path / "shown.toml").write_text(client.get(f"/api/session/{sid}/scene.toml").text)
+    state = phongfit.load_scene(tmp_path / "shown.toml")
+    assert marker["light"] == 0 and np.allclose([marker["x"], marker["y"]], expected)
+    assert np.allclose([moved["x"], moved["y"]], [0.3, 0.6])
+    depth = lambda s: (s.camera.view_matrix() @ np.append(s.lights[0].position, 1.0))[2]
+    assert np.isclose(depth(state), depth(scene))
+    assert np.abs(frame.astype(int) - eight_bit(state)).max() <= 1
+
+
+def test_lights_and_objects_are_added_and_removed_from_the_page(tmp_path):
+    """A light is added with GL's lowest free index and an object at the point looked at; each
+    comes with the page's controls made anew and a frame that is the render of the new scene;
+    each is removed again; a ninth light is refused in one line."""
+    scene = internals.with_camera(phongfit.default_scene(), {"width": 48, "height": 48})
+    with TestClient(make_app(scene), base_url=LAB) as client:
+        sid = open_session(client)
+        with client.websocket_connect(f"{WS}/ws?session={sid}") as ws:
+            ws.receive_bytes()
+            titles = []
+            for op in ({"op": "add_light"}, {"op": "add_object"}):
+                ws.send_json(op)
+                titles.append([g["title"] for g in ws.receive_json()["controls"]])
+                frame = decode(ws.receive_bytes())
+            (tmp_path / "added.toml").write_text(client.get(f"/api/session/{sid}/scene.toml").text)
+            added = phongfit.load_scene(tmp_path / "added.toml")
+            ws.send_json({"op": "remove_light", "light": 1})
+            after_light = [g["title"] for g in ws.receive_json()["controls"]]
+            ws.receive_bytes()
+            ws.send_json({"op": "remove_object", "object": "sphere1"})
+            after_object = [g["title"] for g in ws.receive_json()["controls"]]
+            removed = decode(ws.receive_bytes())
+    full = phongfit.scene_to_dict(scene)
+    full["lights"] = [{"index": i, "position": [0.0, 0.0, 1.0, 0.0]} for i in range(8)]
+    with pytest.raises(phongfit.SceneError, match="all 8 of GL's lights are in use"):
+        lab_session.Session(phongfit.load_scene(full)).add_light()
+    assert "GL_LIGHT1" in titles[0] and "object sphere1" in titles[1]
+    assert [light.index for light in added.lights] == [0, 1] and added.objects[1].name == "sphere1"
+    assert np.abs(frame.astype(int) - eight_bit(added)).max() <= 1
+    assert "GL_LIGHT1" not in after_light and "object sphere1" not in after_object
+    assert np.abs(removed.astype(int) - eight_bit(scene)).max() <= 1
 
 
 def test_code_and_toml_are_the_state(client, scene):
@@ -410,6 +488,52 @@ def test_sensitivity_and_hidden_change(client, scene):
     assert target["type"] == "target" and target["hidden"] is True and "values" not in target
     assert not np.array_equal(decode(base64.b64decode(target["png"])), eight_bit(scene)[..., :3])
     assert refused == {"type": "error", "message": "tick at least one value to fit"}
+
+
+def test_a_hidden_change_may_be_any_group_explain_names_and_shows():
+    """Over draws, the hidden change reaches other lights and objects than the first, a spot and
+    an attenuation, as explain's groups do; each shows in the image and stays in GL's ranges."""
+    from phongfit.tools.lab.hidden import VISIBLE, hidden_change
+
+    raised = [[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 1.0], [0.0, 0.0, 0.0, 1.0]]
+    scene = phongfit.load_scene(
+        {
+            "camera": {"eye": [0.0, -4.0, 9.0], "width": 24, "height": 24},
+            "lights": [
+                {"frame": "world", "position": [2.0, -2.0, 5.0, 1.0], "linear_attenuation": 0.05},
+                {
+                    "frame": "world",
+                    "position": [0.0, 0.0, 5.0, 1.0],
+                    "spot_direction": [0.0, 0.0, -1.0],
+                    "spot_cutoff": 40.0,
+                    "diffuse": [0.8, 0.8, 0.8, 1.0],  # GL_LIGHT1's default is black
+                    "specular": [0.5, 0.5, 0.5, 1.0],
+                },
+            ],
+            "objects": [
+                {
+                    "name": "ball",
+                    "mesh": {"primitive": "sphere"},
+                    "model_matrix": raised,
+                    "material": {"specular": [0.5, 0.5, 0.5, 1.0], "shininess": 20.0},
+                },
+                {"name": "floor", "mesh": {"primitive": "plane", "size": [6.0, 6.0], "subdivisions": 12}},
+            ],
+        }
+    )
+    seen, rng, before = set(), np.random.default_rng(0), phongfit.render(scene)
+    for _ in range(60):
+        group, values, image = hidden_change(scene, rng)
+        seen.add(group)
+        assert np.abs(image - before).max() > VISIBLE
+        for path, value in values.items():
+            if path.endswith(("diffuse", "specular", "ambient")):
+                assert np.all((0 <= value) & (value <= 1)), (path, value)
+            if path.endswith(("shininess", "spot_exponent")):
+                assert 0 <= value <= 128
+    names = " ".join(seen)
+    for part in ("lights.1", "objects.floor", "spot", "attenuation", "shininess", "position"):
+        assert part in names, (part, sorted(seen))
 
 
 @pytest.mark.slow

@@ -23,9 +23,10 @@ import phongfit
 from ..._errors import PhongfitError
 from ..._fit import live_steps, load_target
 from ..._io import FORMATS
-from ..._scene import Scene, keys, scene_to_dict, to_toml
+from ..._scene import Scene, scene_to_dict, to_toml
 from ..quiz import format_answers, quiz
 from . import code, controls
+from .hidden import hidden_change
 from .session import Session, png
 
 MAX_UPLOAD_BYTES = 16 * 2**20
@@ -153,7 +154,7 @@ async def _converse(websocket: WebSocket, state: Session | None) -> None:
 
     sending = asyncio.create_task(sender())
     try:
-        await outbox.put(await asyncio.to_thread(_locked, state, state.png))
+        await outbox.put(await asyncio.to_thread(_answer, state, {"op": "frame"}, post))
         while True:
             message = await websocket.receive_json()
             await outbox.put(await asyncio.to_thread(_answer, state, message, post))
@@ -161,11 +162,6 @@ async def _converse(websocket: WebSocket, state: Session | None) -> None:
         pass
     finally:
         sending.cancel()
-
-
-def _locked(session: Session, work):
-    with session.lock:
-        return work()
 
 
 def _error(message: str, status: int = 400) -> JSONResponse:
@@ -177,37 +173,55 @@ def _image_message(kind: str, image: np.ndarray, **fields) -> dict:
 
 
 def _answer(session: Session, message: dict, post):
-    """What the page's `message` asks of `session`: a frame (bytes) after an edit or a turn, or a
+    """What the page's `message` asks of `session`: a frame (bytes) after an edit, a turn or a
+    light's drag (the lights' markers posted just before it, once the page watches them); or a
     JSON message; a refused value's one-line error as {"type": "error"}."""
     op = message.get("op") if isinstance(message, dict) else None
     with session.lock:
         try:
-            if op == "set":
-                session.set(str(message.get("path")), message.get("value"))
+            if op in FRAMES:
+                FRAMES[op](session, message)
+                if op in REBUILT:
+                    post({"type": "controls", "controls": controls.describe(session.scene)})
+                if session.watching:
+                    post({"type": "markers", "markers": session.markers()})
                 return session.png()
-            if op == "turn":
-                session.turn(float(message.get("dx", 0)), float(message.get("dy", 0)))
-                return session.png()
-            if op == "reset_view":
-                session.reset_view()
-                return session.png()
-            if op == "code":
-                return {"type": "code", "text": code.gl_program(session.scene, session.rotation)}
-            if op == "sensitivity":
-                return _sensitivity(session, str(message.get("free")))
-            if op == "hidden":
-                return _hidden(session)
-            if op == "fit":
-                return _start_fit(session, message.get("free"), post)
-            if op == "explain":
-                return _explain(session)
-            if op == "quiz":
-                return {"type": "quiz", "answers": [_quiz_answer(a) for a in quiz(session.shown)]}
+            if op in ANSWERS:
+                return ANSWERS[op](session, message, post)
         except PhongfitError as error:
             return {"type": "error", "message": str(error)}
         except KeyError as error:
             return {"type": "error", "message": f"{error.args[0]}: not a value of this scene"}
     return {"type": "error", "message": f"unknown request {op!r}"}
+
+
+FRAMES = {  # the requests answered by a new frame
+    "set": lambda s, m: s.set(str(m.get("path")), m.get("value")),
+    "turn": lambda s, m: s.turn(float(m.get("dx", 0)), float(m.get("dy", 0))),
+    "reset_view": lambda s, m: s.reset_view(),
+    "drag_light": lambda s, m: s.drag_light(int(m.get("light")), float(m.get("x")), float(m.get("y"))),
+    "frame": lambda s, m: None,
+    "add_light": lambda s, m: s.add_light(),
+    "remove_light": lambda s, m: s.remove_light(int(m.get("light"))),
+    "add_object": lambda s, m: s.add_object(),
+    "remove_object": lambda s, m: s.remove_object(str(m.get("object"))),
+}
+REBUILT = ("add_light", "remove_light", "add_object", "remove_object")  # the page's controls made anew
+ANSWERS = {  # the requests answered by a JSON message
+    "code": lambda s, m, post: {"type": "code", "text": code.gl_program(s.scene, s.rotation)},
+    "sensitivity": lambda s, m, post: _sensitivity(s, str(m.get("free"))),
+    "hidden": lambda s, m, post: _hidden(s),
+    "fit": lambda s, m, post: _start_fit(s, m.get("free"), post),
+    "explain": lambda s, m, post: _explain(s),
+    "quiz": lambda s, m, post: {"type": "quiz", "answers": [_quiz_answer(a) for a in quiz(s.shown)]},
+    "watch_lights": lambda s, m, post: _watch(s),
+}
+
+
+def _watch(session: Session) -> dict:
+    """From now on, each frame comes after the lights' markers; these are the current ones."""
+    session.watching = True
+    return {"type": "lights", "markers": session.markers()}
 
 
 def _quiz_answer(answer) -> dict:
@@ -233,36 +247,15 @@ def _sensitivity(session: Session, free: str) -> dict:
     return _image_message("sensitivity", image, free=free, limit=limit, labels=list(result.labels))
 
 
-HIDDEN_CHANGES = ("position", "colours", "shininess", "ambient")
-
-
 def _hidden(session: Session) -> dict:
-    """A random change of one group of the shown scene's values, as `explain` groups them (the
-    first light's position or colours, the first object's shininess, the light-model ambient),
-    kept from the page: only its image is sent. Each change is large enough to see and inside
-    GL's ranges."""
-    rng = np.random.default_rng()
-    scene = session.shown
-    light, obj = scene.lights[0], scene.objects[0]
-    at = f"lights.{light.index}"
-    kind = HIDDEN_CHANGES[rng.integers(len(HIDDEN_CHANGES))]
-    dim = lambda colour: np.clip(np.asarray(colour[:3]) * rng.uniform(0.4, 0.9, 3), 0.0, 1.0)
-    if kind == "position":
-        shift = rng.uniform(-0.5, 0.5, 3) * np.maximum(np.abs(light.position[:3]), 5.0)
-        values = {f"{at}.position": np.asarray(light.position[:3]) + shift}
-    elif kind == "colours":
-        values = {
-            f"{at}.{c}": dim(getattr(light, c)) if c != "ambient" else np.asarray(light.ambient[:3])
-            for c in keys.LIGHT_COLOURS
-        }
-    elif kind == "shininess":
-        values = {f"objects.{obj.name}.material.shininess": np.float64(rng.uniform(5.0, 60.0))}
-    else:
-        values = {"light_model.ambient": dim(scene.light_model.ambient)}
-    _, render = phongfit.parametrize(scene, list(values))
-    image = np.asarray(render({p: np.asarray(v, np.float32) for p, v in values.items()}))
+    """A random change of one group of the shown scene's values (`hidden.hidden_change`), kept
+    from the page: only its image is sent, until the page's fit has recovered it."""
+    try:
+        group, values, image = hidden_change(session.shown, np.random.default_rng())
+    except ValueError as error:
+        return {"type": "error", "message": str(error)}
     session.target = image[..., :3]
-    session.hidden = {"group": kind, "values": {p: np.asarray(v).tolist() for p, v in values.items()}}
+    session.hidden = {"group": group, "values": {p: np.asarray(v).tolist() for p, v in values.items()}}
     return _image_message("target", image, hidden=True)
 
 
