@@ -15,6 +15,7 @@ _API = {
     "PhongfitError": "_errors",
     "SceneError": "_errors",
     "TargetEncodingWarning": "_errors",
+    "LossyTargetWarning": "_errors",
     "Explanation": "_explain",
     "explain": "_explain",
     "format_explanations": "_explain",

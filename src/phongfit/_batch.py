@@ -163,7 +163,7 @@ def fit_chunk(rows: list[Row], free: list[str], options: dict, size: int) -> lis
     written, said = {}, {}
     for row in rows:
         try:
-            said[row.key] = _readable(row, scene, options.get("encoding", "linear"))
+            said[row.key] = _readable(row, scene, options.get("encoding", "linear"), options.get("lossy", False))
         except (PhongfitError, OSError) as error:
             written[row.key] = error_row(row, error)
     good = [row for row in rows if row.key not in written]
@@ -197,13 +197,13 @@ def scene_of(row: Row):
     return scene if row.view is None else with_camera(scene, row.view, f"{row.scene_path} (view)")
 
 
-def _readable(row: Row, scene, encoding: str) -> list[str]:
+def _readable(row: Row, scene, encoding: str, lossy: bool) -> list[str]:
     """Read `row`'s target and mask as the fit will (raising what it would); the warnings."""
     from ._target import load_mask, read_target
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        image, _ = read_target(row.target_path, scene, encoding)
+        image, _ = read_target(row.target_path, scene, encoding, lossy)
         if row.mask is not None:
             load_mask(row.mask, row.target_path, image)
     return [str(w.message) for w in caught]

@@ -38,5 +38,9 @@ class ArgumentError(PhongfitError):
         return f"{flag}: {self.key}: {self.message}" if self.key else f"{flag}: {self.message}"
 
 
+class LossyTargetWarning(UserWarning):
+    """An 8-bit target that shows JPEG's block structure, fitted as if its error were rounding."""
+
+
 class TargetEncodingWarning(UserWarning):
     """A target file whose metadata declares a colour encoding other than the one it is read in."""

@@ -154,16 +154,22 @@ def read_header(path: str | os.PathLike) -> ImageHeader:
     return ImageHeader(spec.width, spec.height, spec.nchannels, spec.alpha_channel, name, lossy, declared)
 
 
-def lossless_header(path: str | os.PathLike) -> ImageHeader:
+def lossless_header(path: str | os.PathLike, lossy: bool = False) -> ImageHeader:
     """`read_header`, refusing a lossy file: its compression error is not the 8-bit rounding a
-    fit models, so the errors a fit reports from it would be overconfident."""
+    fit models, so the errors a fit reports from it would be overconfident. With `lossy`, a JPEG
+    is taken (a fit then models its compression: `lossy=True`, `--lossy`)."""
     header = read_header(path)
-    if header.lossy:
+    if header.lossy and not (lossy and header.format == "jpeg"):
+        route = (
+            "; or fit the JPEG as it is with lossy=True (phongfit fit --lossy), whose errors include its compression"
+            if header.format == "jpeg"
+            else ("; lossy=True takes only JPEGs" if lossy else "")
+        )
         raise SceneError(
             str(path),
             "",
             f"{header.lossy} is lossy: its compression error is not rounding, and a fit's errors would be "
-            "overconfident; give a lossless original (PNG, EXR or TIFF)",
+            f"overconfident; give a lossless original (PNG, EXR or TIFF){route}",
         )
     return header
 

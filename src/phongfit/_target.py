@@ -9,8 +9,9 @@ import warnings
 
 import numpy as np
 
-from ._errors import ArgumentError, SceneError, TargetEncodingWarning
+from ._errors import ArgumentError, LossyTargetWarning, SceneError, TargetEncodingWarning
 from ._io import lossless_header, read_image
+from ._lossy import looks_compressed
 from ._scene import Scene
 
 ENCODINGS = ("linear", "srgb")
@@ -33,6 +34,14 @@ def decoded(encoded: np.ndarray, encoding: str) -> np.ndarray:
     return np.where(encoded <= 0.04045, encoded / 12.92, ((knee + 0.055) / 1.055) ** 2.4).astype(encoded.dtype)
 
 
+def encoded(linear: np.ndarray, encoding: str) -> np.ndarray:
+    """`decoded`'s inverse: what a file holds for the compared values `linear`."""
+    if encoding == "linear":
+        return linear
+    knee = np.maximum(linear, 0.0031308)
+    return np.where(linear <= 0.0031308, 12.92 * linear, 1.055 * knee ** (1 / 2.4) - 0.055)
+
+
 def decoded_slope(encoded: np.ndarray, encoding: str) -> np.ndarray:
     """d(decoded)/d(encoded) at `encoded`: how far one step of the file's values moves the
     compared value."""
@@ -48,25 +57,31 @@ def rounding_variance(encoded: np.ndarray, encoding: str) -> np.ndarray:
     return (QUANTUM * decoded_slope(encoded, encoding)) ** 2 / 12
 
 
-def load_target(target, scene: Scene, encoding: str = "linear") -> tuple[np.ndarray, bool]:
+def load_target(target, scene: Scene, encoding: str = "linear", lossy: bool = False) -> tuple[np.ndarray, bool]:
     """(H, W, 3) float target, decoded from `encoding`, and whether it is 8-bit. A file's faults
     are a SceneError naming the file; an array's an ArgumentError naming `target`."""
-    image, eight_bit = read_target(target, scene, encoding)
+    image, eight_bit = read_target(target, scene, encoding, lossy)
     return decoded(image[..., :3], encoding), eight_bit
 
 
-def read_target(target, scene: Scene, encoding: str) -> tuple[np.ndarray, bool]:
+def read_target(target, scene: Scene, encoding: str, lossy: bool = False) -> tuple[np.ndarray, bool]:
     """(H, W, 3|4) float target as its file or array holds it (alpha kept), and whether it is
-    8-bit. A lossy file is refused; a file whose metadata declares an encoding other than
-    `encoding` is read as `encoding` all the same, with a warning that says so."""
+    8-bit (a JPEG is not: its error is not rounding). A lossy file is refused, but for a JPEG
+    when `lossy`; an 8-bit target that shows JPEG's block structure is read with a warning that
+    says so, unless `lossy`; a file whose metadata declares an encoding other than `encoding` is
+    read as `encoding` all the same, with a warning that says so (not for a JPEG, which declares
+    sRGB to OpenImageIO whatever it holds)."""
     is_file = isinstance(target, (str, pathlib.Path))
 
     def fail(message: str):
         raise SceneError(str(target), "", message) if is_file else ArgumentError("target", "", message)
 
     check_encoding(encoding)
+    if lossy and not is_file:
+        fail("lossy=True reads the JPEG's quantisation tables from its file: give the file, not an array")
     if is_file:
-        declared = lossless_header(target).declared
+        header = lossless_header(target, lossy)
+        declared = header.declared if header.format != "jpeg" else None
         if declared is not None and declared != encoding:
             warnings.warn(
                 f"{target}: its metadata declares {declared} values; read as {encoding}, the target encoding asked for",
@@ -87,12 +102,20 @@ def read_target(target, scene: Scene, encoding: str) -> tuple[np.ndarray, bool]:
             fail(f"must be an image file or an (H, W, 3|4) array of floats, uint8 or uint16; got {got}")
     # 8-bit: every value k/255 (a 16-bit PNG's are not); of files, only PNGs are taken as 8-bit
     on_grid = bool(np.all(np.abs(image * 255 - np.round(image * 255)) < 1e-4))
-    eight_bit = on_grid and (not is_file or pathlib.Path(target).suffix.lower() == ".png")
+    eight_bit = on_grid and (not is_file or header.format == "png")
     shape = (scene.camera.height, scene.camera.width)
     if image.ndim != 3 or image.shape[:2] != shape or image.shape[2] not in (3, 4):
         fail(f"is {image.shape}; the scene renders ({shape[0]}, {shape[1]}, 3 or 4)")
     if not np.all(np.isfinite(image)):
         fail("has NaN or infinite pixels")
+    if eight_bit and not lossy and looks_compressed(image):
+        warnings.warn(
+            f"{target if is_file else 'the target array'} shows JPEG's 8x8 block structure: if it was a JPEG, its "
+            "compression error is not 8-bit rounding and the errors would be overconfident; fit the JPEG file with "
+            "lossy=True (phongfit fit --lossy)",
+            LossyTargetWarning,
+            stacklevel=3,
+        )
     return image, eight_bit
 
 

@@ -120,9 +120,9 @@ def check_files(args: argparse.Namespace, more_inputs: Sequence[tuple[str, str]]
     check([*named(args.inputs), *more_inputs], named(args.outputs), getattr(args, "force", False))
 
 
-def check_targets(targets: list[str], masks: list[str]) -> None:
-    """Refuse a lossy target, and a --mask that is not an image of its target's size (or 'alpha'
-    for a target without one), or not one per target."""
+def check_targets(targets: list[str], masks: list[str], lossy: bool = False) -> None:
+    """Refuse a lossy target (but a JPEG with --lossy), and a --mask that is not an image of its
+    target's size (or 'alpha' for a target without one), or not one per target."""
     from .._io import lossless_header, read_header
 
     if masks and len(masks) != len(targets):
@@ -130,7 +130,7 @@ def check_targets(targets: list[str], masks: list[str]) -> None:
             "mask", "", f"{len(masks)} masks for {len(targets)} targets; give one per --target, in order"
         )
     for target, mask in zip(targets, masks or [None] * len(targets)):
-        header = lossless_header(target)
+        header = lossless_header(target, lossy)
         if mask == "alpha" and header.alpha < 0:
             raise ArgumentError("mask", "alpha", f"{target} has no alpha channel")
         if mask not in (None, "alpha"):

@@ -61,12 +61,24 @@ def solve(parser: argparse.ArgumentParser) -> None:
         help="linear: compare the targets as they are (GL's and phongfit's files); srgb: decode them through the "
         "sRGB curve first (a camera's or a physically based renderer's PNG). Default: linear",
     )
+    parser.add_argument(
+        "--lossy",
+        action="store_true",
+        default=None,
+        help="the targets are JPEGs (a camera's, the web's): read them, and include their compression error in the "
+        "standard errors (a JPEG is refused without it)",
+    )
 
 
 def solve_options(args: argparse.Namespace) -> dict:
     """The fit options given by the flags of `solve`."""
     options = dict(
-        solver=args.solver, starts=args.starts, loss=args.loss, max_steps=args.max_steps, encoding=args.target_encoding
+        solver=args.solver,
+        starts=args.starts,
+        loss=args.loss,
+        max_steps=args.max_steps,
+        encoding=args.target_encoding,
+        lossy=args.lossy,
     )
     return {k: v for k, v in options.items() if v is not None}
 

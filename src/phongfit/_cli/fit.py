@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
         more = _problem_files(args, problem)
     if more:  # main() checked the options' own files; again with these, that no output is one of them
         check_files(args, more)
-    check_targets(args.target, args.mask)
+    check_targets(args.target, args.mask, bool(args.lossy))
     options = dict(solve_options(args), verbose=sys.stdout.isatty(), history=bool(args.plot))
     if problem is None:
         result, first_target = _fit_files(args, options), args.target[0]
@@ -85,8 +85,8 @@ def run(args: argparse.Namespace) -> int:
 def _problem_files(args: argparse.Namespace, problem) -> list[tuple[str, str]]:
     """A fitting problem's inputs, its views' scene files and targets, refusing the options that
     the problem's file gives itself."""
-    if args.mask or args.target_encoding:
-        flag = "mask" if args.mask else "target_encoding"
+    if args.mask or args.target_encoding or args.lossy:
+        flag = "mask" if args.mask else "target_encoding" if args.target_encoding else "lossy"
         raise ArgumentError(flag, "", "a fitting problem's targets and how they are read come from its file")
     files = [(scene.source, "scene") for scene, _ in problem.views] + [(t, "image") for _, t in problem.views]
     return [(str(path), kind) for path, kind in files if path]

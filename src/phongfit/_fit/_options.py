@@ -35,6 +35,9 @@ class FitOptions:
     - `encoding`: how the targets hold their colours: "linear" (compared as they are, as GL and
         phongfit write them) or "srgb" (linear values saved through the sRGB curve, as cameras
         and physically based renderers save PNGs: decoded before they are compared).
+    - `lossy`: the targets are JPEG files (from a camera or the web): read them, and add their
+        compression error to the standard errors (the fitted render compressed again with each
+        file's own quantisation tables and chroma subsampling). Without it a JPEG is refused.
     """
 
     include_background: bool = False
@@ -48,6 +51,7 @@ class FitOptions:
     verbose: bool | Callable[[int, float], None] = False
     history: bool = False
     encoding: str = "linear"
+    lossy: bool = False
 
     def __post_init__(self):
         if self.loss not in LOSSES:
@@ -59,6 +63,8 @@ class FitOptions:
         if isinstance(self.max_steps, bool) or not isinstance(self.max_steps, int) or self.max_steps < 1:
             raise ArgumentError("max_steps", "", f"must be a whole number, at least 1; got {self.max_steps!r}")
         check_encoding(self.encoding)
+        if not isinstance(self.lossy, bool):
+            raise ArgumentError("lossy", "", f"must be True or False; got {self.lossy!r}")
         if self.starts is not None and (not isinstance(self.starts, int) or self.starts < 1):
             raise ArgumentError("starts", "", f"must be a whole number, at least 1, or None; got {self.starts!r}")
 

@@ -17,6 +17,7 @@ import equinox as eqx
 import numpy as np
 
 from ._bounds import ROUNDS, held_limits, next_hold
+from ._compression import compression_covariance
 from ._evaluation import Evaluation, quality
 from ._finer import discretisation_shift
 from ._fits import Fits, Program
@@ -161,8 +162,13 @@ def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution) -> list[He
         r, J = _as64(evaluation.residual), _as64(evaluation.jacobian)
         # in the order of the free paths, as D's rows are: a dict comes back from jit with its keys sorted
         values = {p.path: np.asarray(evaluation.values[p.path]) for p in setup.problem.parameters}
-        rounding = setup.rounding if setup.eight_bit else None
-        around = spread(setup.problem, r, J, rounding, holds[k], setup.scenes[0], values)
+        rounding = setup.rounding if setup.eight_bit or setup.lossy else None
+        compression = (
+            compression_covariance(setup.problem, setup.compressions, values, setup.encoding, J)
+            if setup.lossy
+            else None
+        )
+        around = spread(setup.problem, r, J, rounding, holds[k], setup.scenes[0], values, compression)
         solution = Solved(*pick((chosen.z, chosen.cost, chosen.result, chosen.steps), k))
         held.append(Held(solution, evaluation, holds[k].copy(), r, J, values, around))
     return held
@@ -213,7 +219,7 @@ def finish(setup: Setup, held: Held, intervals: dict, ran: Run) -> FitResult:
             run_time=ran.run_time,
             history=ran.history,
         ),
-        quality=Quality(psnr, ssim, saturated, setup.eight_bit, setup.encoding),
+        quality=Quality(psnr, ssim, saturated, setup.eight_bit, setup.encoding, setup.lossy),
         uncertainty=Uncertainty(entangled + words, limits, intervals, mismatch),
         target=setup.shown,
     )

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
+from .._lossy import Compression, compression_of
 from .._params import ImageModel, Parameter, flatten, parametrize, scene_scale
 from .._scene import Scene
 from .._target import QUANTUM, Rounding, decoded, decoded_slope, load_mask, read_target
@@ -134,8 +135,9 @@ def light_unknowns(problem: Problem) -> dict[tuple[int, str], tuple[int, Paramet
 @dataclasses.dataclass(frozen=True)
 class Setup:
     """One fit's problem before solving: the residuals, the views they come from, the start, and
-    the targets' rounding (modelled as 8-bit where `eight_bit`), and the first view's whole
-    target, decoded, for the result's figure."""
+    the targets' rounding (modelled as 8-bit where `eight_bit`), how each view's target was
+    compressed (`compressions`: JPEG's settings, None for a target that was not), and the first
+    view's whole target, decoded, for the result's figure."""
 
     problem: Problem
     scenes: list[Scene]
@@ -145,6 +147,11 @@ class Setup:
     rounding: Rounding
     encoding: str
     shown: np.ndarray
+    compressions: tuple[Compression | None, ...] = ()
+
+    @property
+    def lossy(self) -> bool:
+        return any(c is not None for c in self.compressions)
 
 
 def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], options: FitOptions, models=None) -> Setup:
@@ -153,7 +160,7 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
     views, images, held, pixels, sources, eight_bit = [], [], [], [], [], True
     for k, (s, t, m) in enumerate(zip(scenes, targets, masks)):
         model = models[k] if models is not None else parametrize(s, free)[1].model
-        image, is_8bit = read_target(t, s, options.encoding)
+        image, is_8bit = read_target(t, s, options.encoding, options.lossy)
         if k == 0:
             shown = decoded(image[..., :3], options.encoding)
         eight_bit &= is_8bit
@@ -197,6 +204,7 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
         Rounding(tuple(held), np.concatenate(step)),
         options.encoding,
         shown,
+        tuple(compression_of(t) if options.lossy else None for t in targets),
     )
 
 

@@ -45,13 +45,15 @@ class Stats:
 @dataclasses.dataclass(frozen=True)
 class Quality:
     """How the fitted render matches the target (`psnr`, `ssim`, what `saturated`), and how the
-    targets were read (`eight_bit`, `encoding`)."""
+    targets were read (`eight_bit`, `encoding`, and `lossy`: as JPEGs, their compression in the
+    errors)."""
 
     psnr: float
     ssim: float
     saturated: dict[str, int]
     eight_bit: bool
     encoding: str = "linear"
+    lossy: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,7 +76,7 @@ def _read(record: str, name: str) -> property:
 FIELDS = (
     *("values", "stderr", "start", "converged", "message", "num_steps", "cost", "start_cost", "residuals"),
     *("starts", "compile_time", "run_time", "psnr", "ssim", "saturated", "entangled", "eight_bit", "history"),
-    *("hypotheses", "intervals", "limits", "mismatch", "encoding"),
+    *("hypotheses", "intervals", "limits", "mismatch", "encoding", "lossy"),
 )
 
 
@@ -90,7 +92,8 @@ class FitResult:
     range (a colour at 0, a shininess at 128) has no symmetric error: its `stderr` is NaN and
     `limits` holds its one-sided 95 % confidence limit (NaN at a path's free components).
     `mismatch` says how far the residuals are from independent noise, and how much that widened
-    the standard errors. `encoding` is how the targets were read ("linear" or "srgb"); `target` is the first view's
+    the standard errors. `encoding` is how the targets were read ("linear" or "srgb"), `lossy`
+    whether as JPEGs (their compression in the errors); `target` is the first view's
     target as the fit compared it (decoded, (H, W, 3)). In a notebook a result shows as its
     `figure`.
     """
@@ -121,6 +124,7 @@ class FitResult:
     saturated = _read("quality", "saturated")
     eight_bit = _read("quality", "eight_bit")
     encoding = _read("quality", "encoding")
+    lossy = _read("quality", "lossy")
     entangled = _read("uncertainty", "entangled")
     limits = _read("uncertainty", "limits")
     intervals = _read("uncertainty", "intervals")
@@ -146,6 +150,7 @@ class FitResult:
             ),
             f"cost ½Σr²: {self.start_cost:.6g} -> {self.cost:.6g} over {self.residuals} residuals"
             + (" (8-bit target: errors include the quantisation floor)" if self.eight_bit else "")
+            + (" (JPEG target: errors include its compression)" if self.lossy else "")
             + ("; targets decoded from sRGB" if self.encoding == "srgb" else ""),
             f"time: compile {self.compile_time:.2f} s, solve {self.run_time:.3f} s",
             f"fitted render vs target: PSNR {self.psnr:.2f} dB, SSIM {self.ssim:.4f}",
@@ -196,7 +201,7 @@ class FitResult:
         from .._target import load_target
 
         fitted = render(self.scene)[..., :3]
-        target = self.target if target is None else load_target(target, self.scene, self.encoding)[0]
+        target = self.target if target is None else load_target(target, self.scene, self.encoding, self.lossy)[0]
         residual = (fitted - target).mean(axis=-1)
         limit = max(float(np.abs(residual).max()), 1e-12)
         figure = Figure(figsize=(16, 4.2))

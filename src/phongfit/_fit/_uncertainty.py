@@ -71,6 +71,7 @@ def covariance(
     jacobian: Float[np.ndarray, "M N"],
     rounding: Rounding | None,
     hold: np.ndarray,
+    modelled: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, float, int]:
     """The unknowns' covariance Σ_z: the larger, unknown by unknown, of the independent-noise
     model's and the cluster-robust one over image tiles; and by how much the second widened
@@ -105,12 +106,18 @@ def covariance(
     remain is added too, as δδᵀ: a noise-free fit is then not claimed to be exact. A value held
     at a bound (`hold`) has its column in J, its one-sided derivative, and so its error as if
     it were free, for its confidence limit; it takes no step.
+
+    `modelled`: a share of the covariance from an error the noise model knows besides (a JPEG's
+    compression, `_compression`), added to the independent-noise model's before the robust
+    errors are compared with it: the residuals' correlation widens only what it does not explain.
     """
     owners = [p for p in problem.parameters for _ in range(p.transform.size)]
     J = jacobian * ~np.array([p.stepwise for p in owners])  # stepwise values' errors are their steps
     m, n = J.shape
     regions = None if rounding is None else (_equal_value_regions(problem, rounding.held), rounding.step)
     independent, inverse, pseudo_inverse = gauss_newton(J, float(r @ r) / max(m - n, 1), regions)
+    if modelled is not None:
+        independent = independent + modelled
     free = J * (hold == 0)
     step = np.linalg.pinv(free.T @ free, rcond=1e-12, hermitian=True) @ (free.T @ r)
     rms = np.sqrt(np.mean(r * r))
@@ -149,10 +156,11 @@ def spread(
     hold: np.ndarray,
     scene: Scene,
     values: dict[str, np.ndarray],
+    modelled: np.ndarray | None = None,
 ) -> Spread:
     """The `Spread` at a solution: r and J there, in float64, the values held (`hold`), the fitted
-    `values` (path → value, for the words)."""
-    cov, widen, length, tile = covariance(problem, r, jacobian, rounding, hold)
+    `values` (path → value, for the words), and `covariance`'s `modelled` share."""
+    cov, widen, length, tile = covariance(problem, r, jacobian, rounding, hold, modelled)
     owners = [p for p in problem.parameters for _ in range(p.transform.size)]
     undetermined, entangled = identifiability(jacobian.T @ jacobian, owners, scene, values)
     return Spread(cov, widen, length, tile, undetermined, entangled)
