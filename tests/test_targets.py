@@ -1,5 +1,6 @@
 """Targets as users have them: linear radiance saved through the sRGB curve, an unknown exposure,
-masks (files and alpha channels, from the CLI) and lossy files refused."""
+masks (files and alpha channels, from the CLI), lossy files refused, and JPEGs fitted by the
+lossy route."""
 
 import json
 import pathlib
@@ -208,7 +209,10 @@ def test_cli_masks_from_a_file_and_from_alpha_one_per_target(masked_views):
 
 @pytest.mark.parametrize(
     "case",
-    ["missing", "not an image", "wrong size", "alpha without alpha", "one mask for two targets", "jpeg target"],
+    [
+        *("missing", "not an image", "wrong size", "alpha without alpha", "one mask for two targets"),
+        *("jpeg target", "webp target with --lossy"),
+    ],
 )
 def test_cli_refuses_bad_masks_and_lossy_targets_before_any_work(masked_views, case, tmp_path):
     folder = masked_views
@@ -218,6 +222,9 @@ def test_cli_refuses_bad_masks_and_lossy_targets_before_any_work(masked_views, c
     jpeg = oiio.ImageOutput.create(str(tmp_path / "photo.jpg"))
     assert jpeg.open(str(tmp_path / "photo.jpg"), oiio.ImageSpec(48, 48, 3, oiio.UINT8))
     assert jpeg.write_image(np.full((48, 48, 3), 128, np.uint8)) and jpeg.close()
+    webp = oiio.ImageOutput.create(str(tmp_path / "photo.webp"))
+    assert webp.open(str(tmp_path / "photo.webp"), oiio.ImageSpec(48, 48, 3, oiio.UINT8))
+    assert webp.write_image(np.full((48, 48, 3), 128, np.uint8)) and webp.close()
     target, masks, named = {
         "missing": ("first.png", [tmp_path / "nowhere.png"], "nowhere.png"),
         "not an image": ("first.png", [tmp_path / "notes.png"], "notes.png"),
@@ -225,15 +232,21 @@ def test_cli_refuses_bad_masks_and_lossy_targets_before_any_work(masked_views, c
         "alpha without alpha": (tmp_path / "opaque.exr", ["alpha"], "opaque.exr has no alpha channel"),
         "one mask for two targets": ("first.png", ["alpha", "alpha"], "2 masks for 1 targets"),
         "jpeg target": (tmp_path / "photo.jpg", [], "photo.jpg: JPEG is lossy"),
+        "webp target with --lossy": (tmp_path / "photo.webp", [], "photo.webp: WebP is lossy"),
     }[case]
     mask_flags = [flag for mask in masks for flag in ("--mask", mask)]
+    lossy = ["--lossy"] if "--lossy" in case else []
     done = run_cli(
-        "fit", "scene.json", "--target", target, *mask_flags, "--free", SHININESS, "-o", tmp_path / "out.toml",
+        "fit", "scene.json", "--target", target, *mask_flags, *lossy, "--free", SHININESS, "-o", tmp_path / "out.toml",
         cwd=folder,
     )  # fmt: skip
     assert done.returncode == 2, done.stderr
     assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr, done.stderr
     assert named in done.stderr and done.stdout == "" and not (tmp_path / "out.toml").exists()
+    if case == "jpeg target":  # the line names the route that takes it
+        assert "phongfit fit --lossy" in done.stderr, done.stderr
+    if lossy:
+        assert "lossy=True takes only JPEGs" in done.stderr, done.stderr
 
 
 def test_the_api_refuses_a_jpeg_target_naming_it(tmp_path):
@@ -246,3 +259,73 @@ def test_the_api_refuses_a_jpeg_target_naming_it(tmp_path):
         phongfit.fit(scene, path, [SHININESS])
     with pytest.raises(ValueError, match=r"photo\.jpeg: JPEG is lossy"):
         phongfit.explain(scene, path)
+
+
+# -- JPEGs, by the lossy route -------------------------------------------------------------------
+
+JPEG_TRUTH = {EXPOSURE: 0.7, SHININESS: 20.0}
+
+
+def write_jpeg(path: pathlib.Path, image: np.ndarray, quality: int) -> np.ndarray:
+    """`image` saved as a JPEG of `quality` by OpenImageIO (libjpeg's tables, 4:2:0), and its
+    pixels as decoded (uint8)."""
+    pixels = np.round(255 * np.clip(image[..., :3], 0, 1)).astype(np.uint8)
+    out = oiio.ImageOutput.create(str(path))
+    spec = oiio.ImageSpec(pixels.shape[1], pixels.shape[0], 3, oiio.UINT8)
+    spec.attribute("compression", f"jpeg:{quality}")
+    assert out.open(str(path), spec) and out.write_image(pixels) and out.close()
+    return phongfit.read_image(path)
+
+
+@pytest.fixture(scope="module")
+def jpegs(tmp_path_factory):
+    """A 64x64 cylinder at JPEG_TRUTH, its scene file, and its JPEGs at quality 75 and 95."""
+    folder = tmp_path_factory.mktemp("jpegs")
+    data = cylinder(size=64)
+    (folder / "scene.json").write_text(json.dumps(data))
+    image = render(phongfit.load_scene(data), JPEG_TRUTH)
+    for quality in (75, 95):
+        write_jpeg(folder / f"q{quality}.jpg", image, quality)
+    return folder
+
+
+@pytest.mark.parametrize("quality", [75, 95])
+def test_a_jpeg_fitted_by_the_lossy_route_covers_the_truth(jpegs, quality):
+    scene = phongfit.load_scene(jpegs / "scene.json")
+    result = phongfit.fit(scene, jpegs / f"q{quality}.jpg", list(JPEG_TRUTH), lossy=True)
+    assert result.converged and result.lossy and not result.eight_bit
+    for path, value in JPEG_TRUTH.items():
+        z = (result.values[path] - value) / result.stderr[path]
+        assert abs(z) < 3, (path, result.values[path], result.stderr[path])
+    assert "JPEG target: errors include its compression" in result.report()
+    assert result.to_dict()["lossy"] is True
+
+
+def test_the_cli_fits_a_jpeg_with_lossy_and_its_report_says_so(jpegs, capsys):
+    from phongfit import internals
+
+    folder = jpegs
+    report = folder / "report.json"
+    fit = ["fit", str(folder / "scene.json"), "--target", str(folder / "q75.jpg"), "--free", *JPEG_TRUTH]
+    assert internals.main([*fit, "--lossy", "--report", str(report), "--force"]) == 0, capsys.readouterr().err
+    said = json.loads(report.read_text())
+    assert said["lossy"] is True
+    for path, value in JPEG_TRUTH.items():
+        assert abs(said["values"][path] - value) < 3 * said["stderr"][path], (path, said["values"], said["stderr"])
+
+
+def test_an_8_bit_target_with_jpeg_blocks_warns_naming_the_route(jpegs, tmp_path):
+    from phongfit import internals
+
+    scene = phongfit.load_scene(jpegs / "scene.json")
+    decoded = np.round(255 * phongfit.read_image(jpegs / "q75.jpg")).astype(np.uint8)
+    with pytest.warns(phongfit.LossyTargetWarning, match=r"the target array shows JPEG's 8x8 block structure.*--lossy"):
+        internals.load_target(decoded, scene)
+    png = phongfit.write_image(tmp_path / "decoded.png", decoded / 255.0)
+    with pytest.warns(phongfit.LossyTargetWarning, match=r"decoded\.png shows JPEG's 8x8 block structure"):
+        internals.load_target(png, scene)
+    clean = np.round(255 * render(scene, JPEG_TRUTH)).astype(np.uint8)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        internals.load_target(clean, scene)
+        internals.load_target(jpegs / "q75.jpg", scene, lossy=True)

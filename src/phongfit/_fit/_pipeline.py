@@ -163,11 +163,7 @@ def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution) -> list[He
         # in the order of the free paths, as D's rows are: a dict comes back from jit with its keys sorted
         values = {p.path: np.asarray(evaluation.values[p.path]) for p in setup.problem.parameters}
         rounding = setup.rounding if setup.eight_bit or setup.lossy else None
-        compression = (
-            compression_covariance(setup.problem, setup.compressions, values, setup.encoding, J)
-            if setup.lossy
-            else None
-        )
+        compression = compression_covariance(setup, values, J)
         around = spread(setup.problem, r, J, rounding, holds[k], setup.scenes[0], values, compression)
         solution = Solved(*pick((chosen.z, chosen.cost, chosen.result, chosen.steps), k))
         held.append(Held(solution, evaluation, holds[k].copy(), r, J, values, around))
