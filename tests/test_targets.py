@@ -279,9 +279,9 @@ def write_jpeg(path: pathlib.Path, image: np.ndarray, quality: int) -> np.ndarra
 
 @pytest.fixture(scope="module")
 def jpegs(tmp_path_factory):
-    """A 64x64 cylinder at JPEG_TRUTH, its scene file, and its JPEGs at quality 75 and 95."""
+    """The 48x48 cylinder at JPEG_TRUTH, its scene file, and its JPEGs at quality 75 and 95."""
     folder = tmp_path_factory.mktemp("jpegs")
-    data = cylinder(size=64)
+    data = cylinder()
     (folder / "scene.json").write_text(json.dumps(data))
     image = render(phongfit.load_scene(data), JPEG_TRUTH)
     for quality in (75, 95):

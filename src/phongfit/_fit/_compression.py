@@ -56,5 +56,5 @@ def compression_covariance(setup: Setup, values: dict, jacobian: np.ndarray) -> 
     owners = [p for p in problem.parameters for _ in range(p.transform.size)]
     J = jacobian * ~np.array([p.stepwise for p in owners])
     errors = compression_errors(problem, setup.compressions, values, setup.encoding)
-    shifts = np.linalg.lstsq(J, errors, rcond=None)[0]
+    shifts = np.linalg.pinv(J.T @ J, rcond=1e-12, hermitian=True) @ (J.T @ errors)  # as `covariance` inverts
     return shifts @ shifts.T / shifts.shape[1]
