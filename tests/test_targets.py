@@ -15,6 +15,7 @@ import OpenImageIO as oiio
 import pytest
 
 import phongfit
+from phongfit import internals
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 DEFAULT = pathlib.Path(phongfit.__file__).parent / "scenes" / "shaded_cylinder.toml"
@@ -301,9 +302,20 @@ def test_a_jpeg_fitted_by_the_lossy_route_covers_the_truth(jpegs, quality):
     assert result.to_dict()["lossy"] is True
 
 
-def test_the_cli_fits_a_jpeg_with_lossy_and_its_report_says_so(jpegs, capsys):
-    from phongfit import internals
+def test_an_array_decoded_from_a_jpeg_is_fitted_by_the_lossy_route_as_its_file(jpegs):
+    scene = phongfit.load_scene(jpegs / "scene.json")
+    decoded = np.round(255 * phongfit.read_image(jpegs / "q75.jpg")).astype(np.uint8)
+    # libjpeg's quality, and the subsampling, estimated from the pixels: the file's own tables
+    estimated, read = internals.estimated_compression(decoded / 255.0), internals.compression_of(jpegs / "q75.jpg")
+    assert estimated == read
+    by_file = phongfit.fit(scene, jpegs / "q75.jpg", list(JPEG_TRUTH), lossy=True)
+    by_array = phongfit.fit(scene, decoded, list(JPEG_TRUTH), lossy=True)
+    for path in JPEG_TRUTH:
+        assert by_array.values[path] == pytest.approx(by_file.values[path], rel=1e-6)
+        assert by_array.stderr[path] == pytest.approx(by_file.stderr[path], rel=1e-6)
 
+
+def test_the_cli_fits_a_jpeg_with_lossy_and_its_report_says_so(jpegs, capsys):
     folder = jpegs
     report = folder / "report.json"
     fit = ["fit", str(folder / "scene.json"), "--target", str(folder / "q75.jpg"), "--free", *JPEG_TRUTH]
@@ -315,11 +327,10 @@ def test_the_cli_fits_a_jpeg_with_lossy_and_its_report_says_so(jpegs, capsys):
 
 
 def test_an_8_bit_target_with_jpeg_blocks_warns_naming_the_route(jpegs, tmp_path):
-    from phongfit import internals
-
     scene = phongfit.load_scene(jpegs / "scene.json")
     decoded = np.round(255 * phongfit.read_image(jpegs / "q75.jpg")).astype(np.uint8)
-    with pytest.warns(phongfit.LossyTargetWarning, match=r"the target array shows JPEG's 8x8 block structure.*--lossy"):
+    blocks = r"the target array shows JPEG's 8x8 block structure.*fit it with lossy=True"
+    with pytest.warns(phongfit.LossyTargetWarning, match=blocks):
         internals.load_target(decoded, scene)
     png = phongfit.write_image(tmp_path / "decoded.png", decoded / 255.0)
     with pytest.warns(phongfit.LossyTargetWarning, match=r"decoded\.png shows JPEG's 8x8 block structure"):

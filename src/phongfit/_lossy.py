@@ -56,6 +56,29 @@ def compression_of(path: str | os.PathLike) -> Compression:
         return Compression({k: list(v) for k, v in image.quantization.items()}, JpegImagePlugin.get_sampling(image))
 
 
+def estimated_compression(image: np.ndarray) -> Compression:
+    """The `Compression` of an 8-bit (H, W, 3|4) image in [0, 1] decoded from a JPEG whose file is
+    not at hand: libjpeg's tables of the quality (10 to 100), and the chroma subsampling, whose
+    compression on the image's own grid changes it least against on a grid shifted half an MCU
+    (a JPEG's coefficients already lie on its own steps). Exact for what libjpeg saved (Pillow,
+    OpenImageIO, most software); the nearest such tables for a camera's own."""
+    from PIL import Image
+
+    pixels = np.round(255 * np.clip(image[:GHOST_SIDE, :GHOST_SIDE, :3], 0, 1)).astype(np.uint8)
+
+    def ratio(measure, shift: int, **settings) -> float:
+        change = lambda x: float(np.mean((measure(_jpeg(x, **settings)) - measure(x)) ** 2)) + 1e-3
+        return change(pixels) / change(pixels[shift:, shift:])
+
+    quality = min(range(10, 101), key=lambda q: ratio(_luma, 4, quality=q))
+    rgb = lambda x: x.astype(np.float64)
+    subsampling = min(MCU, key=lambda code: ratio(rgb, 8, quality=quality, subsampling=code))
+    buffer = io.BytesIO()
+    Image.fromarray(pixels).save(buffer, "JPEG", quality=quality)
+    with Image.open(buffer) as saved:
+        return Compression({k: list(v) for k, v in saved.quantization.items()}, subsampling)
+
+
 def _jpeg(pixels: np.ndarray, **settings) -> np.ndarray:
     """(H, W, 3) uint8 `pixels` through Pillow's JPEG encoder with `settings`, and decoded."""
     from PIL import Image

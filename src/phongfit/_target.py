@@ -66,8 +66,8 @@ def load_target(target, scene: Scene, encoding: str = "linear", lossy: bool = Fa
 
 def read_target(target, scene: Scene, encoding: str, lossy: bool = False) -> tuple[np.ndarray, bool]:
     """(H, W, 3|4) float target as its file or array holds it (alpha kept), and whether it is
-    8-bit (a JPEG is not: its error is not rounding). A lossy file is refused, but for a JPEG
-    when `lossy`; an 8-bit target that shows JPEG's block structure is read with a warning that
+    8-bit (a JPEG is not: its error is not rounding). A lossy file is refused, but a JPEG when
+    `lossy`; an 8-bit target that shows JPEG's block structure is read with a warning that
     says so, unless `lossy`; a file whose metadata declares an encoding other than `encoding` is
     read as `encoding` all the same, with a warning that says so (not for a JPEG, which declares
     sRGB to OpenImageIO whatever it holds)."""
@@ -77,8 +77,6 @@ def read_target(target, scene: Scene, encoding: str, lossy: bool = False) -> tup
         raise SceneError(str(target), "", message) if is_file else ArgumentError("target", "", message)
 
     check_encoding(encoding)
-    if lossy and not is_file:
-        fail("lossy=True reads the JPEG's quantisation tables from its file: give the file, not an array")
     if is_file:
         header = lossless_header(target, lossy)
         declared = header.declared if header.format != "jpeg" else None
@@ -111,8 +109,8 @@ def read_target(target, scene: Scene, encoding: str, lossy: bool = False) -> tup
     if eight_bit and not lossy and looks_compressed(image):
         warnings.warn(
             f"{target if is_file else 'the target array'} shows JPEG's 8x8 block structure: if it was a JPEG, its "
-            "compression error is not 8-bit rounding and the errors would be overconfident; fit the JPEG file with "
-            "lossy=True (phongfit fit --lossy)",
+            "compression error is not 8-bit rounding and the errors would be overconfident; fit it with lossy=True "
+            "(phongfit fit --lossy, with the JPEG file)",
             LossyTargetWarning,
             stacklevel=3,
         )

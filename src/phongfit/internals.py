@@ -21,6 +21,7 @@ from ._image import build_renderer as build_renderer, vertex_points as vertex_po
 from ._io import atomic_write_text as atomic_write_text
 from ._least_squares import STATIONARY as STATIONARY, stationary as stationary
 from ._lighting import LOOP_MIN_POINTS as LOOP_MIN_POINTS, shade_objects as shade_objects
+from ._lossy import compression_of as compression_of, estimated_compression as estimated_compression
 from ._params import flatten as flatten, resolve as resolve
 from ._scene import with_camera as with_camera
 from ._sensitivity import default_free as default_free

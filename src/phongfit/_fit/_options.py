@@ -35,9 +35,10 @@ class FitOptions:
     - `encoding`: how the targets hold their colours: "linear" (compared as they are, as GL and
         phongfit write them) or "srgb" (linear values saved through the sRGB curve, as cameras
         and physically based renderers save PNGs: decoded before they are compared).
-    - `lossy`: the targets are JPEG files (from a camera or the web): read them, and add their
-        compression error to the standard errors (the fitted render compressed again with each
-        file's own quantisation tables and chroma subsampling). Without it a JPEG is refused.
+    - `lossy`: the targets are JPEGs (from a camera or the web; files, or arrays decoded from
+        them): read them, and add their compression error to the standard errors (the fitted
+        render compressed again with each file's own quantisation tables and chroma subsampling,
+        or those estimated from an array). Without it a JPEG file is refused.
     """
 
     include_background: bool = False

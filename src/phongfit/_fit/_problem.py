@@ -2,6 +2,7 @@
 the problem the solvers see."""
 
 import dataclasses
+import pathlib
 from collections.abc import Sequence
 
 import equinox as eqx
@@ -10,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Float, Int
 
-from .._lossy import Compression, compression_of
+from .._lossy import Compression, compression_of, estimated_compression
 from .._params import ImageModel, Parameter, flatten, parametrize, scene_scale
 from .._scene import Scene
 from .._target import QUANTUM, Rounding, decoded, decoded_slope, load_mask, read_target
@@ -157,7 +158,7 @@ class Setup:
 def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], options: FitOptions, models=None) -> Setup:
     """The residuals of `targets` against the renders of `scenes` (their `models`, when the
     visibility has been traced already), and the starting points."""
-    views, images, held, pixels, sources, eight_bit = [], [], [], [], [], True
+    views, images, held, pixels, sources, compressions, eight_bit = [], [], [], [], [], [], True
     for k, (s, t, m) in enumerate(zip(scenes, targets, masks)):
         model = models[k] if models is not None else parametrize(s, free)[1].model
         image, is_8bit = read_target(t, s, options.encoding, options.lossy)
@@ -174,6 +175,7 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
         pixels.append(np.flatnonzero(keep))
         sources.append(row[keep])
         held.append(image[..., :3].reshape(-1, 3)[keep])
+        compressions.append(_compression(t, image) if options.lossy else None)
         images.append(decoded(held[-1], options.encoding))
     parameters = views[0].parameters
     encode = flatten(parameters)[0]
@@ -204,8 +206,13 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
         Rounding(tuple(held), np.concatenate(step)),
         options.encoding,
         shown,
-        tuple(compression_of(t) if options.lossy else None for t in targets),
+        tuple(compressions),
     )
+
+
+def _compression(target, image: np.ndarray) -> Compression:
+    """How a lossy target was compressed: as its JPEG file says, or estimated from an array."""
+    return compression_of(target) if isinstance(target, (str, pathlib.Path)) else estimated_compression(image)
 
 
 def spread_starts(
