@@ -310,6 +310,7 @@ def test_an_array_decoded_from_a_jpeg_is_fitted_by_the_lossy_route_as_its_file(j
     assert estimated == read
     by_file = phongfit.fit(scene, jpegs / "q75.jpg", list(JPEG_TRUTH), lossy=True)
     by_array = phongfit.fit(scene, decoded, list(JPEG_TRUTH), lossy=True)
+    assert by_array.lossy and not by_array.eight_bit
     for path in JPEG_TRUTH:
         assert by_array.values[path] == pytest.approx(by_file.values[path], rel=1e-6)
         assert by_array.stderr[path] == pytest.approx(by_file.stderr[path], rel=1e-6)

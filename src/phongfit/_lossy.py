@@ -48,12 +48,15 @@ class Compression:
         return [(dy, dx) for dy in range(0, rows, rows // 4) for dx in range(0, columns, columns // 4)]
 
 
-def compression_of(path: str | os.PathLike) -> Compression:
-    """The `Compression` of a JPEG file, as its header says."""
+def compression_of(path: str | os.PathLike) -> Compression | None:
+    """The `Compression` of a JPEG file, as its header says; None for a file of another format."""
     from PIL import Image, JpegImagePlugin
 
     with Image.open(path) as image:
-        return Compression({k: list(v) for k, v in image.quantization.items()}, JpegImagePlugin.get_sampling(image))
+        tables = getattr(image, "quantization", None)
+        if not tables:
+            return None
+        return Compression({k: list(v) for k, v in tables.items()}, JpegImagePlugin.get_sampling(image))
 
 
 def estimated_compression(image: np.ndarray) -> Compression:

@@ -164,7 +164,8 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
         image, is_8bit = read_target(t, s, options.encoding, options.lossy)
         if k == 0:
             shown = decoded(image[..., :3], options.encoding)
-        eight_bit &= is_8bit
+        compressions.append(_compression(t, image, is_8bit) if options.lossy else None)
+        eight_bit &= is_8bit and compressions[-1] is None
         covered = np.asarray(model.renderer.pixel)
         row = np.full(s.camera.height * s.camera.width, len(covered))  # the clear colour's row
         row[covered] = np.arange(len(covered))
@@ -175,7 +176,6 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
         pixels.append(np.flatnonzero(keep))
         sources.append(row[keep])
         held.append(image[..., :3].reshape(-1, 3)[keep])
-        compressions.append(_compression(t, image) if options.lossy else None)
         images.append(decoded(held[-1], options.encoding))
     parameters = views[0].parameters
     encode = flatten(parameters)[0]
@@ -210,9 +210,12 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
     )
 
 
-def _compression(target, image: np.ndarray) -> Compression:
-    """How a lossy target was compressed: as its JPEG file says, or estimated from an array."""
-    return compression_of(target) if isinstance(target, (str, pathlib.Path)) else estimated_compression(image)
+def _compression(target, image: np.ndarray, eight_bit: bool) -> Compression | None:
+    """How a target fitted by the lossy route was compressed: as its JPEG file says, else estimated
+    from its pixels where they are 8-bit (an array or PNG decoded from a JPEG); None for a float
+    target, which no JPEG made."""
+    read = compression_of(target) if isinstance(target, (str, pathlib.Path)) else None
+    return read or (estimated_compression(image) if eight_bit else None)
 
 
 def spread_starts(
