@@ -210,10 +210,7 @@ def test_cli_masks_from_a_file_and_from_alpha_one_per_target(masked_views):
 
 @pytest.mark.parametrize(
     "case",
-    [
-        *("missing", "not an image", "wrong size", "alpha without alpha", "one mask for two targets"),
-        *("jpeg target", "webp target with --lossy"),
-    ],
+    ["missing", "not an image", "wrong size", "alpha without alpha", "one mask for two targets", "jpeg target"],
 )
 def test_cli_refuses_bad_masks_and_lossy_targets_before_any_work(masked_views, case, tmp_path):
     folder = masked_views
@@ -223,9 +220,6 @@ def test_cli_refuses_bad_masks_and_lossy_targets_before_any_work(masked_views, c
     jpeg = oiio.ImageOutput.create(str(tmp_path / "photo.jpg"))
     assert jpeg.open(str(tmp_path / "photo.jpg"), oiio.ImageSpec(48, 48, 3, oiio.UINT8))
     assert jpeg.write_image(np.full((48, 48, 3), 128, np.uint8)) and jpeg.close()
-    webp = oiio.ImageOutput.create(str(tmp_path / "photo.webp"))
-    assert webp.open(str(tmp_path / "photo.webp"), oiio.ImageSpec(48, 48, 3, oiio.UINT8))
-    assert webp.write_image(np.full((48, 48, 3), 128, np.uint8)) and webp.close()
     target, masks, named = {
         "missing": ("first.png", [tmp_path / "nowhere.png"], "nowhere.png"),
         "not an image": ("first.png", [tmp_path / "notes.png"], "notes.png"),
@@ -233,12 +227,10 @@ def test_cli_refuses_bad_masks_and_lossy_targets_before_any_work(masked_views, c
         "alpha without alpha": (tmp_path / "opaque.exr", ["alpha"], "opaque.exr has no alpha channel"),
         "one mask for two targets": ("first.png", ["alpha", "alpha"], "2 masks for 1 targets"),
         "jpeg target": (tmp_path / "photo.jpg", [], "photo.jpg: JPEG is lossy"),
-        "webp target with --lossy": (tmp_path / "photo.webp", [], "photo.webp: WebP is lossy"),
     }[case]
     mask_flags = [flag for mask in masks for flag in ("--mask", mask)]
-    lossy = ["--lossy"] if "--lossy" in case else []
     done = run_cli(
-        "fit", "scene.json", "--target", target, *mask_flags, *lossy, "--free", SHININESS, "-o", tmp_path / "out.toml",
+        "fit", "scene.json", "--target", target, *mask_flags, "--free", SHININESS, "-o", tmp_path / "out.toml",
         cwd=folder,
     )  # fmt: skip
     assert done.returncode == 2, done.stderr
@@ -246,8 +238,6 @@ def test_cli_refuses_bad_masks_and_lossy_targets_before_any_work(masked_views, c
     assert named in done.stderr and done.stdout == "" and not (tmp_path / "out.toml").exists()
     if case == "jpeg target":  # the line names the route that takes it
         assert "phongfit fit --lossy" in done.stderr, done.stderr
-    if lossy:
-        assert "lossy=True takes only JPEGs" in done.stderr, done.stderr
 
 
 def test_the_api_refuses_a_jpeg_target_naming_it(tmp_path):
@@ -260,6 +250,12 @@ def test_the_api_refuses_a_jpeg_target_naming_it(tmp_path):
         phongfit.fit(scene, path, [SHININESS])
     with pytest.raises(ValueError, match=r"photo\.jpeg: JPEG is lossy"):
         phongfit.explain(scene, path)
+    webp = tmp_path / "photo.webp"
+    out = oiio.ImageOutput.create(str(webp))
+    assert out.open(str(webp), oiio.ImageSpec(16, 16, 3, oiio.UINT8))
+    assert out.write_image(np.full((16, 16, 3), 128, np.uint8)) and out.close()
+    with pytest.raises(phongfit.SceneError, match=r"photo\.webp: WebP is lossy.*lossy=True takes only JPEGs"):
+        phongfit.fit(scene, webp, [SHININESS], lossy=True)
 
 
 # -- JPEGs, by the lossy route -------------------------------------------------------------------
