@@ -1,6 +1,6 @@
 """JPEG targets: how a file was compressed (its quantisation tables and chroma subsampling, read
-by Pillow), an image compressed again as it was, and the test that an 8-bit image shows JPEG's
-8×8 block structure.
+by Pillow, or estimated from decoded pixels), an image compressed again as it was, and the test
+that an 8-bit image shows JPEG's 8×8 block structure.
 
 JPEG's error is not rounding. Each 8×8 block (16×16 where the chroma is subsampled 2×2) is
 transformed and its coefficients rounded to steps of the quantisation table, so the error moves
