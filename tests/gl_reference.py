@@ -97,8 +97,24 @@ _MATERIAL_DEFAULTS = (
 )
 
 
+_GL_FACE = {"front_and_back": GL.GL_FRONT_AND_BACK, "front": GL.GL_FRONT, "back": GL.GL_BACK} if AVAILABLE else {}
+_GL_MODE = (
+    {
+        "ambient_and_diffuse": GL.GL_AMBIENT_AND_DIFFUSE,
+        "ambient": GL.GL_AMBIENT,
+        "diffuse": GL.GL_DIFFUSE,
+        "specular": GL.GL_SPECULAR,
+        "emission": GL.GL_EMISSION,
+    }
+    if AVAILABLE
+    else {}
+)
+
+
 def _reset_state() -> None:
     """Every piece of GL state the harness touches, back to Table 2.10's defaults."""
+    GL.glDisable(GL.GL_COLOR_MATERIAL)
+    GL.glColorMaterial(GL.GL_FRONT_AND_BACK, GL.GL_AMBIENT_AND_DIFFUSE)
     GL.glMatrixMode(GL.GL_MODELVIEW)
     GL.glLoadIdentity()
     for i in range(8):
@@ -177,7 +193,9 @@ def _set_lighting(scene) -> None:
 
 
 def _set_object_state(scene, obj) -> None:
-    """Enable exactly the object's lights, set both materials and the normal mode."""
+    """Enable exactly the object's lights, set both materials, the colour material and the
+    normal mode."""
+    GL.glDisable(GL.GL_COLOR_MATERIAL)  # before glMaterial: on, it would track the current colour
     for i in range(8):
         GL.glDisable(GL.GL_LIGHT0 + i)
     for i in obj.lights:
@@ -188,6 +206,9 @@ def _set_object_state(scene, obj) -> None:
         GL.glMaterialfv(face, GL.GL_SPECULAR, _fv(material.specular))
         GL.glMaterialfv(face, GL.GL_EMISSION, _fv(material.emission))
         GL.glMaterialf(face, GL.GL_SHININESS, float(material.shininess))
+    if obj.color_material is not None:
+        GL.glColorMaterial(_GL_FACE[obj.color_material_face], _GL_MODE[obj.color_material])
+        GL.glEnable(GL.GL_COLOR_MATERIAL)
     GL.glDisable(GL.GL_NORMALIZE)
     GL.glDisable(GL.GL_RESCALE_NORMAL)
     if obj.normalize == "rescale":
@@ -201,16 +222,33 @@ def _set_object_state(scene, obj) -> None:
 # -- feedback: per-vertex colours ----------------------------------------------------------------
 
 
-def _draw_arrays(mode, vertices: np.ndarray, normals: np.ndarray) -> None:
+def _rgba(colors: np.ndarray | None) -> np.ndarray | None:
+    """Vertex colours as glColorPointer(4, GL_FLOAT) reads them: RGB takes alpha 1."""
+    if colors is None:
+        return None
+    colors = np.asarray(colors, dtype=np.float32)
+    if colors.shape[1] == 3:
+        colors = np.concatenate([colors, np.ones((len(colors), 1), np.float32)], axis=1)
+    return np.ascontiguousarray(colors)
+
+
+def _draw_arrays(mode, vertices: np.ndarray, normals: np.ndarray, colors: np.ndarray | None = None) -> None:
+    """glDrawArrays of vertices and normals, and of RGBA `colors` (GL_COLOR_ARRAY) where given."""
     vertices = np.ascontiguousarray(vertices, dtype=np.float64)
     normals = np.ascontiguousarray(normals, dtype=np.float64)
     GL.glEnableClientState(GL.GL_VERTEX_ARRAY)
     GL.glEnableClientState(GL.GL_NORMAL_ARRAY)
     GL.glVertexPointer(3, GL.GL_DOUBLE, 0, vertices)
     GL.glNormalPointer(GL.GL_DOUBLE, 0, normals)
+    if colors is not None:
+        colors = np.ascontiguousarray(colors, dtype=np.float32)
+        GL.glEnableClientState(GL.GL_COLOR_ARRAY)
+        GL.glColorPointer(4, GL.GL_FLOAT, 0, colors)
     GL.glDrawArrays(mode, 0, len(vertices))
     GL.glDisableClientState(GL.GL_VERTEX_ARRAY)
     GL.glDisableClientState(GL.GL_NORMAL_ARRAY)
+    if colors is not None:
+        GL.glDisableClientState(GL.GL_COLOR_ARRAY)
 
 
 def _feedback(draw, capacity: int) -> list[tuple[int, np.ndarray]]:
@@ -275,11 +313,11 @@ def gl_shade_vertices(scene) -> list[tuple[np.ndarray, np.ndarray]]:
         GL.glLoadIdentity()
         GL.glOrtho(-box, box, -box, box, -box, box)
         _set_object_state(scene, obj)
-        vertices, normals = obj.mesh.vertices, obj.mesh.normals
+        vertices, normals, colors = obj.mesh.vertices, obj.mesh.normals, _rgba(obj.mesh.colors)
 
-        front = _points_feedback(vertices, normals, eye)
+        front = _points_feedback(vertices, normals, colors)
         if scene.light_model.two_side:
-            back = _back_feedback(scene, obj, vertices, normals, eye, reach)
+            back = _back_feedback(scene, obj, vertices, normals, colors, eye, reach)
         else:
             back = front.copy()
         results.append((front, back))
@@ -291,15 +329,15 @@ def gl_shade_vertices(scene) -> list[tuple[np.ndarray, np.ndarray]]:
     return results
 
 
-def _points_feedback(vertices, normals, eye) -> np.ndarray:
+def _points_feedback(vertices, normals, colors) -> np.ndarray:
     n = len(vertices)
-    records = _feedback(lambda: _draw_arrays(GL.GL_POINTS, vertices, normals), n * (1 + _VERTEX_FLOATS) + 64)
+    records = _feedback(lambda: _draw_arrays(GL.GL_POINTS, vertices, normals, colors), n * (1 + _VERTEX_FLOATS) + 64)
     if len(records) != n or any(t != GL.GL_POINT_TOKEN for t, _ in records):
         raise RuntimeError(f"feedback gave {len(records)} records for {n} points")
     return np.stack([v[0, 3:] for _, v in records])
 
 
-def _back_feedback(scene, obj, vertices, normals, eye, reach) -> np.ndarray:
+def _back_feedback(scene, obj, vertices, normals, colors, eye, reach) -> np.ndarray:
     """One clockwise (in window space) triangle per vertex; its first corner is the vertex."""
     n = len(vertices)
     mv = scene.camera.view_matrix() @ obj.model_matrix
@@ -311,8 +349,9 @@ def _back_feedback(scene, obj, vertices, normals, eye, reach) -> np.ndarray:
     corners_obj[:, 0] = vertices  # the lit corner is exactly the mesh vertex
     tri_vertices = corners_obj.reshape(-1, 3)
     tri_normals = np.repeat(normals, 3, axis=0)
+    tri_colors = None if colors is None else np.repeat(colors, 3, axis=0)
     records = _feedback(
-        lambda: _draw_arrays(GL.GL_TRIANGLES, tri_vertices, tri_normals),
+        lambda: _draw_arrays(GL.GL_TRIANGLES, tri_vertices, tri_normals, tri_colors),
         n * (2 + 3 * _VERTEX_FLOATS) + 64,
     )
     if len(records) != n or any(t != GL.GL_POLYGON_TOKEN or len(v) != 3 for t, v in records):
@@ -346,13 +385,15 @@ def _setup_camera(scene) -> None:
     GL.glClearDepth(1.0)
 
 
-def _draw_faces(obj) -> None:
+def _draw_faces(obj, colors: bool = True) -> None:
     """The object's triangles as GL_TRIANGLES, each face's corners in its own order (so the
-    provoking vertex, the last, is the mesh's), one glNormal per vertex."""
+    provoking vertex, the last, is the mesh's), one glNormal per vertex, and the mesh's vertex
+    colours with `colors` (else the colour array already set, if any)."""
     faces = obj.mesh.faces.reshape(-1)
-    vertices = obj.mesh.vertices[faces]
-    normals = obj.mesh.normals[faces]
-    _draw_arrays(GL.GL_TRIANGLES, vertices, normals)
+    rgba = _rgba(obj.mesh.colors) if colors else None
+    _draw_arrays(
+        GL.GL_TRIANGLES, obj.mesh.vertices[faces], obj.mesh.normals[faces], None if rgba is None else rgba[faces]
+    )
 
 
 def _read_pixels(camera) -> np.ndarray:
@@ -408,7 +449,7 @@ def gl_triangle_ids(scene) -> tuple[np.ndarray, np.ndarray]:
         rgb = np.stack([ids & 255, (ids >> 8) & 255, (ids >> 16) & 255, np.full_like(ids, 255)], axis=1)
         colours = np.ascontiguousarray(np.repeat(rgb, 3, axis=0).astype(np.uint8))
         GL.glColorPointer(4, GL.GL_UNSIGNED_BYTE, 0, colours)
-        _draw_faces(obj)
+        _draw_faces(obj, colors=False)
     GL.glDisableClientState(GL.GL_COLOR_ARRAY)
     image = _read_pixels(camera).astype(np.int64)
     code = image[..., 0] | (image[..., 1] << 8) | (image[..., 2] << 16)

@@ -561,3 +561,26 @@ def test_quiz_runs_from_the_page_with_its_renders(client, scene):
     normals = list(images[5].values())
     differences = [np.abs(right - wrong).max() for right, wrong in zip(normals[::2], normals[1::2])]
     assert differences[0] > 20 and differences[1] > 20 and differences[2] <= 1
+
+
+def test_the_colour_material_mode_and_face_are_controls_and_render_the_colours():
+    """A mesh with vertex colours gets glColorMaterial's mode (with "off") and face as choices;
+    each frame is phongfit's render of the edited scene, "off" the key left out."""
+    colors = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 1.0, 0.0]]
+    data = {
+        "camera": {"width": 32, "height": 32},
+        "objects": [{"mesh": {"primitive": "plane", "colors": colors}, "material": {"diffuse": [0.5, 0.5, 0.5, 1]}}],
+    }
+    session = lab_session.Session(phongfit.load_scene(data))
+    mode, face = session.controls["objects.0.color_material"], session.controls["objects.0.color_material_face"]
+    assert mode["value"] == "off" and "diffuse" in mode["options"] and not mode["geometry"]
+    assert face["options"] == ["front_and_back", "front", "back"]
+    plain = session.frame()
+    session.set("objects.0.color_material", "ambient_and_diffuse")
+    painted = session.frame()
+    data["objects"][0]["color_material"] = "ambient_and_diffuse"
+    assert np.array_equal(painted, eight_bit(phongfit.load_scene(data)))
+    assert not np.array_equal(painted, plain)
+    session.set("objects.0.color_material", "off")
+    assert "color_material" not in phongfit.scene_to_dict(session.scene)["objects"][0]
+    assert np.array_equal(session.frame(), plain)

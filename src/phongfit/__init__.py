@@ -45,6 +45,7 @@ _API = {
     "Sensitivity": "_sensitivity",
     "sensitivity": "_sensitivity",
     "CameraResponse": "_state",
+    "ColorMaterial": "_state",
     "Light": "_state",
     "Lighting": "_state",
     "LightModel": "_state",

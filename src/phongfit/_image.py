@@ -85,13 +85,22 @@ class Renderer(eqx.Module):
         gather = np.searchsorted(points, gather - back * starts[-1]) + back * len(points)
         bounds = np.searchsorted(points, starts)
         own = [points[bounds[k] : bounds[k + 1]] - starts[k] for k in range(len(sizes))]
+        kept = tuple(_kept(p, k) for p, k in zip(self.points, own))
         host = lambda x, k: np.asarray(x)[k]
-        kept = tuple(ShadingPoints(host(p.position, k), host(p.normal, k)) for p, k in zip(self.points, own))
         return to_jax(
             dataclasses.replace(
                 self, points=kept, pixel=host(self.pixel, rows), gather=gather, weights=host(self.weights, rows)
             )
         )
+
+
+def _kept(points: ShadingPoints, k: Int[np.ndarray, " K"]) -> ShadingPoints:
+    """The shading points `k` of `points`, each still reading the colours of its own vertices."""
+    if points.vertices is None:
+        vertices, weights = np.repeat(k[:, None], 3, axis=1), np.tile([1.0, 0.0, 0.0], (len(k), 1))
+    else:
+        vertices, weights = np.asarray(points.vertices)[k], np.asarray(points.weights)[k]
+    return ShadingPoints(np.asarray(points.position)[k], np.asarray(points.normal)[k], vertices, weights)
 
 
 def _gathered(
@@ -221,9 +230,11 @@ def build_renderer(scene: Scene) -> Renderer:
 def _pixel_points(
     normalize, vertex: ShadingPoints, visibility: Visibility, mine: Bool[np.ndarray, " P"], weights
 ) -> ShadingPoints:
-    """An object's covered pixels as shading points: the hit point, and the normal interpolated
-    with the same weights as colours (renormalised under GL_NORMALIZE)."""
-    normal = np.einsum("pk,pkc->pc", weights, vertex.normal[visibility.vertices[mine]])
+    """An object's covered pixels as shading points: the hit point, and the normal and vertex
+    colour interpolated with the same weights as lit colours (the normal renormalised under
+    GL_NORMALIZE)."""
+    corners = visibility.vertices[mine]
+    normal = np.einsum("pk,pkc->pc", weights, vertex.normal[corners])
     if normalize is True:
         normal = normalized(normal)
-    return ShadingPoints(visibility.point[mine], normal)
+    return ShadingPoints(visibility.point[mine], normal, corners, weights)

@@ -13,11 +13,14 @@ class Mesh:
 
     A face's last vertex is its provoking vertex: GL_FLAT shading takes the colour lit there.
     Normals are kept exactly as given (not normalised), since GL lights them as delivered.
+    `colors`, where the mesh has them, are its vertex colours (glColorPointer's), RGB or RGBA
+    in [0, 1].
     """
 
     vertices: Float[np.ndarray, "V 3"]
     normals: Float[np.ndarray, "V 3"]
     faces: Int[np.ndarray, "F 3"]
+    colors: Float[np.ndarray, "V C"] | None = None
 
 
 def cylinder(strips: int) -> Mesh:
@@ -55,11 +58,18 @@ def plane(size: tuple[float, float], subdivisions: int = 1) -> Mesh:
 
 
 def from_trimesh(mesh) -> Mesh:
-    """A trimesh mesh, with the normals its file carried, or trimesh's vertex normals."""
+    """A trimesh mesh, with the normals its file carried, or trimesh's vertex normals, and the
+    vertex colours it carried (8-bit, as trimesh holds them, over 255): RGB where every alpha is
+    opaque, else RGBA."""
+    colors = None
+    if mesh.visual.kind == "vertex":
+        colors = np.asarray(mesh.visual.vertex_colors, dtype=np.float64) / 255.0
+        colors = colors[:, :3] if np.all(colors[:, 3] == 1.0) else colors
     return Mesh(
         np.asarray(mesh.vertices, dtype=np.float64),
         np.asarray(mesh.vertex_normals, dtype=np.float64),
         np.asarray(mesh.faces, dtype=np.int64).reshape(-1, 3),
+        colors,
     )
 
 

@@ -140,6 +140,45 @@ class Material(eqx.Module):
         _check_shapes(self, {"ambient": (4,), "diffuse": (4,), "specular": (4,), "emission": (4,), "shininess": ()})
 
 
+COLOR_MATERIAL_MODES = ("ambient_and_diffuse", "ambient", "diffuse", "specular", "emission")
+COLOR_MATERIAL_FACES = ("front_and_back", "front", "back")
+COLOR_MATERIAL_SLOTS = ("ambient", "diffuse", "specular", "emission")  # the order of a mask's entries
+
+
+class ColorMaterial(eqx.Module):
+    """glEnable(GL_COLOR_MATERIAL) with glColorMaterial(face, mode) and a colour array
+    (glColorPointer): each vertex's colour stands in for the material colours `mode` names, on
+    the faces `face` names, in that vertex's equation.
+
+    `colors` is the mesh's (N, 3) or (N, 4) array (RGB takes alpha 1, as glColor3 does).
+    `front` and `back` are masks over (ambient, diffuse, specular, emission), 1 where the colour
+    replaces that material colour: values, not structure, so one compiled program serves every
+    mode and face."""
+
+    colors: Float[Array, "N C"]
+    front: Float[Array, "4"]
+    back: Float[Array, "4"]
+
+    def __check_init__(self):
+        if np.ndim(self.colors) != 2 or np.shape(self.colors)[1] not in (3, 4):
+            raise ValueError(f"ColorMaterial.colors: must have shape (N, 3) or (N, 4); got {np.shape(self.colors)}")
+        _check_shapes(self, {"front": (4,), "back": (4,)})
+
+    @staticmethod
+    def masks(mode: str, face: str) -> tuple[np.ndarray, np.ndarray]:
+        """The (front, back) masks of glColorMaterial(face, mode)."""
+        names = ("ambient", "diffuse") if mode == "ambient_and_diffuse" else (mode,)
+        mask = np.array([float(n in names) for n in COLOR_MATERIAL_SLOTS])
+        return mask * (face != "back"), mask * (face != "front")
+
+    def rgba(self) -> Float[Array, "N 4"]:
+        """The colours as RGBA."""
+        colors = jnp.asarray(self.colors)
+        if colors.shape[1] == 4:
+            return colors
+        return jnp.concatenate([colors, jnp.ones_like(colors[:, :1])], axis=1)
+
+
 class CameraResponse(eqx.Module):
     """What the camera does to GL's colours: `exposure`, a gain ≥ 0 on every pixel's RGB."""
 
@@ -156,14 +195,16 @@ class CameraResponse(eqx.Module):
 
 class Lighting(eqx.Module):
     """Everything a lighting fit can change, as one pytree: the light model, the lights in file
-    order, each object's front (GL_FRONT) and back (GL_BACK) material in file order, and the
-    camera's response to the image GL makes."""
+    order, each object's front (GL_FRONT) and back (GL_BACK) material in file order, the
+    camera's response to the image GL makes, and each object's colour material (None where
+    GL_COLOR_MATERIAL is off; left out, it is off for every object)."""
 
     light_model: LightModel
     lights: tuple[Light, ...]
     materials: tuple[Material, ...]
     back_materials: tuple[Material, ...]
     camera: CameraResponse
+    color_materials: tuple[ColorMaterial | None, ...] = ()
 
     def __check_init__(self):
         if len(self.materials) != len(self.back_materials):
@@ -171,6 +212,15 @@ class Lighting(eqx.Module):
                 f"Lighting: {len(self.materials)} materials but {len(self.back_materials)} back materials; "
                 "give one of each per object"
             )
+        if self.color_materials and len(self.color_materials) != len(self.materials):
+            raise ValueError(
+                f"Lighting: {len(self.color_materials)} colour materials for {len(self.materials)} objects; "
+                "give one (or None) per object, or none at all"
+            )
+
+    def color_material(self, k: int) -> ColorMaterial | None:
+        """Object `k`'s colour material, or None."""
+        return self.color_materials[k] if self.color_materials else None
 
 
 def to_jax(tree):

@@ -10,7 +10,7 @@ from .._camera import Camera
 from .._errors import ArgumentError
 from .._meshes import Mesh
 from .._plain import widened
-from .._state import CameraResponse, Light, Lighting, LightModel, Material
+from .._state import CameraResponse, ColorMaterial, Light, Lighting, LightModel, Material
 from .keys import FRAMES
 
 Normalize = bool | Literal["rescale"]
@@ -20,7 +20,8 @@ Normalize = bool | Literal["rescale"]
 class SceneObject:
     """One glBegin/glEnd batch: a mesh drawn under `model_matrix` with its own material, the
     lights enabled while it is drawn (GL indices), GL_NORMALIZE / GL_RESCALE_NORMAL, the shade
-    model, and "vertex" lighting (GL's) or "pixel" lighting (the same equation per pixel)."""
+    model, "vertex" lighting (GL's) or "pixel" lighting (the same equation per pixel), and
+    glColorMaterial's mode (None: GL_COLOR_MATERIAL off) and face."""
 
     name: str
     mesh: Mesh
@@ -32,6 +33,8 @@ class SceneObject:
     material: Material
     back_material: Material
     back_keys: tuple[str, ...] = ()  # what back_material sets; the rest follows `material`
+    color_material: str | None = None
+    color_material_face: str = "front_and_back"
     mesh_source: Any = None  # the file's `mesh` value, a mesh file's path made absolute
 
 
@@ -46,12 +49,14 @@ class Scene:
     @property
     def lighting(self) -> Lighting:
         """The pytree the evaluator is a function of (values as numpy arrays)."""
+        color_materials = tuple(_color_material(o) for o in self.objects)
         return Lighting(
             self.light_model,
             self.lights,
             tuple(o.material for o in self.objects),
             tuple(o.back_material for o in self.objects),
             CameraResponse(np.asarray(self.camera.exposure)),
+            color_materials if any(c is not None for c in color_materials) else (),
         )
 
     def with_lighting(self, lighting: Lighting) -> "Scene":
@@ -59,8 +64,10 @@ class Scene:
         its shortest decimal (`_plain.widened`), which a file then holds as it is."""
         lighting = jax.tree_util.tree_map(lambda x: np.asarray(widened(x), dtype=np.float64), lighting)
         objects = tuple(
-            dataclasses.replace(o, material=front, back_material=back)
-            for o, front, back in zip(self.objects, lighting.materials, lighting.back_materials)
+            dataclasses.replace(
+                o, material=front, back_material=back, mesh=_with_colors(o.mesh, lighting.color_material(k))
+            )
+            for k, (o, front, back) in enumerate(zip(self.objects, lighting.materials, lighting.back_materials))
         )
         return dataclasses.replace(
             self,
@@ -114,3 +121,14 @@ class Scene:
             spot_direction=change[:3, :3] @ np.asarray(light.spot_direction),
         )
         return dataclasses.replace(self, lights=(*self.lights[:k], moved, *self.lights[k + 1 :]))
+
+
+def _color_material(obj: SceneObject) -> ColorMaterial | None:
+    if obj.color_material is None:
+        return None
+    return ColorMaterial(obj.mesh.colors, *ColorMaterial.masks(obj.color_material, obj.color_material_face))
+
+
+def _with_colors(mesh: Mesh, color_material: ColorMaterial | None) -> Mesh:
+    """The mesh with the colours of `color_material` (a fitted value), where there is one."""
+    return mesh if color_material is None else dataclasses.replace(mesh, colors=color_material.colors)

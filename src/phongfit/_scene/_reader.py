@@ -2,13 +2,11 @@
 every value checked before any work is done (docs/scene-format.md is the reference)."""
 
 import dataclasses
-import difflib
 import importlib.resources
 import json
-import math
 import pathlib
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -20,10 +18,7 @@ from .._meshes import MESH_FORMATS, PRIMITIVES, Mesh, load_mesh_file, vertex_nor
 from .._state import Light, LightModel, Material
 from . import keys
 from ._model import Scene, SceneObject
-
-# the largest magnitude a number may have: its square, and the product of two, stay finite in
-# float32 (3.4e38), so that distances, dot products and colour products never overflow
-MAX_MAGNITUDE = 1e18
+from ._values import MAX_MAGNITUDE, ValueReader
 
 
 def load_scene(source: str | pathlib.Path | Mapping[str, Any]) -> Scene:
@@ -100,15 +95,13 @@ _PRIMITIVE_COUNTS = {
 }
 
 
-class _Reader:
-    """Reads one scene's data, naming `source` and the key in every error."""
+class _Reader(ValueReader):
+    """Reads one scene's data, naming `source` and the key in every error; mesh files are found
+    relative to `base`."""
 
     def __init__(self, source: str, base: pathlib.Path):
-        self.source = source
+        super().__init__(source)
         self.base = base
-
-    def fail(self, key: str, message: str):
-        raise SceneError(self.source, key, message)
 
     # -- sections ------------------------------------------------------------------------
 
@@ -246,9 +239,10 @@ class _Reader:
                 {"ambient", "diffuse"} if "ambient_and_diffuse" in t["back_material"] else set()
             )
             back_keys = tuple(n for n in keys.MATERIAL_DEFAULTS if n in given)
+        mesh = self.mesh(t["mesh"], f"{key}.mesh")
         return SceneObject(
             name=name,
-            mesh=self.mesh(t["mesh"], f"{key}.mesh"),
+            mesh=mesh,
             mesh_source=str(self.base / t["mesh"]) if isinstance(t["mesh"], str) else t["mesh"],
             model_matrix=self.matrix(t.get("model_matrix", np.eye(4).tolist()), f"{key}.model_matrix"),
             lights=lights,
@@ -258,7 +252,21 @@ class _Reader:
             material=material,
             back_material=back,
             back_keys=back_keys,
+            **self.color_material(t, key, mesh),
         )
+
+    def color_material(self, t: dict, key: str, mesh: Mesh) -> dict:
+        """glColorMaterial's mode (None: GL_COLOR_MATERIAL off) and face; a mode needs colours."""
+        face = self.choice(t["color_material_face"], f"{key}.color_material_face", keys.COLOR_MATERIAL_FACES)
+        mode = t.get("color_material")
+        if mode is not None:
+            mode = self.choice(mode, f"{key}.color_material", keys.COLOR_MATERIAL_MODES)
+            if mesh.colors is None:
+                self.fail(
+                    f"{key}.color_material",
+                    "the mesh has no vertex colours; give mesh.colors, or a mesh file with vertex colours",
+                )
+        return {"color_material": mode, "color_material_face": face}
 
     def material(self, item: Any, key: str, defaults: Mapping[str, Any]) -> Material:
         """glMaterial on GL_FRONT_AND_BACK (or GL_BACK over it): keys left out keep `defaults`."""
@@ -278,35 +286,47 @@ class _Reader:
         return Material(**colour, shininess=np.float64(shininess))
 
     def mesh(self, item: Any, key: str) -> Mesh:
+        """A mesh file, a primitive table or inline arrays; a table's `colors` set the vertex
+        colours (a file's come from the file)."""
         if isinstance(item, str):
-            path = self.base / item
-            if path.suffix.lower() not in MESH_FORMATS:
-                self.fail(key, f"mesh file {str(path)!r}: not a mesh format read here; use {', '.join(MESH_FORMATS)}")
-            if not path.is_file():
-                self.fail(key, f"mesh file {str(path)!r} does not exist")
-            try:
-                mesh = load_mesh_file(path)
-            except Exception as error:  # trimesh raises many kinds of error on a bad file
-                self.fail(key, f"cannot read mesh file {str(path)!r} ({error})")
-            return self.checked_mesh(mesh, key, f"mesh file {str(path)!r}")
+            return self.mesh_file(item, key)
         t = self.table(item, key, None)
-        if "primitive" in t:
-            name = self.choice(t["primitive"], f"{key}.primitive", tuple(PRIMITIVES))
-            defaults, build, size = PRIMITIVES[name]
-            self.table(t, key, ("primitive", *defaults))
-            params = {}
-            for p, default in defaults.items():
-                value = t.get(p, default)
-                if isinstance(default, int):
-                    counts = _PRIMITIVE_COUNTS.get((name, p)) or _PRIMITIVE_COUNTS[p]
-                    params[p] = self.integer(value, f"{key}.{p}", *counts)
-                elif isinstance(default, float):
-                    params[p] = self.number(value, f"{key}.{p}", low=0.0, open_low=True)
-                else:
-                    params[p] = self.floats(value, f"{key}.{p}", len(default), positive=True)
-            self.within_caps(key, *size(params), f"this {name}")  # before it is built
-            return self.checked_mesh(build(params), key)
-        self.table(t, key, ("vertices", "normals", "faces"))
+        mesh = self.primitive(t, key) if "primitive" in t else self.inline_mesh(t, key)
+        if "colors" not in t:
+            return mesh
+        return dataclasses.replace(mesh, colors=self.colors(t["colors"], f"{key}.colors", len(mesh.vertices)))
+
+    def mesh_file(self, name: str, key: str) -> Mesh:
+        path = self.base / name
+        if path.suffix.lower() not in MESH_FORMATS:
+            self.fail(key, f"mesh file {str(path)!r}: not a mesh format read here; use {', '.join(MESH_FORMATS)}")
+        if not path.is_file():
+            self.fail(key, f"mesh file {str(path)!r} does not exist")
+        try:
+            mesh = load_mesh_file(path)
+        except Exception as error:  # trimesh raises many kinds of error on a bad file
+            self.fail(key, f"cannot read mesh file {str(path)!r} ({error})")
+        return self.checked_mesh(mesh, key, f"mesh file {str(path)!r}")
+
+    def primitive(self, t: dict, key: str) -> Mesh:
+        name = self.choice(t["primitive"], f"{key}.primitive", tuple(PRIMITIVES))
+        defaults, build, size = PRIMITIVES[name]
+        self.table(t, key, ("primitive", *defaults, "colors"))
+        params = {}
+        for p, default in defaults.items():
+            value = t.get(p, default)
+            if isinstance(default, int):
+                counts = _PRIMITIVE_COUNTS.get((name, p)) or _PRIMITIVE_COUNTS[p]
+                params[p] = self.integer(value, f"{key}.{p}", *counts)
+            elif isinstance(default, float):
+                params[p] = self.number(value, f"{key}.{p}", low=0.0, open_low=True)
+            else:
+                params[p] = self.floats(value, f"{key}.{p}", len(default), positive=True)
+        self.within_caps(key, *size(params), f"this {name}")  # before it is built
+        return self.checked_mesh(build(params), key)
+
+    def inline_mesh(self, t: dict, key: str) -> Mesh:
+        self.table(t, key, ("vertices", "normals", "faces", "colors"))
         for required in ("vertices", "faces"):
             if required not in t:
                 self.fail(f"{key}.{required}", 'is required (or give a "primitive", or a mesh file name)')
@@ -342,121 +362,3 @@ class _Reader:
         if not (np.all(np.isfinite(mesh.vertices)) and np.all(np.isfinite(mesh.normals))):
             self.fail(key, f"{lead}the mesh has a NaN or infinite coordinate")
         return mesh
-
-    # -- values --------------------------------------------------------------------------
-
-    def table(self, value: Any, key: str, allowed: Sequence[str] | None) -> dict:
-        if not isinstance(value, Mapping):
-            self.fail(key or "<top level>", f"must be a table; got {_type(value)}")
-        if allowed is not None:
-            for name in value:
-                if name not in allowed:
-                    close = difflib.get_close_matches(str(name), allowed, n=1)
-                    hint = f"; did you mean {close[0]!r}?" if close else f"; valid keys: {', '.join(allowed)}"
-                    self.fail(f"{key}.{name}" if key else str(name), f"unknown key{hint}")
-        return dict(value)
-
-    def array(self, data: dict, key: str) -> list:
-        return self.list(data.get(key, []), key)
-
-    def list(self, value: Any, key: str) -> list:
-        if not isinstance(value, (list, tuple)):
-            self.fail(key, f"must be an array; got {_type(value)}")
-        return list(value)
-
-    def number(self, value: Any, key: str, low=None, high=None, open_low=False, open_high=False) -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            self.fail(key, f"must be a number; got {_type(value)}")
-        try:
-            x = float(value)
-        except OverflowError:
-            x = math.inf
-        if not math.isfinite(x):
-            self.fail(key, f"must be finite; got {x}")
-        if abs(x) > MAX_MAGNITUDE:
-            self.fail(
-                key, f"must be at most {MAX_MAGNITUDE:g} in magnitude (float32 squares overflow beyond); got {x:g}"
-            )
-        below = low is not None and (x <= low if open_low else x < low)
-        above = high is not None and (x >= high if open_high else x > high)
-        if below or above:
-            lo = "(" if open_low else "["
-            hi = ")" if open_high else "]"
-            span = f"{lo}{'-inf' if low is None else f'{low:g}'}, {'inf' if high is None else f'{high:g}'}{hi}"
-            self.fail(key, f"must be in {span}; got {x:g}")
-        return x
-
-    def integer(self, value: Any, key: str, low: int, high: int) -> int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            if isinstance(value, float) and value.is_integer():
-                value = int(value)
-            else:
-                self.fail(key, f"must be a whole number in [{low}, {high}]; got {value!r}")
-        if not low <= value <= high:
-            self.fail(key, f"must be in [{low}, {high}]; got {value}")
-        return value
-
-    def boolean(self, value: Any, key: str) -> bool:
-        if not isinstance(value, bool):
-            self.fail(key, f"must be true or false; got {value!r}")
-        return value
-
-    def choice(self, value: Any, key: str, options: Sequence[str]) -> str:
-        if value not in options or not isinstance(value, str):
-            close = difflib.get_close_matches(str(value), options, n=1)
-            hint = f" (did you mean {close[0]!r}?)" if close else ""
-            self.fail(key, f"must be one of {', '.join(repr(o) for o in options)}; got {value!r}{hint}")
-        return value
-
-    def floats(self, value: Any, key: str, n: int, positive: bool = False) -> np.ndarray:
-        items = self.list(value, key)
-        if len(items) != n:
-            self.fail(key, f"must have {n} numbers; got {len(items)}")
-        low = 0.0 if positive else None
-        return np.array([self.number(x, f"{key}[{j}]", low=low, open_low=positive) for j, x in enumerate(items)])
-
-    def colour(self, value: Any, key: str) -> np.ndarray:
-        """RGBA; an RGB triple gets alpha 1. GL never clamps colours on input."""
-        if isinstance(value, np.ndarray):
-            value = value.tolist()
-        items = self.list(value, key)
-        if len(items) not in (3, 4):
-            self.fail(key, f"must be RGBA (4 numbers) or RGB (3); got {len(items)} numbers")
-        rgba = [self.number(x, f"{key}[{j}]") for j, x in enumerate(items)]
-        return np.array(rgba + [1.0] * (4 - len(rgba)))
-
-    def matrix(self, value: Any, key: str) -> np.ndarray:
-        rows = self.list(value, key)
-        if len(rows) != 4:
-            self.fail(key, f"must be 4 rows of 4 numbers (row-major); got {len(rows)} rows")
-        m = np.array([self.floats(r, f"{key}[{i}]", 4) for i, r in enumerate(rows)])
-        if abs(np.linalg.det(m[:3, :3])) < 1e-12 * max(1.0, np.abs(m[:3, :3]).max() ** 3):
-            self.fail(key, "its upper 3x3 is singular; normals need its inverse")
-        return m
-
-    def rows(self, value: Any, key: str, kind: type, variable: str) -> np.ndarray:
-        items = self.list(value, key)
-        if message := over(len(items), "rows", variable):
-            self.fail(key, f"has {message}")
-        if kind is float:
-            out = [self.floats(r, f"{key}[{i}]", 3) for i, r in enumerate(items)]
-            return np.array(out, dtype=np.float64).reshape(-1, 3)
-        out = [
-            [self.integer(x, f"{key}[{i}][{j}]", 0, 2**62) for j, x in enumerate(self.list(r, f"{key}[{i}]"))]
-            for i, r in enumerate(items)
-        ]
-        for i, r in enumerate(out):
-            if len(r) != 3:
-                self.fail(f"{key}[{i}]", f"a face has 3 vertex indices; got {len(r)}")
-        return np.array(out, dtype=np.int64).reshape(-1, 3)
-
-
-def _type(value: Any) -> str:
-    return {bool: "a boolean", str: "a string", int: "a number", float: "a number", type(None): "nothing"}.get(
-        type(value),
-        "a table"
-        if isinstance(value, Mapping)
-        else "an array"
-        if isinstance(value, (list, tuple))
-        else type(value).__name__,
-    )

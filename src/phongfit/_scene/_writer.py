@@ -27,6 +27,8 @@ def scene_to_dict(scene: Scene, base: pathlib.Path | None = None) -> dict:
         mesh = o.mesh_source
         if isinstance(mesh, str) and base is not None:
             mesh = os.path.relpath(mesh, base)
+        if isinstance(mesh, dict) and o.mesh.colors is not None:
+            mesh = {**mesh, "colors": o.mesh.colors}  # as they are now: a fit may have changed them
         obj = {
             "name": o.name,
             "mesh": mesh,
@@ -37,6 +39,10 @@ def scene_to_dict(scene: Scene, base: pathlib.Path | None = None) -> dict:
             "lighting": o.lighting,
             "material": {k: getattr(o.material, k) for k in keys.MATERIAL_VALUES},
         }
+        if o.color_material is not None:
+            obj["color_material"] = o.color_material
+        if o.color_material is not None or o.color_material_face != keys.OBJECT_DEFAULTS["color_material_face"]:
+            obj["color_material_face"] = o.color_material_face
         if o.back_keys:
             obj["back_material"] = {k: getattr(o.back_material, k) for k in o.back_keys}
         data["objects"].append(obj)

@@ -4,6 +4,8 @@ are set with."""
 
 import numpy as np
 
+from .._state import COLOR_MATERIAL_FACES as COLOR_MATERIAL_FACES, COLOR_MATERIAL_MODES as COLOR_MATERIAL_MODES
+
 SECTIONS = ("camera", "light_model", "lights", "objects")
 
 CAMERA_DEFAULTS = {
@@ -65,8 +67,13 @@ MATERIAL_VALUES = tuple(MATERIAL_DEFAULTS)  # what a Material holds
 MATERIAL_KEYS = ("ambient", "diffuse", "ambient_and_diffuse", "specular", "emission", "shininess")  # a file's table
 SIDES = ("material", "back_material")
 
-OBJECT_DEFAULTS = {"normalize": False, "shade_model": "smooth", "lighting": "vertex"}
-OBJECT_KEYS = ("name", "mesh", "model_matrix", "lights", *OBJECT_DEFAULTS, *SIDES)
+OBJECT_DEFAULTS = {
+    "normalize": False,
+    "shade_model": "smooth",
+    "lighting": "vertex",
+    "color_material_face": "front_and_back",
+}
+OBJECT_KEYS = ("name", "mesh", "model_matrix", "lights", *OBJECT_DEFAULTS, "color_material", *SIDES)
 SHADE_MODELS = ("smooth", "flat")
 LIGHTING_MODES = ("vertex", "pixel")
 
@@ -91,6 +98,7 @@ GL_MATERIAL = {
     "ambient_and_diffuse": "GL_AMBIENT_AND_DIFFUSE",
 }
 GL_SIDE = {"material": "GL_FRONT_AND_BACK", "back_material": "GL_BACK"}
+GL_FACE = {"front_and_back": "GL_FRONT_AND_BACK", "front": "GL_FRONT", "back": "GL_BACK"}  # glColorMaterial's
 
 
 def light_colours(index: int) -> dict[str, np.ndarray]:

@@ -95,8 +95,8 @@ def _display(scene: Scene, rotation: np.ndarray) -> list[str]:
 
 
 def _object(o, enabled: set[int]) -> list[str]:
-    """One object's statements in display(): its model matrix, lights, shading and materials,
-    and its draw."""
+    """One object's statements in display(): its model matrix, lights, shading, materials and
+    colour material, and its draw."""
     lines = [f"// {o.name}", "glPushMatrix()"]
     if not np.array_equal(o.model_matrix, np.eye(4)):
         lines.append(f"glMultMatrixf({_matrix(o.model_matrix)})")
@@ -110,6 +110,10 @@ def _object(o, enabled: set[int]) -> list[str]:
     lines += _material("GL_FRONT_AND_BACK", o.material)
     if o.back_keys:
         lines += _material("GL_BACK", o.back_material, o.back_keys)
+    if o.color_material is not None:
+        mode = keys.GL_MATERIAL[o.color_material]
+        lines += [f"glColorMaterial({keys.GL_FACE[o.color_material_face]}, {mode})", "glEnable(GL_COLOR_MATERIAL)"]
+        lines.append(f"// each vertex's glColor ({len(o.mesh.colors)} of them, or a glColorPointer) is its {mode}")
     source = o.mesh_source
     if isinstance(source, dict) and source.get("primitive") == "cylinder":
         lines.append(f"drawCylinder({source.get('strips', 10)})")
@@ -117,6 +121,8 @@ def _object(o, enabled: set[int]) -> list[str]:
         lines.append(f"// draw {o.name}'s {len(o.mesh.faces)} triangles: glBegin(GL_TRIANGLES) ... glEnd()")
     if o.normalize:
         lines.append(f"glDisable({'GL_RESCALE_NORMAL' if o.normalize == 'rescale' else 'GL_NORMALIZE'})")
+    if o.color_material is not None:
+        lines.append("glDisable(GL_COLOR_MATERIAL)")
     lines.append("glPopMatrix()")
     return lines
 

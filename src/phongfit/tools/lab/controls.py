@@ -13,6 +13,7 @@ EXPONENT = {"kind": "number", "min": 0.0, "max": 128.0, "step": 1.0}
 CUTOFF = {"kind": "number", "min": 0.0, "max": 90.0, "special": 180.0, "step": 1.0}  # [0, 90] or exactly 180
 NORMALIZE = (False, True, "rescale")
 GL_NORMALIZE = ("off", "GL_NORMALIZE", "GL_RESCALE_NORMAL")
+COLOR_MATERIAL_OFF = "off"  # the mode control's choice that leaves the key out
 ATTENUATION_SPAN = {"constant_attenuation": 2.0, "linear_attenuation": 1.0, "quadratic_attenuation": 0.1}
 
 
@@ -168,6 +169,8 @@ def _object_controls(k: int, obj: dict, o) -> list[dict]:
             labels=["per vertex (GL's)", "per pixel"],
         ),
     ]
+    if o.mesh.colors is not None:
+        controls += _color_material_controls(at, obj)
     if isinstance(obj["mesh"], dict) and "strips" in obj["mesh"]:
         controls.append(
             _control(
@@ -177,6 +180,30 @@ def _object_controls(k: int, obj: dict, o) -> list[dict]:
     for side, material in (("material", o.material), ("back_material", o.back_material)):
         controls += _material_controls(f"{at}.{side}", f"objects.{obj['name']}.{side}", keys.GL_SIDE[side], material)
     return controls
+
+
+def _color_material_controls(at: str, obj: dict) -> list[dict]:
+    """glColorMaterial's mode (or GL_COLOR_MATERIAL off: the colours do not reach the lighting)
+    and face, for a mesh with vertex colours."""
+    modes = [COLOR_MATERIAL_OFF, *keys.COLOR_MATERIAL_MODES]
+    return [
+        _control(
+            f"{at}.color_material",
+            "glColorMaterial mode",
+            obj.get("color_material", COLOR_MATERIAL_OFF),
+            kind="choice",
+            options=modes,
+            labels=["glDisable(GL_COLOR_MATERIAL)", *(keys.GL_MATERIAL[m] for m in keys.COLOR_MATERIAL_MODES)],
+        ),
+        _control(
+            f"{at}.color_material_face",
+            "glColorMaterial face",
+            obj.get("color_material_face", keys.OBJECT_DEFAULTS["color_material_face"]),
+            kind="choice",
+            options=list(keys.COLOR_MATERIAL_FACES),
+            labels=[keys.GL_FACE[f] for f in keys.COLOR_MATERIAL_FACES],
+        ),
+    ]
 
 
 def _material_controls(at: str, free: str, gl_side: str, material) -> list[dict]:
@@ -209,7 +236,7 @@ def edit(data: dict, path: str, value) -> dict:
     """A copy of the scene's file data with the value at `path` (a control's) set to `value`, as
     the file would give it: GL_AMBIENT_AND_DIFFUSE sets both colours, a back material key is
     added to the object's back_material table, the normalize choice is written as the file's
-    true, false or "rescale"."""
+    true, false or "rescale", the colour material's "off" as the key left out."""
     data = copy.deepcopy(data)
     section, *rest = path.split(".")
     if section in ("light_model", "camera"):
@@ -222,6 +249,8 @@ def edit(data: dict, path: str, value) -> dict:
         side.update(dict.fromkeys(names, value))
     elif rest[1] == "mesh":
         table["mesh"] = {**table["mesh"], rest[2]: value}
+    elif rest[1] == "color_material" and value == COLOR_MATERIAL_OFF:
+        table.pop("color_material", None)
     elif rest[1] == "normalize":
         table["normalize"] = NORMALIZE[GL_NORMALIZE.index(value)] if value in GL_NORMALIZE else value
     else:
