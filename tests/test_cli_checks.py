@@ -149,6 +149,6 @@ def test_a_bad_free_path_is_refused_before_the_fit_is_announced(tmp_path):
 def test_the_default_starts_are_said_alike_in_the_help_and_the_docs(tmp_path):
     ((status, out, _, _),) = light(tmp_path, [["fit", "--help"]])
     said = " ".join(out.split())
-    assert status == 0 and "16 with a spot cutoff free, 8 with a positional light's position free, else 1" in said
+    assert status == 0 and "default: 8 with a positional light's position free, else 1" in said
     docs = " ".join((ROOT / "docs" / "fitting.md").read_text().split())
-    assert "16 with a spot cutoff free, 8 with a positional light's position free, else 1" in docs
+    assert "by default 8 with a positional light's position free, else 1" in docs

@@ -48,8 +48,7 @@ def solve(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--starts",
         type=at_least_one,
-        help="multi-start count (default: 16 with a spot cutoff free, 8 with a positional light's position free, "
-        "else 1)",
+        help="multi-start count (default: 8 with a positional light's position free, else 1)",
     )
     parser.add_argument(
         "--loss", metavar="NAME", help="robust loss for targets with outliers: huber or cauchy (default: linear)"

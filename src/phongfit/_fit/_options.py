@@ -26,8 +26,7 @@ class FitOptions:
     - `rtol`, `atol`: the solver's relative and absolute tolerances.
     - `max_steps`: the most solver steps, at least 1.
     - `starts`: how many starting points to solve from: with a positional light's position free
-        8 by default (the scene's, then positions spread around the scene), 16 with a spot
-        cutoff free (a grid over it), else 1.
+        8 by default (the scene's, then positions spread around the scene), else 1.
     - `seed`: the seed of the spread starts.
     - `verbose`: print a line per solver step; or a function, called with (step, cost) at each
         step instead (from the thread the fit runs in).

@@ -2,7 +2,8 @@
 handing the next its record:
 
     compile_programs -> Programs    the exploration's and the solve's compiled programs
-    explore          -> starts      each fit's best start after a few steps on a coarse grid
+    place            -> starts      the starts, their spot cutoffs where the first start's cost is least
+    explore          -> start       each fit's best start after a few steps on a coarse grid
     solve            -> Solved      every start solved on all the pixels
     search           -> Searched    the values the gradient does not see, searched between solves
     hold             -> [Held]      values near a bound held there and solved again, each fit's
@@ -23,15 +24,15 @@ from ._fits import Fits, Program
 from ._options import FitOptions
 from ._problem import Setup
 from ._result import FitResult, Fitted, Quality, Stats, Uncertainty
-from ._search import EXPLORE_STEPS, Trials, coarse, search_and_solve
+from ._search import EXPLORE_STEPS, Trials, coarse, place_steps, search_and_solve
 from ._solve import Solved, best_index, pick, recording
 from ._solvers import solver_name
 from ._uncertainty import Spread, cutoff_estimates, spread, standard_errors, verdict
 
 
 class Programs(eqx.Module):
-    """A batch's compiled programs: the exploration of its starts (None with one start, or where
-    a search fits every start), the solve, and how long they took to compile."""
+    """A batch's compiled programs: the exploration of its starts (None with one start), the
+    solve, and how long they took to compile."""
 
     explore: Program | None
     solve: Program
@@ -76,8 +77,9 @@ def run(fits: Fits, optimiser, options: FitOptions) -> list[FitResult]:
     """Each fit of `fits` through the stages, solved with `optimiser`: one `FitResult` a fit."""
     with recording(options.verbose if fits.report else False) as (session, recorder):
         programs = compile_programs(fits, optimiser, options.max_steps, session)
-        t0 = time.perf_counter()
-        searched = search(fits, programs, solve(programs, explore(programs, fits.z_starts)), solver_name(optimiser))
+        t0, trials = time.perf_counter(), Trials()
+        starts = place(fits, trials)
+        searched = search(fits, programs, solve(programs, explore(programs, starts)), solver_name(optimiser), trials)
         held = hold(fits, programs, searched.solved)
         run_time = (time.perf_counter() - t0) / len(fits.setups)
     ran = Run(searched.message, programs.compile_time, run_time, list(recorder.costs))
@@ -86,12 +88,12 @@ def run(fits: Fits, optimiser, options: FitOptions) -> list[FitResult]:
 
 def compile_programs(fits: Fits, optimiser, max_steps: int, session: int) -> Programs:
     """The exploration of the starts, EXPLORE_STEPS on a coarse grid of the pixels (`coarse`),
-    where there are several and no search; and the solve, from the exploration's best or from
-    every start: each compiled once per structure."""
+    where there are several; and the solve, from the exploration's best (or the one start):
+    each compiled once per structure."""
     t0 = time.perf_counter()
     count = fits.z_starts.shape[1]
     explorer = None
-    if count > 1 and not fits.searched:
+    if count > 1:
         explored = fits.layout(coarse([s.problem for s in fits.setups]))
         explorer = fits.program(
             explored, fits.z_starts, optimiser, EXPLORE_STEPS, f"the exploration of {count} starts", session
@@ -99,6 +101,14 @@ def compile_programs(fits: Fits, optimiser, max_steps: int, session: int) -> Pro
     starts = fits.z_starts[:, :1] if explorer is not None else fits.z_starts
     solver = fits.program(fits.problem, starts, optimiser, max_steps, "the solve", session, fits.report)
     return Programs(explorer, solver, time.perf_counter() - t0)
+
+
+def place(fits: Fits, trials: Trials) -> np.ndarray:
+    """The starts (B, S, N): for a fit with stepwise values (spot cutoffs), each start's where
+    the first start's cost is least (`place_steps`); else as they are."""
+    if not fits.searched:
+        return fits.z_starts
+    return place_steps(fits.setups[0].problem, fits.z_starts[0], trials)[None]
 
 
 def explore(programs: Programs, z_starts: np.ndarray) -> np.ndarray:
@@ -115,12 +125,12 @@ def solve(programs: Programs, starts: np.ndarray) -> Solved:
     return programs.solve(starts)
 
 
-def search(fits: Fits, programs: Programs, solved: Solved, message: str) -> Searched:
+def search(fits: Fits, programs: Programs, solved: Solved, message: str, trials: Trials) -> Searched:
     """For a fit with values the gradient does not see (spot cutoffs and axes), their searches
-    alternated with the solve (`search_and_solve`); else the solve as it is."""
+    alternated with the solve (`search_and_solve`), the points they price counted in `trials`;
+    else the solve as it is."""
     if not fits.searched:
         return Searched(solved, {}, message)
-    trials = Trials()
     one = lambda problem, starts: programs.solve(starts[None], problem).map(lambda x: x[0])
     found, intervals = search_and_solve(
         fits.setups[0].problem, one, programs.solve.problem, solved.map(lambda x: x[0]), trials
@@ -136,7 +146,7 @@ def search(fits: Fits, programs: Programs, solved: Solved, message: str) -> Sear
 def hold(fits: Fits, programs: Programs, solved: Solved) -> list[Held]:
     """Each fit's best start, then in at most ROUNDS rounds of the active set (`next_hold`) its
     values near a bound held there, those the KKT test lets go freed, and every fit of the batch
-    solved again while any moved."""
+    solved again while any moved: each fit's steps those of all its solves."""
     best = best_index(solved.cost, np)
     chosen = solved.map(lambda x: np.asarray(x)[np.arange(len(best)), best])
     holds = np.zeros(chosen.z.shape)
@@ -149,7 +159,8 @@ def hold(fits: Fits, programs: Programs, solved: Solved) -> list[Held]:
         z_next = np.array(chosen.z)
         z_next[: len(moved)] = [z for _, z in moved]
         starts = np.broadcast_to(z_next[:, None], (len(z_next), programs.solve.starts, z_next.shape[1]))
-        chosen = programs.solve(starts, programs.solve.holding(holds)).map(lambda x: x[:, 0])
+        again = programs.solve(starts, programs.solve.holding(holds)).map(lambda x: x[:, 0])
+        chosen = Solved(again.z, again.cost, again.result, chosen.steps + again.steps)
         held = _held(fits, holds, chosen, None)
     return held
 

@@ -185,7 +185,7 @@ def make_setup(scenes: Sequence[Scene], targets, masks, free: Sequence[str], opt
     )
     starts = options.starts
     if starts is None:
-        starts = 16 if any(p.stepwise for p in parameters) else 8 if any(p.is_light_position for p in parameters) else 1
+        starts = 8 if any(p.is_light_position for p in parameters) else 1
     z_starts = spread_starts(parameters, scenes, encode(start_values), starts, options.seed)
     step = [QUANTUM * decoded_slope(h, options.encoding).ravel() for h in held]
     return Setup(
@@ -205,18 +205,14 @@ def spread_starts(
 ) -> np.ndarray:
     """`count` starting points: the scene's own first, then light positions spread over a box
     around the scene (half-width: the start's distance from the scene's centre), other values
-    as given."""
+    as given (a spot cutoff's, which a search places, among them)."""
     rng = np.random.default_rng(seed)
     starts = np.tile(z0, (count, 1))
     offset = 0
     centre, radius = scene_scale(scenes[0])
     for p in parameters:
         size = p.transform.size
-        if p.stepwise:  # an even grid over the open interval
-            t = p.transform
-            for k in range(1, count):
-                starts[k, offset] = t.encode(t.low + (t.high - t.low) * (k - 0.5) / (count - 1))[0]
-        elif p.is_light_position:
+        if p.is_light_position:
             start = np.asarray(p.transform.decode(z0[offset : offset + 3]))
             half = max(float(np.linalg.norm(start - centre)), 2 * radius)
             for k in range(1, count):

@@ -11,11 +11,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import _lights, _safe
+from .._compile import cached
 from .._image import Renderer
 from .._params import Parameter
 from .._transforms import Interval
+from ._evaluation import RUN_ONCE
 from ._problem import Problem, light_unknowns
-from ._solve import Solved, best_index
+from ._solve import Solved
 
 
 class Trials:
@@ -25,32 +27,49 @@ class Trials:
         self.count = 0
 
 
-STEP_ROUNDS, STEP_KEPT = 4, 4  # rounds, and the starts searched after the first (the best)
+STEP_ROUNDS = 4  # the most searches of the stepwise values, each after a solve
 
 
 def _cone_angles(problem: Problem, z, parameter: Parameter) -> np.ndarray:
     """The angles (degrees) between a spot's axis and the direction from the light to each point
     it lights, at the values z: the cutoffs at which the image changes."""
-    k = parameter.slots[0].index
+    return np.asarray(cached("cone angles", _angles, (problem, z, parameter.slots[0].index), RUN_ONCE))
+
+
+def _angles(problem: Problem, z, k: int):
     angles = []
     for model in problem.models:
-        lighting = model.with_params(problem.decode(z))
-        light = lighting.lights[k].in_eye_space(model.renderer.view)
-        axis = np.asarray(light.spot_direction) / np.linalg.norm(np.asarray(light.spot_direction))
+        light = model.with_params(problem.decode(z)).lights[k].in_eye_space(model.renderer.view)
+        axis = light.spot_direction / jnp.linalg.norm(light.spot_direction)
         for slots, points in zip(model.renderer.light_slots, model.renderer.points):
             if k in slots:
-                direction = np.stack(_lights.direction(light, _safe.components(points.position)), axis=-1)
-                angles.append(np.degrees(np.arccos(np.clip(-direction @ axis, -1.0, 1.0))))
-    return np.concatenate(angles) if angles else np.zeros(0)
+                direction = jnp.stack(_lights.direction(light, _safe.components(points.position)), axis=-1)
+                angles.append(jnp.degrees(jnp.arccos(jnp.clip(-direction @ axis, -1.0, 1.0))))
+    return jnp.concatenate(angles) if angles else jnp.zeros(0)
 
 
-def _refine_steps(problem: Problem, z, trials: Trials):
+def place_steps(problem: Problem, z_starts: np.ndarray, trials: Trials) -> np.ndarray:
+    """The starts (S, N), each one's stepwise values (spot cutoffs) at the middles of the
+    intervals where the cost at the first start is least (`_refine_steps`): what the starts'
+    solves then fit is lit by the cone the image shows."""
+    if not any(p.stepwise for p in problem.parameters):
+        return z_starts
+    z = _refine_steps(problem, z_starts[0], trials)[0]
+    steps = np.concatenate([np.full(p.transform.size, p.stepwise) for p in problem.parameters])
+    placed = np.array(z_starts)
+    placed[:, steps] = z[steps]
+    return placed
+
+
+def _refine_steps(problem: Problem, z, trials: Trials) -> tuple[np.ndarray, dict, float | None]:
     """Each stepwise value moved to the middle of the interval, between two consecutive cone
-    angles, where the cost is least, and that interval. The search is coarse to fine: the
-    intervals' middles at 64 quantiles of the bracket (at first, all the cone angles), then the
-    bracket narrowed to the best one's neighbours, until every interval in it is priced; each
-    level is one vmapped batch of renders."""
-    intervals, offset = {}, 0
+    angles, where the cost is least, that interval, and the cost there (None where there is no
+    stepwise value). With the other values fixed the image is the same all through an interval,
+    so one trial point prices it: the search is over the intervals, coarse to fine, the middles
+    of COARSE of them spread over the bracket (at first, all the intervals), then the bracket
+    narrowed to the best one's neighbours, until every interval in it is priced; each level is
+    one batch of renders."""
+    intervals, offset, cost = {}, 0, None
     z = np.asarray(z, dtype=np.float64)
     for p in problem.parameters:
         if p.stepwise:
@@ -67,10 +86,21 @@ def _refine_steps(problem: Problem, z, trials: Trials):
                     break
                 lo, hi = which[max(k - 1, 0)], which[min(k + 1, len(which) - 1)]
             low, high = _same_cost_run(price, which, costs, k, len(edges) - 1)
-            intervals[p.path] = (float(edges[low]), float(edges[high + 1]))
+            intervals[p.path], cost = (float(edges[low]), float(edges[high + 1])), float(costs[k])
             z[offset] = t.encode(sum(intervals[p.path]) / 2)[0]
         offset += p.transform.size
-    return z, intervals
+    return z, intervals, cost
+
+
+def _inside(problem: Problem, z, intervals: dict) -> bool:
+    """Whether each stepwise value at z lies in its interval of `intervals`."""
+    offset, inside = 0, True
+    for p in problem.parameters:
+        if p.path in intervals:
+            low, high = intervals[p.path]
+            inside &= low < float(p.transform.decode(jnp.asarray(z[offset : offset + 1]))) <= high
+        offset += p.transform.size
+    return bool(inside)
 
 
 def _same_cost_run(price, which, costs, k: int, count: int) -> tuple[int, int]:
@@ -101,28 +131,32 @@ def _same_cost_run(price, which, costs, k: int, count: int) -> tuple[int, int]:
         k, low, high = (k + len(more), low + len(more), high + len(more)) if left else (k, low, high)
 
 
-COARSE = 64
+COARSE = 64  # the intervals a level of the search prices: one batch, always of this many rows
 
 
 def _interval_costs(problem: Problem, z, offset: int, t, edges, trials: Trials, which) -> np.ndarray:
     """The cost with the stepwise unknown at `offset` in the middle of each interval `which`."""
     candidates = np.tile(z, (len(which), 1))
     candidates[:, offset] = t.encode((edges[which] + edges[which + 1]) / 2)
-    return _batched(_costs, problem, candidates, trials)
+    return _batched(_costs, problem, candidates, trials, COARSE)
 
 
-def _batched(function, problem: Problem, candidates: np.ndarray, trials: Trials):
-    """`function(problem, rows)` at the rows of `candidates`, as one batch padded to a power of
-    two rows (few shapes, few compilations)."""
-    padded = int(2 ** np.ceil(np.log2(len(candidates))))
+def _batched(function, problem: Problem, candidates: np.ndarray, trials: Trials, rows: int | None = None):
+    """`function(problem, rows)` at the rows of `candidates`, as one batch padded to `rows`
+    rows (default: the next power of two): few shapes, few compilations."""
+    padded = rows or int(2 ** np.ceil(np.log2(len(candidates))))
     trials.count += len(candidates)
     rows = np.concatenate([candidates, np.repeat(candidates[-1:], padded - len(candidates), axis=0)])
     out = function(problem, jnp.asarray(rows, dtype=jnp.result_type(float)))
     return jax.tree_util.tree_map(lambda x: np.asarray(x, dtype=np.float64)[: len(candidates)], out)
 
 
-@eqx.filter_jit
 def _costs(problem: Problem, zs):
+    """The cost at each row of zs, by a program compiled once per structure."""
+    return cached("costs", _costs_of, (problem, zs))
+
+
+def _costs_of(problem: Problem, zs):
     return jax.vmap(lambda z: 0.5 * jnp.sum(problem(z) ** 2))(zs)
 
 
@@ -268,21 +302,23 @@ def searched_paths(problem: Problem) -> list[str]:
 
 
 def search_and_solve(problem: Problem, solve, dynamic: Problem, solved: Solved, trials: Trials) -> tuple[Solved, dict]:
-    """What the gradient cannot find: from every start, alternate a search of the stepwise
-    values (the rest held) with the solve (all starts at once: `solve(dynamic, starts)`, the
-    compiled program's `Solved` on the host, of `dynamic`, the arrays of `problem`, or of that
-    problem with other unknowns held); then, from the best, alternate each free spot axis's
-    joint search with its cutoff (`_search_cone`) with the solve of the rest, the axis held;
-    last, each stepwise value's interval. Returns the `Solved` at the end, with the best
-    start's result in every row, and the intervals."""
+    """What the gradient cannot find, from the solve of one start (`solved`): alternate a search
+    of the stepwise values (the rest held: `_refine_steps`) with the solve of the rest
+    (`solve(dynamic, starts)`, the compiled program's `Solved` on the host, of `dynamic`, the
+    arrays of `problem`, or of that problem with other unknowns held), until a search leaves
+    every stepwise value in the interval it was in; then alternate each free spot axis's joint
+    search with its cutoff (`_search_cone`) with the solve of the rest, the axis held; last,
+    each stepwise value's interval. Returns the `Solved` at the end, its steps those of all its
+    solves, and the intervals."""
+    steps, found = np.asarray(solved.steps), None
     if any(p.stepwise for p in problem.parameters):
-        for first in [True] + [False] * (STEP_ROUNDS - 1):
-            refined = np.array(solved.z, dtype=np.float64)
-            for k in np.argsort(solved.cost)[: None if first else STEP_KEPT]:
-                refined[k] = _refine_steps(problem, refined[k], trials)[0]
-            solved = solve(dynamic, refined.astype(solved.z.dtype))
-    best = int(best_index(solved.cost, np))
-    solved = solved.map(lambda x: np.broadcast_to(np.asarray(x)[best], np.shape(x)))
+        for _ in range(STEP_ROUNDS):
+            z = np.asarray(solved.z[0])
+            found = _refine_steps(problem, z, trials)
+            if _inside(problem, z, found[1]):
+                break
+            solved = solve(dynamic, np.asarray(found[0][None], solved.z.dtype))
+            steps, found = steps + solved.steps, None
     cones = _cones(problem)
     if cones:
         moving = np.ones(solved.z.shape[1])
@@ -294,10 +330,13 @@ def search_and_solve(problem: Problem, solve, dynamic: Problem, solved: Solved, 
             z, before = np.asarray(solved.z[0]), float(solved.cost[0])
             for cone in cones:
                 z = _search_cone(searched, z, trials, *cone)
-            solved = solve(held, np.broadcast_to(np.asarray(z, solved.z.dtype), solved.z.shape))
+            solved = solve(held, np.asarray(z[None], solved.z.dtype))
+            steps = steps + solved.steps
             if solved.cost[0] > (1 - CONE_GAIN) * before:
                 break
-    z, intervals = _refine_steps(problem, solved.z[0], trials)
-    zs = np.broadcast_to(np.asarray(z, dtype=solved.z.dtype), solved.z.shape)
-    cost = np.broadcast_to(np.asarray(_costs(problem, zs[:1])[0]), solved.cost.shape)
-    return Solved(zs, cost, solved.result, solved.steps), intervals
+        found = None
+    z, intervals, cost = found or _refine_steps(problem, solved.z[0], trials)
+    cost = np.asarray(solved.cost if cost is None else [cost], solved.cost.dtype)
+    # a search that left each value in its interval left the image, and the last solve's residuals and Jacobian
+    at_solution = solved.at_solution if found is not None else None
+    return Solved(np.asarray(z[None], solved.z.dtype), cost, solved.result, steps, at_solution), intervals

@@ -23,23 +23,37 @@ from ._solvers import StopWhenStationary, keeping_costs, last_accepted
 
 
 class Recorder:
-    """One fit's cost per solver step, as its compiled solve sends them (and printed, if `echo`,
-    or passed to `echo(step, cost)` where it is a function)."""
+    """One fit's cost per solver step, as its compiled solves send them (and printed, if `echo`,
+    or passed to `echo(step, cost)` where it is a function). The steps of a fit's solves are
+    numbered on from one solve to the next, so that the fit's k-th step, its k-th cost and its
+    k-th progress line are one step: `num_steps` in all."""
 
     def __init__(self, echo):
         self.echo = echo
         self.costs: list[float] = []
+        self.taken = 0  # the steps of this fit's solves that have returned
 
     def step(self, step, cost) -> None:
+        """A solve's step `step` (its own count) taken: the cost at its last accepted point."""
         number = int(np.max(np.asarray(step)))
         if number == 0:  # no accepted step yet: its cost is a placeholder
             return
-        best = float(np.min(np.asarray(cost)))
-        self.costs.append(best)
+        self._record(self.taken + number, float(np.min(np.asarray(cost))))
+
+    def solved(self, steps, cost) -> None:
+        """A solve returned after `steps` steps at `cost`: its last step, and the count the next
+        solve's steps go on from."""
+        number = int(np.max(np.asarray(steps)))
+        if number:
+            self._record(self.taken + number, float(np.min(np.asarray(cost))))
+        self.taken += number
+
+    def _record(self, number: int, cost: float) -> None:
+        self.costs.append(cost)
         if callable(self.echo):
-            self.echo(number, best)
+            self.echo(number, cost)
         elif self.echo:
-            print(f"  step {number:4d}  cost {best:.6g}", flush=True)
+            print(f"  step {number:4d}  cost {cost:.6g}", flush=True)
 
 
 # The running fits that asked for their steps, by the session number each passes to its
@@ -62,11 +76,29 @@ def recording(echo):
             del _RECORDERS[session]
 
 
-def _deliver(session, step, cost) -> None:
+def _recorder(session) -> Recorder | None:
     with _LOCK:
-        recorder = _RECORDERS.get(int(np.max(np.asarray(session))))
+        return _RECORDERS.get(int(np.max(np.asarray(session))))
+
+
+def _deliver(session, step, cost) -> None:
+    recorder = _recorder(session)
     if recorder is not None:
         recorder.step(step, cost)
+
+
+def _closing(program):
+    """`program`, which reports its steps, telling its session's recorder when it returns how
+    many it took, and the cost after the last."""
+
+    def run(dynamic, session) -> Solved:
+        solved = program(dynamic, session)
+        recorder = _recorder(session)
+        if recorder is not None:
+            recorder.solved(solved.steps, solved.cost)
+        return solved
+
+    return run
 
 
 _LIVE = contextvars.ContextVar("live_steps", default=False)
@@ -197,7 +229,8 @@ def compiled_solver(
         return _programs.compiled(key, program, args)
 
     compiled = PROGRAMS.get(key, lambda: announced(build, announce))
-    return (_replay(compiled) if keeper is not None else compiled), dynamic
+    compiled = _replay(compiled) if keeper is not None else compiled
+    return (_closing(compiled) if report else compiled), dynamic
 
 
 def _solver_key(solver):
