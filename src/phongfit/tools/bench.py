@@ -242,13 +242,14 @@ def run(quick: bool = False) -> dict:
     log("images")
     results["images"] = images([32, 64] if quick else [64, 128, 256, 512, 1024], seconds)
     from .bench_big_mesh import big_mesh
-    from .bench_fit import batched, cold_and_warm, command, fitting, memory
+    from .bench_fit import batched, cold_and_warm, command, fitting, memory, spot_command
 
     results["big_mesh"] = [big_mesh(32, seconds, ("forward",))] if quick else [big_mesh(n, seconds) for n in (64, 384)]
     log("fitting")
     results["fit"] = skipped if quick else fitting(256)
     results["compile"] = skipped if quick else cold_and_warm(256)
     results["command"] = skipped if quick else command(256)
+    results["spot"] = skipped if quick else spot_command()
     results["memory"] = skipped if quick else memory(1024)
     results["batched"] = skipped if quick else batched(64, 32)
     large = max(r["V"] for r in results["forward"]) // 10  # smaller V measures fixed costs

@@ -16,6 +16,7 @@ MATERIAL = {
     "shininess": 20.0,
 }
 AMBIENT = [0.2, 0.2, 0.2, 1.0]
+SPOT_GOAL = 15  # the spot fit's cold time at most, in multiples of I (`bench_fit.spot_command`)
 
 
 def log(*args) -> None:

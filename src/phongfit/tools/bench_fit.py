@@ -2,6 +2,7 @@
 least squares, compile times cold and warm (fresh processes, JAX's persistent cache), `phongfit
 fit` as a user types it, the peak memory of a fit, and fit_many against a loop of fits."""
 
+import dataclasses
 import json
 import os
 import pathlib
@@ -263,4 +264,55 @@ def batched(count: int, size: int) -> dict:
         "max_relative_difference": agree,
     }
     log(f"  batched: {count} fits at {size}², fit_many {many_s:.2f} s vs a loop {loop_s:.2f} s ({row['speedup']:.1f}x)")
+    return row
+
+
+SPOT_PROBLEM = pathlib.Path(__file__).resolve().parents[3] / "fitting" / "torus_spot_floor.toml"  # a checkout's
+SPOT_SIZE = (128, 96)
+
+
+def import_time(env: dict | None = None) -> float:
+    """I: the wall time of `python -c "import jax, equinox, optimistix"` in a fresh process."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "import jax, equinox, optimistix"], env=env, check=True)
+    return time.perf_counter() - t0
+
+
+def spot_files(folder: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path, list[str]]:
+    """The spot fit a user brings, in `folder`: fitting/torus_spot_floor.toml's scene at 128×96
+    as a scene file, its target rendered at the problem's truth as an 8-bit PNG, and its free
+    paths (a point light's position and linear attenuation, a spot's cutoff, the torus's
+    shininess)."""
+    from .._io import write_image
+    from .._problems import load_problem
+    from .._scene import save_scene, with_camera
+
+    problem = load_problem(SPOT_PROBLEM)
+    scene = with_camera(problem.views[0][0], dict(zip(("width", "height"), SPOT_SIZE)))
+    target = dataclasses.replace(problem, views=((scene, None),)).targets()[0]
+    return save_scene(scene, folder / "scene.toml"), write_image(folder / "target.png", target), list(problem.free)
+
+
+def spot_command(env: dict | None = None) -> dict | str:
+    """`phongfit fit` of the spot fit (`spot_files`) as a user types it, in fresh processes: I
+    first (`import_time`), then the fit with an empty compilation cache, then with the one it
+    filled; each in seconds and in multiples of I. `env`: the processes' environment."""
+    if not SPOT_PROBLEM.is_file():
+        return f"skipped: needs the repository's fitting/{SPOT_PROBLEM.name}"
+    with tempfile.TemporaryDirectory() as folder:
+        i = import_time(env)
+        scene, png, free = spot_files(pathlib.Path(folder))
+        argv = [sys.executable, "-m", "phongfit", "fit", str(scene), "--target", str(png), "--free", *free]
+        env = {**(env or os.environ), "PHONGFIT_CACHE_DIR": str(pathlib.Path(folder) / "cache")}
+        row = {"size": list(SPOT_SIZE), "free": free, "import_s": i}
+        for name in ("cold", "warm"):
+            t0 = time.perf_counter()
+            out = subprocess.run(argv, env=env, capture_output=True, text=True, check=True, cwd=folder).stdout
+            row[f"{name}_s"] = time.perf_counter() - t0
+            row[f"{name}_vs_import"] = row[f"{name}_s"] / i
+            row[f"{name}_report"] = next((line for line in out.splitlines() if line.startswith("solver:")), "")
+    log(
+        f"  spot fit {SPOT_SIZE[0]}×{SPOT_SIZE[1]}: cold {row['cold_s']:.1f} s ({row['cold_vs_import']:.1f}x I), "
+        f"warm {row['warm_s']:.1f} s ({row['warm_vs_import']:.1f}x I); I = {i:.2f} s"
+    )
     return row

@@ -1,6 +1,8 @@
 """`phongfit bench`'s report: the measurements laid out as tables, and the speed targets, each
 with the ratio measured and whether it is met."""
 
+from .bench_common import SPOT_GOAL
+
 
 def targets(results: dict) -> list[dict]:
     """The speed targets that this run measured: [{"target", "measured", "met"}]."""
@@ -69,6 +71,14 @@ def _fit_targets(results: dict, add) -> None:
         )
         first = c["import_s"] + c["first_use_s"]
         add("import phongfit and its first use <= 1 s", f"{first:.2f} s", first <= 1)
+    s = results.get("spot")
+    if isinstance(s, dict):
+        size = f"{s['size'][0]}×{s['size'][1]}"
+        add(
+            f"phongfit fit of a spot's cutoff and three other values ({size}, 8-bit PNG) <= {SPOT_GOAL}x I cold",
+            f"{s['cold_vs_import']:.1f}x I ({s['cold_s']:.1f} s, I = {s['import_s']:.2f} s)",
+            s["cold_vs_import"] <= SPOT_GOAL,
+        )
     if isinstance(results["memory"], dict):
         add(
             "peak memory of a 1024² fit <= 2 GB",
@@ -179,6 +189,17 @@ def _process_lines(results: dict) -> list[str]:
             f"cold {c['cold_s']:.2f} s, caches warm {c['warm_s']:.2f} s; import phongfit {c['import_s']:.3f} s, "
             f"its first use (JAX, equinox, optimistix) {c['first_use_s']:.2f} s"
         )
+    s = results.get("spot")
+    if isinstance(s, dict):
+        lines.append(
+            f"  phongfit fit, torus over a floor at {s['size'][0]}×{s['size'][1]}, 8-bit PNG, "
+            f"--free {' '.join(s['free'])}; "
+            f"fresh processes, I (import jax, equinox, optimistix) {s['import_s']:.2f} s first: "
+            f"cold {s['cold_s']:.2f} s ({s['cold_vs_import']:.1f}x I), caches warm {s['warm_s']:.2f} s "
+            f"({s['warm_vs_import']:.1f}x I); {s['cold_report']}"
+        )
+    elif s is not None:
+        lines.append(f"  spot fit: {s}")
     mem = results["memory"]
     lines.append(
         f"  memory of a {mem['size']}² fit: {mem['fit_mib']:.0f} MiB ({mem['how']}; peak {mem['peak_mib']:.0f} MiB)"
