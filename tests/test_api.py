@@ -111,7 +111,7 @@ def test_results_are_json_data(small):
     data = json.loads(json.dumps(result.to_dict(), allow_nan=False))
     assert data["values"][SHININESS] == pytest.approx(float(result.values[SHININESS]))
     assert data["psnr"] is None or np.isfinite(data["psnr"])
-    assert len(data["history"]) == len(result.history) > 0
+    assert len(data["history"]) == len(result.history) == result.num_steps > 0  # the cost after each step
     explanation = phongfit.explain(scene, target, groups=["objects.cylinder shininess"])[0]
     assert json.loads(json.dumps(explanation.to_dict(), allow_nan=False))["group"] == "objects.cylinder shininess"
     check = phongfit.check_gradients(scene, [SHININESS])[0]

@@ -134,12 +134,19 @@ def test_the_cli_fit_of_a_value_on_its_bound_writes_its_outputs_and_exits_0(tmp_
 
 
 def test_a_spot_cutoff_whose_cone_reaches_past_every_point_is_reported_at_90_with_its_lower_limit():
+    """(Its floor is lit per pixel: the cutoff's steps are the pixels' cone angles.) The steps the
+    report counts are those of the progress lines and of the history, one cost a step."""
     data = phongfit.scene_to_dict(phongfit.load_scene(ROOT / "fitting" / "scenes" / "lamp_over_floor.toml"))
     data["lights"][0] |= {"spot_direction": [0.0, 0.0, -1.0], "spot_cutoff": 90.0}
     target = phongfit.render(phongfit.load_scene(data))
     data["lights"][0]["spot_cutoff"] = 60.0
-    result = phongfit.fit(phongfit.load_scene(data), target, ["lights.0.spot_cutoff"])
+    steps = []
+    result = phongfit.fit(
+        phongfit.load_scene(data), target, ["lights.0.spot_cutoff"], verbose=lambda *s: steps.append(s), history=True
+    )
     print("\n" + result.report())
+    assert [n for n, _ in steps] == list(range(1, result.num_steps + 1)) and result.num_steps > 0
+    assert [c for _, c in steps] == result.history and f"in {result.num_steps} steps" in result.report()
     low, high = result.intervals["lights.0.spot_cutoff"]
     assert result.converged and high == 90.0 and 60.0 < low < 90.0
     assert result.values["lights.0.spot_cutoff"] == 90.0 and np.isnan(result.stderr["lights.0.spot_cutoff"])

@@ -41,18 +41,21 @@ class Programs(eqx.Module):
 
 class Searched(eqx.Module):
     """The solve after the searches of the values the gradient does not see (as it was where
-    there are none), the intervals those values lie in, and the solver's message."""
+    there are none), the intervals those values lie in, the solver's message, and how many
+    solves on the fitted pixels it took."""
 
     solved: Solved
     intervals: dict[str, tuple[float, float]]
     message: str
+    solves: int = 1
 
 
 class Held(eqx.Module):
     """One fit at its solution, the values near a bound held there: the solution (`Solved` of
     the one start), the model there, which unknowns are held (−1 at the low bound, +1 at the
     high, 0 free), the residuals and Jacobian in float64, the fitted values (path → value, in
-    the free paths' order) and the unknowns' covariance (`Spread`)."""
+    the free paths' order), the unknowns' covariance (`Spread`), and how many solves on the
+    fitted pixels led to it."""
 
     solution: Solved
     evaluation: Evaluation
@@ -61,6 +64,7 @@ class Held(eqx.Module):
     jacobian: np.ndarray
     values: dict[str, np.ndarray]
     spread: Spread
+    solves: int
 
 
 class Run(eqx.Module):
@@ -80,7 +84,7 @@ def run(fits: Fits, optimiser, options: FitOptions) -> list[FitResult]:
         t0, trials = time.perf_counter(), Trials()
         starts = place(fits, trials)
         searched = search(fits, programs, solve(programs, explore(programs, starts)), solver_name(optimiser), trials)
-        held = hold(fits, programs, searched.solved)
+        held = hold(fits, programs, searched.solved, searched.solves)
         run_time = (time.perf_counter() - t0) / len(fits.setups)
     ran = Run(searched.message, programs.compile_time, run_time, list(recorder.costs))
     return [finish(setup, h, searched.intervals, ran) for setup, h in zip(fits.setups, held)]
@@ -131,7 +135,12 @@ def search(fits: Fits, programs: Programs, solved: Solved, message: str, trials:
     else the solve as it is."""
     if not fits.searched:
         return Searched(solved, {}, message)
-    one = lambda problem, starts: programs.solve(starts[None], problem).map(lambda x: x[0])
+    solves = [solved]
+
+    def one(problem, starts):
+        solves.append(programs.solve(starts[None], problem).map(lambda x: x[0]))
+        return solves[-1]
+
     found, intervals = search_and_solve(
         fits.setups[0].problem, one, programs.solve.problem, solved.map(lambda x: x[0]), trials
     )
@@ -140,17 +149,18 @@ def search(fits: Fits, programs: Programs, solved: Solved, message: str, trials:
         intervals,
         f"{message} (the last of its solves, between searches of the values the gradient does not see: "
         f"{trials.count} trial points)",
+        len(solves),
     )
 
 
-def hold(fits: Fits, programs: Programs, solved: Solved) -> list[Held]:
+def hold(fits: Fits, programs: Programs, solved: Solved, solves: int) -> list[Held]:
     """Each fit's best start, then in at most ROUNDS rounds of the active set (`next_hold`) its
     values near a bound held there, those the KKT test lets go freed, and every fit of the batch
-    solved again while any moved: each fit's steps those of all its solves."""
+    solved again while any moved: each fit's steps those of all its solves (`solves` before)."""
     best = best_index(solved.cost, np)
     chosen = solved.map(lambda x: np.asarray(x)[np.arange(len(best)), best])
     holds = np.zeros(chosen.z.shape)
-    held = _held(fits, holds, chosen, solved.at_solution)
+    held = _held(fits, holds, chosen, solved.at_solution, solves)
     for _ in range(ROUNDS):
         moved = [next_hold(s.problem.parameters, h.hold, *_at_bounds(h)) for s, h in zip(fits.setups, held)]
         if all(np.array_equal(new, h.hold) and np.array_equal(z, h.solution.z) for (new, z), h in zip(moved, held)):
@@ -161,12 +171,14 @@ def hold(fits: Fits, programs: Programs, solved: Solved) -> list[Held]:
         starts = np.broadcast_to(z_next[:, None], (len(z_next), programs.solve.starts, z_next.shape[1]))
         again = programs.solve(starts, programs.solve.holding(holds)).map(lambda x: x[:, 0])
         chosen = Solved(again.z, again.cost, again.result, chosen.steps + again.steps)
-        held = _held(fits, holds, chosen, None)
+        solves += 1
+        held = _held(fits, holds, chosen, None, solves)
     return held
 
 
-def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution) -> list[Held]:
-    """Each fit's `Held` at its `chosen` solution (B, ...), the unknowns `holds` marks held."""
+def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution, solves: int) -> list[Held]:
+    """Each fit's `Held` at its `chosen` solution (B, ...), the unknowns `holds` marks held,
+    after `solves` solves."""
     held = []
     for k, (setup, evaluation) in enumerate(zip(fits.setups, fits.evaluations(holds, chosen.z, at_solution))):
         r, J = _as64(evaluation.residual), _as64(evaluation.jacobian)
@@ -175,7 +187,7 @@ def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution) -> list[He
         rounding = setup.rounding if setup.eight_bit else None
         around = spread(setup.problem, r, J, rounding, holds[k], setup.scenes[0], values)
         solution = Solved(*pick((chosen.z, chosen.cost, chosen.result, chosen.steps), k))
-        held.append(Held(solution, evaluation, holds[k].copy(), r, J, values, around))
+        held.append(Held(solution, evaluation, holds[k].copy(), r, J, values, around, solves))
     return held
 
 
@@ -223,6 +235,7 @@ def finish(setup: Setup, held: Held, intervals: dict, ran: Run) -> FitResult:
             compile_time=ran.compile_time,
             run_time=ran.run_time,
             history=ran.history,
+            solves=held.solves,
         ),
         quality=Quality(psnr, ssim, saturated, setup.eight_bit, setup.encoding),
         uncertainty=Uncertainty(entangled + words, limits, intervals, mismatch),

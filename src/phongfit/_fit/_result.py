@@ -26,9 +26,11 @@ class Fitted:
 
 @dataclasses.dataclass(frozen=True)
 class Stats:
-    """How the solve went: whether it `converged` and why it stopped (`message`), its steps, the
-    cost ½Σr² at the end and at the start over the `residuals`, how many `starts` it tried, the
-    time it took to compile and to run, and the cost per step (`history`, where kept)."""
+    """How the solve went: whether it `converged` and why it stopped (`message`), its steps
+    (`num_steps`: the steps of all its `solves` on the fitted pixels), the cost ½Σr² at the end
+    and at the start over the `residuals`, how many `starts` it tried, the time it took to
+    compile and to run, and the cost after each step (`history`, where kept: `num_steps` of
+    them)."""
 
     converged: bool
     message: str
@@ -40,6 +42,7 @@ class Stats:
     compile_time: float
     run_time: float
     history: list[float] = dataclasses.field(default_factory=list)
+    solves: int = 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,7 +77,7 @@ def _read(record: str, name: str) -> property:
 FIELDS = (
     *("values", "stderr", "start", "converged", "message", "num_steps", "cost", "start_cost", "residuals"),
     *("starts", "compile_time", "run_time", "psnr", "ssim", "saturated", "entangled", "eight_bit", "history"),
-    *("hypotheses", "intervals", "limits", "mismatch", "encoding"),
+    *("hypotheses", "intervals", "limits", "mismatch", "encoding", "solves"),
 )
 
 
@@ -116,6 +119,7 @@ class FitResult:
     compile_time = _read("stats", "compile_time")
     run_time = _read("stats", "run_time")
     history = _read("stats", "history")
+    solves = _read("stats", "solves")
     psnr = _read("quality", "psnr")
     ssim = _read("quality", "ssim")
     saturated = _read("quality", "saturated")
@@ -136,9 +140,10 @@ class FitResult:
             "",
             (
                 f"solver: {self.message}; {'converged' if self.converged else 'NOT converged'} "
-                f"in {self.num_steps} steps (best of {self.starts} start{'s' if self.starts > 1 else ''})"
+                f"in {self.num_steps} steps{f' over {self.solves} solves' if self.solves > 1 else ''} "
+                f"(best of {self.starts} start{'s' if self.starts > 1 else ''})"
             ),
-            f"evaluations: {self.num_steps + 1} residual vectors and "
+            f"evaluations: {self.num_steps + self.solves} residual vectors and "
             + (
                 "gradients (reverse mode)"
                 if self.message.startswith("BFGS")
