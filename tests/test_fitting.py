@@ -23,8 +23,9 @@ PROBLEMS = sorted((ROOT / "fitting").glob("*.toml"))
 # those whose targets are rendered from their truth: a problem with a target file of its own (a
 # foreign render, fitting/mitsuba_lambert_sphere.toml) has no noise-free target its model matches
 SYNTHESISED = [p for p in PROBLEMS if load_problem(p).synthesised]
-# over ~20 s on their own: the spot's searches between solves, and three views of the trackball
-SLOW_PROBLEMS = ("spot_direction_cutoff_exponent", "light_frame_trackball")
+# over ~20 s on their own: the spots' searches between solves (most of it compiling the programs
+# of their structures), and three views of the trackball
+SLOW_PROBLEMS = ("spot_direction_cutoff_exponent", "torus_spot_floor", "light_frame_trackball")
 
 
 def test_render_fn_at_the_start_is_the_scene_render_and_transforms_compose():
