@@ -1,5 +1,5 @@
 """What the bench's modules share: the ShadedCylinder fit's free values and truths, the
-material and lights of the lighting rows, and how they time and log."""
+material and lights of the lighting rows, the spot fit's goal, and how they time and log."""
 
 import sys
 import time
