@@ -89,16 +89,17 @@ def _deliver(session, step, cost) -> None:
 
 def _closing(program):
     """`program`, which reports its steps, telling its session's recorder when it returns how
-    many it took, and the cost after the last."""
+    many it took, and the cost after the last (the solution's: neither optimistix's hook nor the
+    kept costs see it, as both give the cost before each step)."""
 
-    def run(dynamic, session) -> Solved:
+    def ended(dynamic, session) -> Solved:
         solved = program(dynamic, session)
         recorder = _recorder(session)
         if recorder is not None:
             recorder.solved(solved.steps, solved.cost)
         return solved
 
-    return run
+    return ended
 
 
 _LIVE = contextvars.ContextVar("live_steps", default=False)
