@@ -2,7 +2,8 @@
 handing the next its record:
 
     compile_programs -> Programs    the exploration's and the solve's compiled programs
-    explore          -> starts      each fit's best start after a few steps on a coarse grid
+    place            -> starts      the starts, their spot cutoffs where the first start's cost is least
+    explore          -> start       each fit's best start after a few steps on a coarse grid
     solve            -> Solved      every start solved on all the pixels
     search           -> Searched    the values the gradient does not see, searched between solves
     hold             -> [Held]      values near a bound held there and solved again, each fit's
@@ -24,15 +25,15 @@ from ._fits import Fits, Program
 from ._options import FitOptions
 from ._problem import Setup
 from ._result import FitResult, Fitted, Quality, Stats, Uncertainty
-from ._search import EXPLORE_STEPS, Trials, coarse, search_and_solve
+from ._search import EXPLORE_STEPS, Trials, coarse, place_steps, search_and_solve
 from ._solve import Solved, best_index, pick, recording
 from ._solvers import solver_name
 from ._uncertainty import Spread, cutoff_estimates, spread, standard_errors, verdict
 
 
 class Programs(eqx.Module):
-    """A batch's compiled programs: the exploration of its starts (None with one start, or where
-    a search fits every start), the solve, and how long they took to compile."""
+    """A batch's compiled programs: the exploration of its starts (None with one start), the
+    solve, and how long they took to compile."""
 
     explore: Program | None
     solve: Program
@@ -41,18 +42,21 @@ class Programs(eqx.Module):
 
 class Searched(eqx.Module):
     """The solve after the searches of the values the gradient does not see (as it was where
-    there are none), the intervals those values lie in, and the solver's message."""
+    there are none), the intervals those values lie in, the solver's message, and how many
+    solves on the fitted pixels it took."""
 
     solved: Solved
     intervals: dict[str, tuple[float, float]]
     message: str
+    solves: int = 1
 
 
 class Held(eqx.Module):
     """One fit at its solution, the values near a bound held there: the solution (`Solved` of
     the one start), the model there, which unknowns are held (−1 at the low bound, +1 at the
     high, 0 free), the residuals and Jacobian in float64, the fitted values (path → value, in
-    the free paths' order) and the unknowns' covariance (`Spread`)."""
+    the free paths' order), the unknowns' covariance (`Spread`), and how many solves on the
+    fitted pixels led to it."""
 
     solution: Solved
     evaluation: Evaluation
@@ -61,6 +65,7 @@ class Held(eqx.Module):
     jacobian: np.ndarray
     values: dict[str, np.ndarray]
     spread: Spread
+    solves: int
 
 
 class Run(eqx.Module):
@@ -77,9 +82,10 @@ def run(fits: Fits, optimiser, options: FitOptions) -> list[FitResult]:
     """Each fit of `fits` through the stages, solved with `optimiser`: one `FitResult` a fit."""
     with recording(options.verbose if fits.report else False) as (session, recorder):
         programs = compile_programs(fits, optimiser, options.max_steps, session)
-        t0 = time.perf_counter()
-        searched = search(fits, programs, solve(programs, explore(programs, fits.z_starts)), solver_name(optimiser))
-        held = hold(fits, programs, searched.solved)
+        t0, trials = time.perf_counter(), Trials()
+        starts = place(fits, trials)
+        searched = search(fits, programs, solve(programs, explore(programs, starts)), solver_name(optimiser), trials)
+        held = hold(fits, programs, searched.solved, searched.solves)
         run_time = (time.perf_counter() - t0) / len(fits.setups)
     ran = Run(searched.message, programs.compile_time, run_time, list(recorder.costs))
     return [finish(setup, h, searched.intervals, ran) for setup, h in zip(fits.setups, held)]
@@ -87,12 +93,12 @@ def run(fits: Fits, optimiser, options: FitOptions) -> list[FitResult]:
 
 def compile_programs(fits: Fits, optimiser, max_steps: int, session: int) -> Programs:
     """The exploration of the starts, EXPLORE_STEPS on a coarse grid of the pixels (`coarse`),
-    where there are several and no search; and the solve, from the exploration's best or from
-    every start: each compiled once per structure."""
+    where there are several; and the solve, from the exploration's best (or the one start):
+    each compiled once per structure."""
     t0 = time.perf_counter()
     count = fits.z_starts.shape[1]
     explorer = None
-    if count > 1 and not fits.searched:
+    if count > 1:
         explored = fits.layout(coarse([s.problem for s in fits.setups]))
         explorer = fits.program(
             explored, fits.z_starts, optimiser, EXPLORE_STEPS, f"the exploration of {count} starts", session
@@ -100,6 +106,14 @@ def compile_programs(fits: Fits, optimiser, max_steps: int, session: int) -> Pro
     starts = fits.z_starts[:, :1] if explorer is not None else fits.z_starts
     solver = fits.program(fits.problem, starts, optimiser, max_steps, "the solve", session, fits.report)
     return Programs(explorer, solver, time.perf_counter() - t0)
+
+
+def place(fits: Fits, trials: Trials) -> np.ndarray:
+    """The starts (B, S, N): for a fit with stepwise values (spot cutoffs), each start's where
+    the first start's cost is least (`place_steps`); else as they are."""
+    if not fits.searched:
+        return fits.z_starts
+    return place_steps(fits.setups[0].problem, fits.z_starts[0], trials)[None]
 
 
 def explore(programs: Programs, z_starts: np.ndarray) -> np.ndarray:
@@ -116,13 +130,18 @@ def solve(programs: Programs, starts: np.ndarray) -> Solved:
     return programs.solve(starts)
 
 
-def search(fits: Fits, programs: Programs, solved: Solved, message: str) -> Searched:
+def search(fits: Fits, programs: Programs, solved: Solved, message: str, trials: Trials) -> Searched:
     """For a fit with values the gradient does not see (spot cutoffs and axes), their searches
-    alternated with the solve (`search_and_solve`); else the solve as it is."""
+    alternated with the solve (`search_and_solve`), the points they price counted in `trials`;
+    else the solve as it is."""
     if not fits.searched:
         return Searched(solved, {}, message)
-    trials = Trials()
-    one = lambda problem, starts: programs.solve(starts[None], problem).map(lambda x: x[0])
+    solves = [solved]
+
+    def one(problem, starts):
+        solves.append(programs.solve(starts[None], problem).map(lambda x: x[0]))
+        return solves[-1]
+
     found, intervals = search_and_solve(
         fits.setups[0].problem, one, programs.solve.problem, solved.map(lambda x: x[0]), trials
     )
@@ -131,17 +150,18 @@ def search(fits: Fits, programs: Programs, solved: Solved, message: str) -> Sear
         intervals,
         f"{message} (the last of its solves, between searches of the values the gradient does not see: "
         f"{trials.count} trial points)",
+        len(solves),
     )
 
 
-def hold(fits: Fits, programs: Programs, solved: Solved) -> list[Held]:
+def hold(fits: Fits, programs: Programs, solved: Solved, solves: int) -> list[Held]:
     """Each fit's best start, then in at most ROUNDS rounds of the active set (`next_hold`) its
     values near a bound held there, those the KKT test lets go freed, and every fit of the batch
-    solved again while any moved."""
+    solved again while any moved: each fit's steps those of all its solves (`solves` before)."""
     best = best_index(solved.cost, np)
     chosen = solved.map(lambda x: np.asarray(x)[np.arange(len(best)), best])
     holds = np.zeros(chosen.z.shape)
-    held = _held(fits, holds, chosen, solved.at_solution)
+    held = _held(fits, holds, chosen, solved.at_solution, solves)
     for _ in range(ROUNDS):
         moved = [next_hold(s.problem.parameters, h.hold, *_at_bounds(h)) for s, h in zip(fits.setups, held)]
         if all(np.array_equal(new, h.hold) and np.array_equal(z, h.solution.z) for (new, z), h in zip(moved, held)):
@@ -150,13 +170,16 @@ def hold(fits: Fits, programs: Programs, solved: Solved) -> list[Held]:
         z_next = np.array(chosen.z)
         z_next[: len(moved)] = [z for _, z in moved]
         starts = np.broadcast_to(z_next[:, None], (len(z_next), programs.solve.starts, z_next.shape[1]))
-        chosen = programs.solve(starts, programs.solve.holding(holds)).map(lambda x: x[:, 0])
-        held = _held(fits, holds, chosen, None)
+        again = programs.solve(starts, programs.solve.holding(holds)).map(lambda x: x[:, 0])
+        chosen = Solved(again.z, again.cost, again.result, chosen.steps + again.steps)
+        solves += 1
+        held = _held(fits, holds, chosen, None, solves)
     return held
 
 
-def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution) -> list[Held]:
-    """Each fit's `Held` at its `chosen` solution (B, ...), the unknowns `holds` marks held."""
+def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution, solves: int) -> list[Held]:
+    """Each fit's `Held` at its `chosen` solution (B, ...), the unknowns `holds` marks held,
+    after `solves` solves."""
     held = []
     for k, (setup, evaluation) in enumerate(zip(fits.setups, fits.evaluations(holds, chosen.z, at_solution))):
         r, J = _as64(evaluation.residual), _as64(evaluation.jacobian)
@@ -166,7 +189,7 @@ def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution) -> list[He
         compression = compression_covariance(setup, values, J)
         around = spread(setup.problem, r, J, rounding, holds[k], setup.scenes[0], values, compression)
         solution = Solved(*pick((chosen.z, chosen.cost, chosen.result, chosen.steps), k))
-        held.append(Held(solution, evaluation, holds[k].copy(), r, J, values, around))
+        held.append(Held(solution, evaluation, holds[k].copy(), r, J, values, around, solves))
     return held
 
 
@@ -214,6 +237,7 @@ def finish(setup: Setup, held: Held, intervals: dict, ran: Run) -> FitResult:
             compile_time=ran.compile_time,
             run_time=ran.run_time,
             history=ran.history,
+            solves=held.solves,
         ),
         quality=Quality(psnr, ssim, saturated, setup.eight_bit, setup.encoding, setup.lossy),
         uncertainty=Uncertainty(entangled + words, limits, intervals, mismatch),

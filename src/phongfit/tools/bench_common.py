@@ -1,5 +1,5 @@
 """What the bench's modules share: the ShadedCylinder fit's free values and truths, the
-material and lights of the lighting rows, and how they time and log."""
+material and lights of the lighting rows, the spot fit's goal, and how they time and log."""
 
 import sys
 import time
@@ -16,6 +16,7 @@ MATERIAL = {
     "shininess": 20.0,
 }
 AMBIENT = [0.2, 0.2, 0.2, 1.0]
+SPOT_GOAL = 15  # the spot fit's cold time at most, in multiples of I (`bench_fit.spot_command`)
 
 
 def log(*args) -> None:
