@@ -165,6 +165,35 @@ def test_standard_errors_cover_the_truth_on_noisy_8bit_targets():
     assert max(widened) <= 2.0  # an in-model target's errors stay within 2x of the independent-noise model's
 
 
+def test_standard_errors_are_calibrated_on_noise_free_8bit_targets():
+    """12 truths of the ShadedCylinder (48², the light's position and the shininess; 48 values),
+    each a noise-free 8-bit render fitted in one batch: the rounding is the only error, and
+    (fitted − truth)/stderr has an RMS near 1. It was 0.51 with rounding errors taken as moving
+    together over each region of equal 8-bit value, on top of white noise of the residuals'
+    variance; 1.8 with white noise alone (the cylinder's shading is flat along its axis, so its
+    rounding errors repeat along it)."""
+    scene = internals.with_camera(phongfit.default_scene(), {"width": 48, "height": 48})
+    free = ["lights.0.position", "objects.cylinder.material.shininess"]
+    _, render_fn = phongfit.parametrize(scene, free)
+    rng = np.random.default_rng(1)
+    truths = [np.r_[50.0, 100.0, 30.0, 0.0] + np.r_[rng.uniform(-15, 15, 3), rng.uniform(5, 30)] for _ in range(12)]
+    targets = [
+        np.round(255 * np.clip(np.asarray(render_fn({free[0]: t[:3], free[1]: t[3]}))[..., :3], 0, 1)).astype(np.uint8)
+        for t in np.float32(truths)
+    ]
+    results = phongfit.fit_many(scene, targets, free)
+    z = np.array(
+        [
+            (np.r_[r.values[free[0]], r.values[free[1]]] - t) / np.r_[r.stderr[free[0]], r.stderr[free[1]]]
+            for r, t in zip(results, truths)
+        ]
+    )
+    rms = float(np.sqrt(np.mean(z**2)))
+    print(f"\n{COUNTED}noise-free 8-bit cylinders: RMS z {rms:.2f} over {z.size} values, max |z| {np.abs(z).max():.2f}")
+    assert all(r.eight_bit and "model mismatch" not in r.report() for r in results)
+    assert 0.7 <= rms <= 1.3
+
+
 @pytest.mark.parametrize("solver", ["gauss-newton", "bfgs"])
 def test_searched_values_need_a_trust_region_solver(solver):
     scene = phongfit.load_scene(ROOT / "fitting" / "scenes" / "spot_on_sphere.toml")

@@ -1,7 +1,7 @@
 """The numerical core fit and explain share: a least-squares solve by one of the fit's
 Gauss–Newton solvers from a start, within a budget of steps; the stopping test those solvers
-share; and the Gauss–Newton covariance of a solution, with 8-bit rounding modelled as errors
-that move together over each region of equal value."""
+share; and the Gauss–Newton covariance of a solution, with an 8-bit target's rounding errors
+as `_target`'s model has them."""
 
 from collections.abc import Callable
 from typing import Any, NamedTuple
@@ -12,6 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
+
+from ._target import rounding_covariance
 
 # A solve is stationary when a full Gauss–Newton step δ = J⁺r would lower the cost ½‖r‖² by no
 # more than this fraction of ½σ̂²: δ is then 1/100 of a standard error long (in the metric of
@@ -207,24 +209,24 @@ class Covariance(NamedTuple):
 def covariance(
     jacobian: Float[np.ndarray, "M N"],
     variance: float,
-    rounding: tuple[np.ndarray, np.ndarray] | None = None,
+    rounding: tuple[np.ndarray, np.ndarray, float] | None = None,
     *,
     rcond: float = 1e-12,
     floor: bool = False,
 ) -> Covariance:
-    """Σ = σ²·(JᵀJ)⁺ + (1/12)·Σ_regions (J⁺q_region)(J⁺q_region)ᵀ, on the host in float64.
+    """Σ = σ²·(JᵀJ)⁺ + J⁺·C·J⁺ᵀ, on the host in float64.
 
     The first term is independent noise of `variance` σ² in each residual. The second is the
-    rounding of an 8-bit target, whose errors are not white noise: a region whose pixels all
-    round to the same value has errors that move together, each of variance q²/12 for a step
-    q, and no number of its pixels averages them out; the unknowns move by J⁺e.
+    rounding of an 8-bit target, whose errors e are not white noise but a function of the true
+    values: C = Cov(e) is `_target.rounding_covariance`'s, and the unknowns move by J⁺e.
 
     **Arguments:**
 
     - `jacobian`: J = ∂r/∂z at the solution.
-    - `variance`: σ².
-    - `rounding`: each residual's label of its region of equal 8-bit value (numbered from 0)
-        and its rounding step q in the residuals' units; None where the target is not 8-bit.
+    - `variance`: σ², the noise beyond the rounding's own.
+    - `rounding`: each residual's phase (its value in 8-bit steps), its step q in the residuals'
+        units and the noise in steps, as `_target.rounding_errors` gives them; None where the
+        target is not 8-bit.
     - `rcond`: JᵀJ's eigenvalues under this fraction of the largest are dropped from (JᵀJ)⁺,
         as `np.linalg.pinv` drops them; with `floor`, raised to it instead, so that a direction
         the residuals hardly see has a large variance rather than none.
@@ -238,9 +240,7 @@ def covariance(
     pseudo_inverse = inverse @ jacobian.T
     sigma = variance * inverse
     if rounding is not None:
-        regions, steps = rounding
-        moved = sums(regions, pseudo_inverse.T * steps[:, None])
-        sigma = sigma + moved.T @ moved / 12
+        sigma = sigma + rounding_covariance(pseudo_inverse, *rounding)
     return Covariance(sigma, inverse, pseudo_inverse)
 
 

@@ -1,7 +1,7 @@
 """A target image as a fit and explain compare with it: read from its file or array, decoded
 from its encoding (linear or sRGB), the pixels its mask picks, and the model of its 8-bit
-rounding (the step of one 8-bit value in the compared units, and the regions of equal value
-whose rounding errors move together)."""
+rounding (the step of one 8-bit value in the compared units, and how the rounding errors of
+two residuals move together: by how near their values lie modulo a step)."""
 
 import dataclasses
 import pathlib
@@ -128,19 +128,60 @@ class Rounding:
     held: tuple[np.ndarray, ...]
     step: np.ndarray
 
+    def model(self, r: np.ndarray, variance: float) -> tuple[float, tuple[np.ndarray, np.ndarray, float]]:
+        """The rounding model at residuals r (model − target) whose variance is `variance` (σ̂²):
+        the variance of the noise beyond the rounding's own (`rounding_errors`), and the rounding
+        as `rounding_covariance` takes it (phases, steps, the noise in steps)."""
+        held = np.concatenate([np.ravel(h) for h in self.held])
+        return rounding_errors(held, self.step, r, variance)
 
-def equal_value_regions(shape: tuple[int, int], pixels: np.ndarray, held: np.ndarray) -> np.ndarray:
-    """For each residual (pixel, channel) of one view, in that order, a label of its connected
-    region of equal 8-bit value within its channel: 0, 1, … over the three channels together.
-    `pixels` (P,) are the residuals' flat pixel indices, `held` (P, 3) their values in [0, 1]."""
-    from skimage.measure import label
 
-    height, width = shape
-    full = np.full((height * width, 3), -1, np.int64)
-    full[pixels] = np.round(255 * held)
-    per_channel, first = [], 0
-    for c in range(3):
-        regions = label(full[:, c].reshape(height, width), background=-1, connectivity=1).reshape(-1)
-        per_channel.append(regions[pixels] + first)
-        first += int(regions.max()) + 1
-    return np.stack(per_channel, axis=1).ravel()
+def rounding_errors(
+    held: np.ndarray, step: np.ndarray, r: np.ndarray, variance: float
+) -> tuple[float, tuple[np.ndarray, np.ndarray, float]]:
+    """For 8-bit targets `held` (flat, in [0, 1], as the files hold them) with steps `step` in
+    the compared units, and residuals r = model − target of variance σ̂² (`variance`): the
+    variance of the noise added before the rounding, σ̂² − mean(q²)/12 (at least 0: the rest of
+    σ̂² is the rounding's own), and the rounding as `rounding_covariance` takes it: each
+    residual's phase (the model's value there in steps of the held values, 255·held + r/q), its
+    step q, and the noise's standard deviation in steps. A residual of step 0 is left out."""
+    counted = step > 0
+    mean = float(np.mean(step[counted] ** 2)) if np.any(counted) else 0.0
+    noise = max(variance - mean / 12, 0.0)
+    phase = 255 * held + np.divide(r, step, out=np.zeros_like(r), where=counted)
+    return noise, (phase, step, float(np.sqrt(noise / mean)) if mean > 0 else 0.0)
+
+
+TERMS = 64  # of the rounding covariance's Fourier series: the ones left out weigh under 1% of it
+
+
+def rounding_covariance(
+    weights: np.ndarray, phase: np.ndarray, step: np.ndarray, noise: float, terms: int = TERMS
+) -> np.ndarray:
+    """Cov(W·e) (N, N) for weights W (N, M) and the 8-bit rounding errors e (M,) of residuals
+    whose values are `phase` in steps (`rounding_errors`) of size `step` (q, in the compared
+    units), Gaussian noise of `noise` steps added before the rounding.
+
+    A residual's rounding error is q·s(φ), s(x) = round(x) − x, φ its value in steps: a function
+    of the true value, not noise. What is not known is where the truth lies within a step, so
+    the values are taken as the fitted ones plus one offset u over the whole target, uniform
+    over a step. Over u, Var e = q²/12, and two residuals' errors have the covariance
+
+        q_i·q_j·Σ_{k≥1} cos(2πk(φ_i − φ_j))·exp(−4π²k²σ²)/(2π²k²)
+
+    (σ the noise in steps, which draws each residual's value apart before the rounding): 1/12
+    of q_i·q_j for equal values, −1/24 for values half a step apart, 0 on average over a step.
+    So residuals of one value round alike wherever they are, and a smooth region whose values
+    pass through whole steps averages its rounding out. The series is summed to `terms`."""
+    a = weights * step[None, :]
+    own = a @ a.T
+    cov = own / 12
+    turn, wave = np.exp(2j * np.pi * phase), np.ones(len(phase), complex)
+    for k in range(1, terms + 1):
+        damping = np.exp(-4 * np.pi**2 * k**2 * noise**2)
+        if damping < 1e-12:
+            break
+        wave = wave * turn
+        c, s = a @ wave.real, a @ wave.imag  # the real and imaginary parts of a·exp(2πikφ)
+        cov = cov + damping / (2 * np.pi**2 * k**2) * (np.outer(c, c) + np.outer(s, s) - own)
+    return cov

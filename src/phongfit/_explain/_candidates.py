@@ -19,7 +19,7 @@ from .._least_squares import covariance, solve
 from .._params import ImageModel, flatten
 from .._scene import Scene
 from .._state import to_jax
-from .._target import QUANTUM, decoded, decoded_slope, equal_value_regions, rounding_variance
+from .._target import QUANTUM, decoded, decoded_slope, rounding_errors, rounding_variance
 from ._groups import SMALL, Group, Layout
 
 # The damped step solved by the normal equations, (JᵀJ + λI)δ = Jᵀr by Cholesky, rather than by the
@@ -93,27 +93,31 @@ def solved(scene: Scene, layout: Layout, image: Target, mask, steps: int) -> Sol
     """The layout's groups solved in one compiled program, `steps` solver steps each."""
     candidates, floor, rounding = _candidates(scene, layout, image, mask)
     compiled, dynamic = _compiled(candidates, steps)
-    zs, costs, converged, jacobians, Ds, start_cost = jax.block_until_ready(compiled(dynamic))
+    zs, costs, converged, residuals, jacobians, Ds, start_cost = jax.block_until_ready(compiled(dynamic))
     m = int(np.sum(np.asarray(candidates.weights)))
     costs = np.asarray(costs, np.float64)
+    residuals = np.asarray(residuals, np.float64)
     jacobians, Ds = ([x for batch in parts for x in np.asarray(batch)] for parts in (jacobians, Ds))
     variances = [
-        _variances(J, D, max(2 * cost / max(m, 1), floor), rounding) for J, D, cost in zip(jacobians, Ds, costs)
+        _variances(J, D, max(2 * cost / max(m, 1), floor), rounding, r)
+        for J, D, cost, r in zip(jacobians, Ds, costs, residuals)
     ]
     return Solutions(np.asarray(zs), costs, np.asarray(converged), np.array(variances), float(start_cost), m, floor)
 
 
-def _variances(J: np.ndarray, D: np.ndarray, s2: float, rounding) -> np.ndarray:
+def _variances(J: np.ndarray, D: np.ndarray, s2: float, rounding, r: np.ndarray) -> np.ndarray:
     """The variance of each value component at the solution: diag(D·Σ·Dᵀ), Σ the fit's
-    Gauss–Newton covariance of δ for noise of variance s² (`explain`'s σ̂²) and the target's
-    8-bit rounding, J = ∂r/∂δ, D = ∂values/∂δ. Each unknown is first scaled to move its values
+    Gauss–Newton covariance of δ for residuals r of variance s² (`explain`'s σ̂²) and the
+    target's 8-bit rounding (`rounding`: the held values and steps, or None), J = ∂r/∂δ,
+    D = ∂values/∂δ. Each unknown is first scaled to move its values
     by one unit (D's column norms), and JᵀJ's eigenvalues are floored there at `FLOOR` of the
     largest: a value the image hardly sees (a shininess whose lobe is gone, a colour near 0,
     where its transform flattens) has a large variance, as it should, not one shrunk by the
     flat transform or infinite."""
     D = np.asarray(D, np.float64)
     unit = 1 / np.maximum(np.linalg.norm(D, axis=0), 1e-30)
-    sigma = covariance(np.asarray(J, np.float64) * unit, s2, rounding, rcond=FLOOR, floor=True).covariance
+    noise, rounded = (s2, None) if rounding is None else rounding_errors(*rounding, r, s2)
+    sigma = covariance(np.asarray(J, np.float64) * unit, noise, rounded, rcond=FLOOR, floor=True).covariance
     D = D * unit
     return np.einsum("ij,jk,ik->i", D, sigma, D)
 
@@ -138,13 +142,13 @@ def _compiled(candidates: Candidates, steps: int):
                 delta0 = jnp.zeros(selection.shape[1], z0.dtype)
                 s = solve(residuals, solver, delta0, max_steps=steps, fixed=True)
                 ok = s.result == optx.RESULTS.successful
-                return z0 + selection @ s.z, s.cost, ok, s.jacobian, c.values_jacobian(z0, selection, s.z)
+                return z0 + selection @ s.z, s.cost, ok, s.residuals, s.jacobian, c.values_jacobian(z0, selection, s.z)
 
             z0, selection, uses = c.batches[0][0][0], c.batches[0][1][0], c.batches[0][2][0]
             r0 = c.residuals(z0, selection, jnp.zeros_like(uses), jnp.zeros_like(selection[0]))
             solved = [jax.vmap(one)(*batch) for batch in c.batches]
-            zs, costs, ok = (jnp.concatenate(parts) for parts in list(zip(*solved))[:3])
-            return zs, costs, ok, [b[3] for b in solved], [b[4] for b in solved], 0.5 * jnp.sum(r0 * r0)
+            zs, costs, ok, residuals = (jnp.concatenate(parts) for parts in list(zip(*solved))[:4])
+            return zs, costs, ok, residuals, [b[4] for b in solved], [b[5] for b in solved], 0.5 * jnp.sum(r0 * r0)
 
         return jax.jit(solve_all).lower(dynamic).compile()
 
@@ -154,8 +158,8 @@ def _compiled(candidates: Candidates, steps: int):
 def _candidates(scene: Scene, layout: Layout, image: Target, mask):
     """Every group's problem, in batches of small and large groups (see `Candidates`); the mean
     variance 8-bit rounding adds to the compared residuals (q²/12, q = 1/255, for a linear
-    target; in sRGB it follows the curve's slope); and on an 8-bit target each residual's label
-    of its region of equal 8-bit value with its rounding step in the compared units, as the
+    target; in sRGB it follows the curve's slope); and on an 8-bit target each residual's held
+    value with its rounding step in the compared units (0 where the pixel is not kept), as the
     fit's covariance takes them (None on a float target)."""
     model = ImageModel(prepare(scene), to_jax(scene.lighting), layout.parameters)
     covered = model.renderer.covered().reshape(-1)
@@ -180,18 +184,9 @@ def _candidates(scene: Scene, layout: Layout, image: Target, mask):
         tuple(batches),
     )
     floor = float(np.sum(weights * rounding_variance(held, image.encoding)) / max(np.sum(weights), 1.0))
-    rounding = _rounding(model.renderer.shape, pixels, keep[pixels], held, image) if image.eight_bit else None
+    steps = QUANTUM * decoded_slope(held, image.encoding) * keep[pixels, None]
+    rounding = (held.astype(np.float64).ravel(), steps.ravel()) if image.eight_bit else None
     return candidates, floor, rounding
-
-
-def _rounding(shape, pixels: np.ndarray, kept: np.ndarray, held: np.ndarray, image: Target):
-    """Each residual's (pixel, channel) label of its region of equal 8-bit value among the kept
-    pixels, numbered from 0, and its rounding step in the compared units (0 where the pixel is
-    not kept)."""
-    regions = np.zeros((len(pixels), 3), np.int64)
-    regions[kept] = equal_value_regions(shape, pixels[kept], held[kept]).reshape(-1, 3)
-    steps = QUANTUM * decoded_slope(held, image.encoding) * kept[:, None]
-    return np.unique(regions, return_inverse=True)[1].ravel(), steps.ravel()
 
 
 def _batch(layout: Layout, groups: list[Group], z0: np.ndarray, n: int, width: int, dtype):

@@ -13,7 +13,7 @@ from jaxtyping import Float
 from .._least_squares import covariance as gauss_newton, sums
 from .._params import Parameter, scene_scale
 from .._scene import Scene, keys
-from .._target import Rounding, equal_value_regions
+from .._target import Rounding
 from ._problem import Problem, light_unknowns
 from ._solvers import STATIONARY, least_decrease
 
@@ -72,26 +72,22 @@ def covariance(
     rounding: Rounding | None,
     hold: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, float, int]:
-    """The unknowns' covariance Σ_z: the larger, unknown by unknown, of the independent-noise
-    model's and the cluster-robust one over image tiles; and by how much the second widened
-    each unknown's standard error, the residuals' correlation length and the tile size.
+    """The unknowns' covariance Σ_z; by how much the residuals' correlation widened each unknown's
+    standard error over the model's, the residuals' correlation length and the tile size.
 
-    Independent noise: σ²(JᵀJ)⁻¹, σ² = Σr²/(m − n). On 8-bit targets the rounding error is not
-    white noise: a region whose pixels all round to the same value has errors that move
-    together, and no number of its pixels averages them out. So the rounding errors e are
-    modelled as fully correlated inside each connected region of equal 8-bit value (per
-    channel) and independent between regions, each of variance q²/12; the unknowns move by J⁺e,
-    which adds (1/12)·Σ_regions (J⁺q_region)(J⁺q_region)ᵀ. The rounding is in the values the
-    files hold (`rounding`; None: the targets are not 8-bit), so q is the step 1/255 there, in
-    the compared units: 1/255 for linear targets, 1/255·d(decoded)/d(held) for sRGB ones.
+    The residuals are noise (or a mismatch) plus, on 8-bit targets, the rounding. The model:
+    σ²(JᵀJ)⁻¹ + J⁺CJ⁺ᵀ (`_least_squares.covariance`). On an 8-bit target C is the rounding's
+    covariance (`_target.rounding_covariance`: errors that are a function of the true values,
+    alike where the values are alike), and σ² the rest of the residuals' variance, σ̂² − mean
+    q²/12 (`_target.rounding_errors`), σ̂² = Σr²/(m − n); elsewhere σ² = σ̂² and C = 0. The
+    rounding is in the values the files hold (`rounding`; None: the targets are not 8-bit), so
+    q is the step 1/255 there, in the compared units: 1/255 for linear targets, 1/255·d(decoded)/
+    d(held) for sRGB ones.
 
-    Cluster-robust (the sandwich): A·(Σ_b sᵦsᵦᵀ)·A, A = (JᵀJ)⁻¹ and sᵦ = Jᵦᵀrᵦ over the residuals
-    of each square tile b of pixels, tiles four times the residuals' correlation length wide (8
-    pixels at least): a target the model did not make (another renderer, a camera) leaves
-    residuals that are not noise but correlated over many pixels, which the first model counts
-    as independent and so claims errors many times too small. (Not where the residuals' RMS is
-    under ROUNDING: float32 renders of the model itself leave that much, correlated as the
-    interpolation that made them.)
+    The noise's share σ²(JᵀJ)⁻¹ is widened, unknown by unknown, by `robust_widening`, where the
+    residuals are correlated: a target the model did not make (another renderer, a camera)
+    leaves residuals that are not noise but correlated over many pixels. The rounding's share is
+    modelled, not estimated, and is not widened.
 
     An exact fit (residual RMS ρ under ROUNDING: a float render of the model itself) has no
     noise to average. Its residuals are the rounding of two float32 evaluations of the model,
@@ -109,22 +105,42 @@ def covariance(
     owners = [p for p in problem.parameters for _ in range(p.transform.size)]
     J = jacobian * ~np.array([p.stepwise for p in owners])  # stepwise values' errors are their steps
     m, n = J.shape
-    regions = None if rounding is None else (_equal_value_regions(problem, rounding.held), rounding.step)
-    independent, inverse, pseudo_inverse = gauss_newton(J, float(r @ r) / max(m - n, 1), regions)
+    variance = float(r @ r) / max(m - n, 1)
     free = J * (hold == 0)
     step = np.linalg.pinv(free.T @ free, rcond=1e-12, hermitian=True) @ (free.T @ r)
     rms = np.sqrt(np.mean(r * r))
     if rms <= ROUNDING:  # an exact fit: what is left is float32's rounding, not a mismatch
+        independent, _, pseudo_inverse = gauss_newton(J, variance)
         floor = np.abs(pseudo_inverse) @ np.full(m, rms)
         return independent + np.outer(step, step) + np.diag(floor**2), np.ones(n), 0.0, 0
+    noise, rounded = (variance, None) if rounding is None else rounding.model(r, variance)
+    model, inverse, _ = gauss_newton(J, noise, rounded)
+    widen, length, tile = robust_widening(problem, r, J, inverse, variance)
+    cov = model + noise * inverse * (np.outer(widen, widen) - 1)  # the noise's share widened
+    widened = np.sqrt(np.diag(cov) / np.maximum(np.diag(model), 1e-300))
+    return cov + np.outer(step, step), widened, length, tile
+
+
+def robust_widening(
+    problem: Problem, r: np.ndarray, J: np.ndarray, inverse: np.ndarray, variance: float
+) -> tuple[np.ndarray, float, int]:
+    """By how much each unknown's standard error from the residuals r counted as independent
+    noise of their `variance` σ̂², σ̂²·A with A = (JᵀJ)⁻¹ (`inverse`), is to be widened, at least
+    1; the residuals' correlation length and the tile size.
+
+    Cluster-robust (the sandwich): A·(Σ_b sᵦsᵦᵀ)·A, sᵦ = Jᵦᵀrᵦ over the residuals of each square
+    tile b of pixels, tiles four times the residuals' correlation length wide (8 pixels at
+    least): residuals correlated over many pixels, which independent noise would count as many
+    draws, count as one draw per tile. The widening is the robust error over the independent
+    one, where it is larger. (Not where the residuals' RMS is under ROUNDING: float32 renders
+    of the model itself leave that much, correlated as the interpolation that made them.)"""
     length = correlation_length(problem, r)
     tile = max(8, int(np.ceil(4 * length)))
     scores = sums(_tiles(problem, tile), J * r[:, None])
     count = len(scores)
     robust = count / max(count - 1, 1) * inverse @ (scores.T @ scores) @ inverse
-    scale = np.sqrt(np.maximum(np.diag(robust), 0.0) / np.maximum(np.diag(independent), 1e-300))
-    widen = np.maximum(scale, 1.0)
-    return independent * np.outer(widen, widen) + np.outer(step, step), widen, length, tile
+    scale = np.sqrt(np.maximum(np.diag(robust), 0.0) / np.maximum(variance * np.diag(inverse), 1e-300))
+    return np.maximum(scale, 1.0), length, tile
 
 
 class Spread(eqx.Module):
@@ -218,7 +234,7 @@ def cutoff_estimates(problem: Problem, intervals: dict, values: dict, stderr: di
 class Mismatch:
     """How far the residuals are from independent noise: their correlation `length` (pixels at
     which their autocorrelation falls below 1/e), the `tile` the robust errors are clustered in,
-    the most any standard error was `widened` over the independent-noise model's, and the most
+    the most any standard error was `widened` over the model's (noise and rounding), and the most
     the model's discretisation then grew one (`finer`; 1 where it was not added)."""
 
     length: float
@@ -288,17 +304,6 @@ def _tiles(problem: Problem, size: int) -> np.ndarray:
         _, tile = np.unique(tile, return_inverse=True)
         labels.append(np.repeat(tile + first, 3))
         first += int(tile.max()) + 1 if len(tile) else 0
-    return np.concatenate(labels)
-
-
-def _equal_value_regions(problem: Problem, held: Sequence[np.ndarray]) -> np.ndarray:
-    """For each residual (view, pixel, channel), a label of its connected region of equal 8-bit
-    target value (of the `held` values, as the files hold them) within that view and channel."""
-    labels, first = [], 0
-    for model, target, pixels in zip(problem.models, held, problem.pixels):
-        regions = equal_value_regions(model.renderer.shape, np.asarray(pixels), np.asarray(target))
-        labels.append(regions + first)
-        first += int(regions.max()) + 1 if len(regions) else 0
     return np.concatenate(labels)
 
 
