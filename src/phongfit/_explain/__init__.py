@@ -103,10 +103,10 @@ def explain(
     where every group leaves the noise and so pairs are always tried, seldom).
 
     A fitted value's standard error is the linearised one, √diag(D·Σ·Dᵀ) with J the residuals'
-    and D the values' derivatives by the group's unknowns, and Σ = σ̂²·(JᵀJ)⁻¹ (σ̂² as above) plus,
-    on an 8-bit target, the fit's term for its rounding, whose errors move together over each
-    region of equal value (the fit's covariance, `_least_squares.covariance`): the same error
-    `fit` gives those values.
+    and D the values' derivatives by the group's unknowns, and Σ = σ̂²·(JᵀJ)⁻¹ (σ̂² as above), on
+    an 8-bit target split as the fit splits it: the noise beyond the rounding, σ̂² − q²/12, and
+    the rounding's own term, its errors alike where the values are alike (the fit's covariance,
+    `_least_squares.covariance`): the same error `fit` gives those values.
 
     **Arguments:**
 
