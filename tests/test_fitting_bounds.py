@@ -145,3 +145,24 @@ def test_a_spot_cutoff_whose_cone_reaches_past_every_point_is_reported_at_90_wit
     assert result.values["lights.0.spot_cutoff"] == 90.0 and np.isnan(result.stderr["lights.0.spot_cutoff"])
     assert result.limits["lights.0.spot_cutoff"] == low and "≥" in result.report()
     assert float(result.scene.lights[0].spot_cutoff) == 90.0
+
+
+@pytest.mark.parametrize("shininess", [0.0, 5.0])
+def test_a_shininess_of_0_under_an_attenuated_light_is_found_though_the_image_jumps_there(shininess):
+    """At exactly 0, GL's specular term under a light it attenuates is (n·L)^(n·L), not the limit
+    of s → 0+ (1 wherever n·h > 0): no solve reaches 0 from above (it stopped at 0.52 ± 0.03 on
+    a sphere's 8-bit render). The fit tries 0 itself and keeps it where the cost is lower; a
+    shininess of 5 is fitted as before."""
+    attenuated = {L + "linear_attenuation": 0.2}
+    truth, start = {**attenuated, M + "shininess": shininess}, {**attenuated, M + "shininess": 10.0}
+    target = np.round(255 * np.clip(np.asarray(phongfit.render(_scene(truth)))[..., :3], 0, 1)).astype(np.uint8)
+    result = phongfit.fit(_scene(start), target, [M + "shininess"])
+    value, stderr = float(result.values[M + "shininess"]), float(result.stderr[M + "shininess"])
+    print(f"\ntruth {shininess}: {value} ± {stderr}\n{result.report()}")
+    assert result.converged and not result.limits
+    if shininess == 0:
+        assert value == 0.0 and np.isnan(stderr)
+        assert f"{M}shininess is GL's 0, held at the bound" in result.report()
+        assert float(result.scene.objects[0].material.shininess) == 0.0
+    else:
+        assert abs(value - shininess) <= 3 * stderr and "GL's 0" not in result.report()

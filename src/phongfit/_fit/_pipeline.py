@@ -5,8 +5,9 @@ handing the next its record:
     explore          -> starts      each fit's best start after a few steps on a coarse grid
     solve            -> Solved      every start solved on all the pixels
     search           -> Searched    the values the gradient does not see, searched between solves
-    hold             -> [Held]      values near a bound held there and solved again, each fit's
-                                    solution with the model and the unknowns' covariance there
+    hold             -> [Held]      values near a bound held there and solved again, a small
+                                    shininess tried at GL's 0, each fit's solution with the model
+                                    and the unknowns' covariance there
     finish           -> FitResult   values, standard errors, what the images do not determine
 
 `run` is the pipeline; `fit` and `fit_many` make the batch and call it."""
@@ -27,6 +28,8 @@ from ._search import EXPLORE_STEPS, Trials, coarse, search_and_solve
 from ._solve import Solved, best_index, pick, recording
 from ._solvers import solver_name
 from ._uncertainty import Spread, cutoff_estimates, spread, standard_errors, verdict
+
+ZERO_TRIED = 2.0  # a shininess fitted under this is tried at GL's 0 too (`at_zero`)
 
 
 class Programs(eqx.Module):
@@ -60,6 +63,7 @@ class Held(eqx.Module):
     jacobian: np.ndarray
     values: dict[str, np.ndarray]
     spread: Spread
+    zero: dict[str, tuple[float, float]] = eqx.field(default_factory=dict)
 
 
 class Run(eqx.Module):
@@ -151,7 +155,33 @@ def hold(fits: Fits, programs: Programs, solved: Solved) -> list[Held]:
         starts = np.broadcast_to(z_next[:, None], (len(z_next), programs.solve.starts, z_next.shape[1]))
         chosen = programs.solve(starts, programs.solve.holding(holds)).map(lambda x: x[:, 0])
         held = _held(fits, holds, chosen, None)
-    return held
+    return at_zero(fits, programs, holds, chosen, held)
+
+
+def at_zero(fits: Fits, programs: Programs, holds: np.ndarray, chosen: Solved, held: list[Held]) -> list[Held]:
+    """Each fit whose free shininess ended under ZERO_TRIED solved again with it held at GL's
+    bound 0, that solution kept where its cost is lower, with the value and cost it had above 0
+    (`Held.zero`). At exactly 0 GL's specular term is another function (`_lighting.
+    specular_factor`), not the limit of s → 0+, where x^s → 1 wherever x > 0: the image jumps
+    there, so no solve reaches 0 from above."""
+    owners = [p for p in fits.setups[0].problem.parameters for _ in range(p.transform.size)]
+    trial = holds.copy()
+    for k, h in enumerate(held):
+        small = np.array([p.target.key == "shininess" and float(h.values[p.path]) < ZERO_TRIED for p in owners])
+        trial[k] = np.where(small & (h.hold == 0), -1, h.hold)
+    if np.array_equal(trial, holds):
+        return held
+    z = np.where(trial != holds, 0.0, chosen.z)
+    starts = np.broadcast_to(z[:, None], (len(z), programs.solve.starts, z.shape[1]))
+    tried = _held(fits, trial, programs.solve(starts, programs.solve.holding(trial)).map(lambda x: x[:, 0]), None)
+    out = []
+    for k, (t, h) in enumerate(zip(tried, held)):
+        moved = trial[k] != holds[k]
+        if np.any(moved) and float(t.solution.cost) < float(h.solution.cost):
+            above = {p.path: (float(h.values[p.path]), float(h.solution.cost)) for p, at in zip(owners, moved) if at}
+            t = Held(t.solution, t.evaluation, t.hold, t.residual, t.jacobian, t.values, t.spread, above)
+        out.append(t if t.zero else h)
+    return out
 
 
 def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution) -> list[Held]:
@@ -195,6 +225,14 @@ def finish(setup: Setup, held: Held, intervals: dict, ran: Run) -> FitResult:
     stderr, entangled, mismatch, cov = standard_errors(held.spread, _as64(evaluation.units), values, shift)
     limits = held_limits(problem.parameters, at_bound, held.residual, held.jacobian, cov, stderr)
     lighting, words, intervals = cutoff_estimates(problem, intervals, values, stderr, limits, evaluation.lighting)
+    for path, (above, cost) in held.zero.items():
+        limits.pop(path, None)
+        entangled = [e for e in entangled if not e.startswith(f"{path} does not change")]
+        words.append(
+            f"{path} is GL's 0, held at the bound: at exactly 0 the specular term is not the limit of s → 0+, "
+            f"so the fit tried 0 itself; the cost there, {float(held.solution.cost):.6g}, is below the "
+            f"{cost:.6g} of the best shininess above 0 ({above:.4g}); no error is given"
+        )
     psnr, ssim, saturated = quality(setup, evaluation, held.residual, held.jacobian)
     r0 = _as64(evaluation.start_residual)
     solution = held.solution
