@@ -1,5 +1,6 @@
 """What several test files share that is not a fixture: the one-vertex scene of the lighting
-tests, and the prefix of the lines whose counts conftest's summary gathers."""
+tests, the small sphere of the fits on a bound and of an occluded target, and the prefix of the
+lines whose counts conftest's summary gathers."""
 
 import phongfit
 
@@ -41,3 +42,23 @@ def one_vertex_scene(
 def lit(scene, side=0):
     """RGBA at vertex 0 of object 0: front (side 0) or back (side 1)."""
     return phongfit.shade_vertices(scene)[0][side][0]
+
+
+# A 64-pixel sphere under one light: the fits on a bound and those of an occluded target
+BOUNDS_SPHERE = {
+    "camera": {"eye": [0, 0, 8], "fovy": 30, "width": 64, "height": 64},
+    "light_model": {"ambient": [0.2, 0.2, 0.2, 1]},
+    "lights": [{"index": 0, "position": [3, 4, 10, 1]}],
+    "objects": [
+        {
+            "name": "s",
+            "mesh": {"primitive": "sphere", "radius": 1.5, "subdivisions": 3},
+            "material": {
+                "ambient": [0.3, 0.15, 0.1, 1],
+                "diffuse": [0.5, 0.3, 0.2, 1],
+                "specular": [0.3, 0.3, 0.3, 1],
+                "shininess": 10.0,
+            },
+        }
+    ],
+}

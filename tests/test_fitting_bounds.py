@@ -15,28 +15,12 @@ import pytest
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 import gl_reference as gl  # noqa: E402
+from helpers import BOUNDS_SPHERE as SPHERE  # noqa: E402
 
 import phongfit  # noqa: E402
 from phongfit import internals  # noqa: E402
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-SPHERE = {
-    "camera": {"eye": [0, 0, 8], "fovy": 30, "width": 64, "height": 64},
-    "light_model": {"ambient": [0.2, 0.2, 0.2, 1]},
-    "lights": [{"index": 0, "position": [3, 4, 10, 1]}],
-    "objects": [
-        {
-            "name": "s",
-            "mesh": {"primitive": "sphere", "radius": 1.5, "subdivisions": 3},
-            "material": {
-                "ambient": [0.3, 0.15, 0.1, 1],
-                "diffuse": [0.5, 0.3, 0.2, 1],
-                "specular": [0.3, 0.3, 0.3, 1],
-                "shininess": 10.0,
-            },
-        }
-    ],
-}
 M, L = "objects.s.material.", "lights.0."
 
 # name: (truth's changes to SPHERE, the start's, the free paths)

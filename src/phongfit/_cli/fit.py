@@ -1,6 +1,7 @@
 """`phongfit fit`: the --free values of scene files fitted to target images, or a fitting problem
 file run with its synthesised targets; the fitted scene, report, plot and render written only
-when the solver converged (or --write-unconverged)."""
+when the fit is to be trusted, its solver converged and no outliers pull it (or
+--write-unconverged)."""
 
 import argparse
 import json
@@ -46,7 +47,8 @@ def add(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--write-unconverged",
         action="store_true",
-        help="write the outputs even when the solver did not converge (exit status 1 all the same)",
+        help="write the outputs even when the solver did not converge, or outliers pull the fit (exit status 1 all "
+        "the same)",
     )
     parser.set_defaults(
         inputs={"scene": "scene", "extra_scene": "scene", "target": "image"},
@@ -75,11 +77,11 @@ def run(args: argparse.Namespace) -> int:
         print(result.report())
         failures = problem.check(result)
         print("expected outcome: " + ("met" if not failures else "NOT met: " + "; ".join(failures)))
-    if not result.converged and not args.write_unconverged:
+    if not result.trusted and not args.write_unconverged:
         _say_unconverged(args, result)
         return 1
     _write(args, result, first_target)
-    return 1 if not result.converged or failures else 0
+    return 1 if not result.trusted or failures else 0
 
 
 def _problem_files(args: argparse.Namespace, problem) -> list[tuple[str, str]]:
@@ -118,9 +120,9 @@ def _fit_files(args: argparse.Namespace, options: dict):
 def _say_unconverged(args: argparse.Namespace, result) -> None:
     outputs = [o for o in (args.output, args.plot, args.render, args.report) if o]
     if outputs:
+        why = f"not converged ({result.message})" if not result.converged else "not to be trusted: outliers pull it"
         print(
-            f"not converged ({result.message}): wrote nothing; pass --write-unconverged to write the best "
-            f"values found to {', '.join(outputs)}",
+            f"{why}: wrote nothing; pass --write-unconverged to write the best values found to {', '.join(outputs)}",
             file=sys.stderr,
         )
 

@@ -15,6 +15,7 @@ from .._target import ENCODINGS as ENCODINGS, QUANTUM as QUANTUM, load_target as
 from ._choices import FRAMES as FRAMES, fit_choice, is_choice, with_choices as with_choices
 from ._fits import many_fits, one_fit
 from ._options import LOSSES as LOSSES, FitOptions as FitOptions, Solver, solver_of as solver_of
+from ._outliers import check
 from ._pipeline import run
 from ._problem import Setup, make_setup as make_setup
 from ._result import FitResult as FitResult
@@ -98,7 +99,8 @@ def fit(
             f"{searched[0]} is fitted by a search that alternates with a trust-region "
             f"solve ({' or '.join(TRUST_REGION)}): an undamped step jumps across the spot's cone edge",
         )
-    return run(one_fit(setup, options, devices, bool(searched)), optimiser, options)[0]
+    solve = lambda setup, options: run(one_fit(setup, options, devices, bool(searched)), optimiser, options)[0]
+    return check(solve(setup, options), setup, options, solve)
 
 
 def fit_many(
@@ -137,7 +139,9 @@ def fit_many(
     searched = searched_paths(setups[0].problem) if setups else []
     if searched:
         raise ArgumentError("free", searched[0], "is fitted by a search that fit_many does not batch; use fit")
-    return run(many_fits(setups, devices), optimiser, options)
+    solve = lambda setup, options: run(many_fits([setup], devices), optimiser, options)[0]
+    results = run(many_fits(setups, devices), optimiser, options)
+    return [check(result, setup, options, solve) for result, setup in zip(results, setups)]
 
 
 def _batch_setups(scenes, targets: list, masks, free: Sequence[str], options: FitOptions) -> list[Setup]:

@@ -7,10 +7,13 @@ handing the next its record:
     search           -> Searched    the values the gradient does not see, searched between solves
     hold             -> [Held]      values near a bound held there and solved again, each fit's
                                     solution with the model and the unknowns' covariance there
+    leave_out        -> [Held]      under a robust loss, the regions of outliers left out and
+                                    the fits solved again (hold) without them
     finish           -> FitResult   values, standard errors, what the images do not determine
 
 `run` is the pipeline; `fit` and `fit_many` make the batch and call it."""
 
+import dataclasses
 import time
 
 import equinox as eqx
@@ -21,6 +24,7 @@ from ._evaluation import Evaluation, quality
 from ._finer import discretisation_shift
 from ._fits import Fits, Program
 from ._options import FitOptions
+from ._outliers import Outliers, find, fitted_rows, floor, left_out, without
 from ._problem import Setup
 from ._result import FitResult, Fitted, Quality, Stats, Uncertainty
 from ._search import EXPLORE_STEPS, Trials, coarse, search_and_solve
@@ -79,9 +83,12 @@ def run(fits: Fits, optimiser, options: FitOptions) -> list[FitResult]:
         t0 = time.perf_counter()
         searched = search(fits, programs, solve(programs, explore(programs, fits.z_starts)), solver_name(optimiser))
         held = hold(fits, programs, searched.solved)
+        found = [None] * len(held)
+        if fits.setups[0].problem.loss != "linear":
+            fits, held, found = leave_out(fits, programs, held)
         run_time = (time.perf_counter() - t0) / len(fits.setups)
     ran = Run(searched.message, programs.compile_time, run_time, list(recorder.costs))
-    return [finish(setup, h, searched.intervals, ran) for setup, h in zip(fits.setups, held)]
+    return [finish(*each, searched.intervals, ran) for each in zip(fits.setups, held, found)]
 
 
 def compile_programs(fits: Fits, optimiser, max_steps: int, session: int) -> Programs:
@@ -133,14 +140,14 @@ def search(fits: Fits, programs: Programs, solved: Solved, message: str) -> Sear
     )
 
 
-def hold(fits: Fits, programs: Programs, solved: Solved) -> list[Held]:
+def hold(fits: Fits, programs: Programs, solved: Solved, holds: np.ndarray | None = None) -> list[Held]:
     """Each fit's best start, then in at most ROUNDS rounds of the active set (`next_hold`) its
     values near a bound held there, those the KKT test lets go freed, and every fit of the batch
-    solved again while any moved."""
+    solved again while any moved; `holds`: the unknowns `solved` held (default: none)."""
     best = best_index(solved.cost, np)
     chosen = solved.map(lambda x: np.asarray(x)[np.arange(len(best)), best])
-    holds = np.zeros(chosen.z.shape)
-    held = _held(fits, holds, chosen, solved.at_solution)
+    holds = np.zeros(chosen.z.shape) if holds is None else holds
+    held = _held(fits, holds, chosen, solved.at_solution if not np.any(holds) else None)
     for _ in range(ROUNDS):
         moved = [next_hold(s.problem.parameters, h.hold, *_at_bounds(h)) for s, h in zip(fits.setups, held)]
         if all(np.array_equal(new, h.hold) and np.array_equal(z, h.solution.z) for (new, z), h in zip(moved, held)):
@@ -154,6 +161,27 @@ def hold(fits: Fits, programs: Programs, solved: Solved) -> list[Held]:
     return held
 
 
+def leave_out(fits: Fits, programs: Programs, held: list[Held]) -> tuple[Fits, list[Held], list]:
+    """Under a robust loss: each fit's regions of outliers at its solution (`_outliers.find`)
+    left out (weight 0), and, where any fit has some, the batch solved again from its solutions,
+    its held values held, and through the rounds of `hold`. Returns the fits as solved, their
+    `Held` and the `Outliers` each left out."""
+    found = [find(s.problem, h.evaluation.renders, floor(s)) for s, h in zip(fits.setups, held)]
+    if not any(outliers.regions for outliers, _ in found):
+        return fits, held, [None] * len(held)
+    setups = [dataclasses.replace(s, problem=without(s.problem, drop)) for s, (_, drop) in zip(fits.setups, found)]
+    problem = fits.layout([s.problem for s in setups])
+    fits = dataclasses.replace(fits, setups=setups, problem=problem)
+    solve = dataclasses.replace(programs.solve, problem=eqx.partition(problem, eqx.is_array)[0])
+    programs = dataclasses.replace(programs, solve=solve)
+    rows = [min(k, len(held) - 1) for k in range(len(fits.z_starts))]  # the batch's rows past the fits repeat the last
+    holds = np.stack([held[k].hold for k in rows])
+    z = np.stack([np.asarray(held[k].solution.z) for k in rows])
+    starts = np.broadcast_to(z[:, None], (len(z), solve.starts, z.shape[1]))
+    again = hold(fits, programs, solve(starts, solve.holding(holds)), holds)
+    return fits, again, [outliers for outliers, _ in found]
+
+
 def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution) -> list[Held]:
     """Each fit's `Held` at its `chosen` solution (B, ...), the unknowns `holds` marks held."""
     held = []
@@ -162,7 +190,7 @@ def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution) -> list[He
         # in the order of the free paths, as D's rows are: a dict comes back from jit with its keys sorted
         values = {p.path: np.asarray(evaluation.values[p.path]) for p in setup.problem.parameters}
         rounding = setup.rounding if setup.eight_bit else None
-        around = spread(setup.problem, r, J, rounding, holds[k], setup.scenes[0], values)
+        around = spread(*fitted_rows(setup.problem, rounding, r, J), holds[k], setup.scenes[0], values)
         solution = Solved(*pick((chosen.z, chosen.cost, chosen.result, chosen.steps), k))
         held.append(Held(solution, evaluation, holds[k].copy(), r, J, values, around))
     return held
@@ -182,10 +210,11 @@ def _as64(x) -> np.ndarray:
     return np.asarray(x, dtype=np.float64)
 
 
-def finish(setup: Setup, held: Held, intervals: dict, ran: Run) -> FitResult:
+def finish(setup: Setup, held: Held, found: Outliers | None, intervals: dict, ran: Run) -> FitResult:
     """A fit's `FitResult` from its `Held` solution: values, standard errors (and one-sided limits
     of the values held at a bound, intervals of the searched ones), what the images do not
-    determine, the solve's outcome and the fitted render's quality."""
+    determine, the solve's outcome and the fitted render's quality, its outliers among them
+    (those it left out, `found`, and those it kept)."""
     problem, evaluation, at_bound = setup.problem, held.evaluation, held.hold
     converged, message = verdict(held.solution.result, ran.message, held.residual, held.jacobian * (at_bound == 0))
     shift = lambda: discretisation_shift(
@@ -196,6 +225,7 @@ def finish(setup: Setup, held: Held, intervals: dict, ran: Run) -> FitResult:
     limits = held_limits(problem.parameters, at_bound, held.residual, held.jacobian, cov, stderr)
     lighting, words, intervals = cutoff_estimates(problem, intervals, values, stderr, limits, evaluation.lighting)
     psnr, ssim, saturated = quality(setup, evaluation, held.residual, held.jacobian)
+    outliers = left_out(found, find(problem, evaluation.renders, floor(setup))[0])
     r0 = _as64(evaluation.start_residual)
     solution = held.solution
     return FitResult(
@@ -213,7 +243,9 @@ def finish(setup: Setup, held: Held, intervals: dict, ran: Run) -> FitResult:
             run_time=ran.run_time,
             history=ran.history,
         ),
-        quality=Quality(psnr, ssim, saturated, setup.eight_bit, setup.encoding),
+        quality=Quality(
+            psnr, ssim, saturated, setup.eight_bit, setup.encoding, outliers, converged and not outliers.pulling
+        ),
         uncertainty=Uncertainty(entangled + words, limits, intervals, mismatch),
         target=setup.shown,
     )

@@ -9,6 +9,7 @@ import numpy as np
 from .._display import figure_png, write_figure
 from .._plain import fields
 from .._scene import Scene
+from ._outliers import Outliers
 from ._uncertainty import Mismatch
 
 
@@ -44,14 +45,18 @@ class Stats:
 
 @dataclasses.dataclass(frozen=True)
 class Quality:
-    """How the fitted render matches the target (`psnr`, `ssim`, what `saturated`), and how the
-    targets were read (`eight_bit`, `encoding`)."""
+    """How the fitted render matches the target (`psnr`, `ssim`, what `saturated`, the regions
+    that disagree with it far beyond the noise, `outliers`, and whether the answer may be used,
+    `trusted`: the solver converged and no outliers pull it), and how the targets were read
+    (`eight_bit`, `encoding`)."""
 
     psnr: float
     ssim: float
     saturated: dict[str, int]
     eight_bit: bool
     encoding: str = "linear"
+    outliers: Outliers | None = None
+    trusted: bool = True
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,7 +79,7 @@ def _read(record: str, name: str) -> property:
 FIELDS = (
     *("values", "stderr", "start", "converged", "message", "num_steps", "cost", "start_cost", "residuals"),
     *("starts", "compile_time", "run_time", "psnr", "ssim", "saturated", "entangled", "eight_bit", "history"),
-    *("hypotheses", "intervals", "limits", "mismatch", "encoding"),
+    *("hypotheses", "intervals", "limits", "mismatch", "encoding", "outliers", "trusted"),
 )
 
 
@@ -90,9 +95,12 @@ class FitResult:
     range (a colour at 0, a shininess at 128) has no symmetric error: its `stderr` is NaN and
     `limits` holds its one-sided 95 % confidence limit (NaN at a path's free components).
     `mismatch` says how far the residuals are from independent noise, and how much that widened
-    the standard errors. `encoding` is how the targets were read ("linear" or "srgb"); `target` is the first view's
-    target as the fit compared it (decoded, (H, W, 3)). In a notebook a result shows as its
-    `figure`.
+    the standard errors. `outliers` holds the regions of the targets that disagree with the fit far
+    beyond the noise (an object the scene does not have painted over them); while they are in the
+    fit (not left out by a robust loss) they pull every value, and `trusted` is False, as it is
+    when the solver did not converge. `encoding` is how the targets were read ("linear" or
+    "srgb"); `target` is the first view's target as the fit compared it (decoded, (H, W, 3)). In
+    a notebook a result shows as its `figure`.
     """
 
     scene: Scene
@@ -121,6 +129,8 @@ class FitResult:
     saturated = _read("quality", "saturated")
     eight_bit = _read("quality", "eight_bit")
     encoding = _read("quality", "encoding")
+    outliers = _read("quality", "outliers")
+    trusted = _read("quality", "trusted")
     entangled = _read("uncertainty", "entangled")
     limits = _read("uncertainty", "limits")
     intervals = _read("uncertainty", "intervals")
@@ -137,6 +147,7 @@ class FitResult:
             (
                 f"solver: {self.message}; {'converged' if self.converged else 'NOT converged'} "
                 f"in {self.num_steps} steps (best of {self.starts} start{'s' if self.starts > 1 else ''})"
+                + ("; NOT to be trusted: outliers pull it (below)" if self.converged and not self.trusted else "")
             ),
             f"evaluations: {self.num_steps + 1} residual vectors and "
             + (
@@ -156,6 +167,7 @@ class FitResult:
                 f"gradient; {self.saturated['stuck']} residuals still off by over half an 8-bit step have no "
                 "gradient to move them"
             )
+        lines += self.outliers.words() if self.outliers is not None else []
         lines += [f"not determined: {e}" for e in self.entangled]
         if self.mismatch is not None and self.mismatch.words():
             lines.append(self.mismatch.words())
@@ -163,6 +175,7 @@ class FitResult:
             f"at the bound: {path}{_components(limit)} held at GL's bound, where the cost rises into the valid "
             "range; ≤ (≥) gives its one-sided 95% upper (lower) confidence limit, not a ± error"
             for path, limit in self.limits.items()
+            if not np.all(np.isnan(limit))
         ]
         for path, costs in self.hypotheses.items():
             best, *others = sorted(costs, key=costs.get)
@@ -222,13 +235,14 @@ class FitResult:
 
 def _fmt_error(stderr, limit, value) -> str:
     """The ± column: standard errors, and at held components their one-sided limit (≤ above a
-    low bound, ≥ below a high one)."""
+    low bound, ≥ below a high one), or "no limit" where the outliers alone hold it there."""
     if limit is None:
         return _fmt(stderr)
     errors, limits, values = (np.ravel(np.asarray(x, dtype=np.float64)) for x in (stderr, limit, value))
-    cells = [
-        f"{e:.4g}" if np.isnan(b) else f"{'≤' if b >= v else '≥'}{b:.4g}" for e, b, v in zip(errors, limits, values)
-    ]
+    cell = lambda e, b, v: (
+        f"{'≤' if b >= v else '≥'}{b:.4g}" if not np.isnan(b) else "no limit" if np.isnan(e) else f"{e:.4g}"
+    )
+    cells = [cell(e, b, v) for e, b, v in zip(errors, limits, values)]
     return cells[0] if np.ndim(value) == 0 else "[" + ", ".join(cells) + "]"
 
 
