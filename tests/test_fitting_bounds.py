@@ -79,7 +79,7 @@ def test_a_value_on_its_bound_converges_there_with_a_one_sided_limit(case, kind)
     truth, start, free = CASES[case]
     result = phongfit.fit(_scene(start), _target(_scene(truth), kind), free)
     print(f"\n{case}, {kind}:\n{result.report()}")
-    assert result.converged, result.report()
+    assert result.converged and result.trusted and not result.outliers.regions, result.report()  # in-model: no outliers
     held = 0
     for path in free:
         value, expected = np.asarray(result.values[path]), _truth(truth, path)

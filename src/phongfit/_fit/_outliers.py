@@ -5,10 +5,10 @@ out of the fit.
 
 A pixel disagrees far beyond the noise when the RMS of its channels' residuals exceeds FAR times
 the residuals' robust scale: 1.4826 times their median absolute deviation (σ for Gaussian noise,
-and unmoved by up to half the pixels being outliers), but no less than the target's own floor
-(an 8-bit step's rounding, or float32's). Such pixels form a region when they are connected
-(8-neighbours) and hold a CORE×CORE square: a silhouette drawn a pixel off by another renderer
-is a thin line, not a region."""
+and unmoved by up to half the pixels being outliers), but no less than an 8-bit step's rounding.
+Such pixels form a region when they are connected (8-neighbours) and hold a CORE×CORE square: a
+silhouette drawn a pixel off by another renderer is a thin line, not a region. Regions that
+cover MOST of the fitted pixels are not outliers but a fit that fails (the scale is theirs)."""
 
 import dataclasses
 
@@ -21,7 +21,7 @@ from ._uncertainty import WIDENED
 MAD_SIGMA = 1.4826  # σ of Gaussian noise per unit of its median absolute deviation
 FAR = 5.0  # a pixel's RMS residual over this many robust scales is an outlier
 CORE = 3  # a region holds at least one CORE×CORE square of outlying pixels
-FLOAT_FLOOR = 1e-5  # colour units: what float32 renders of the model itself leave
+MOST = 0.5  # a share of the fitted pixels at which the regions are the fit's failure, not outliers
 SUSPECT = 4 / 255  # colour units: a residual RMS over which a mismatch may hide outliers that pull the fit
 
 
@@ -88,8 +88,9 @@ class Outliers:
 
 def floor(setup: Setup) -> float:
     """The least residual scale of `setup`'s targets: an 8-bit step's rounding (its typical
-    step/√12), or float32's."""
-    return float(np.median(setup.rounding.step)) / np.sqrt(12.0) if setup.eight_bit else FLOAT_FLOOR
+    step/√12), on float targets too: a disagreement that no 8-bit image of the two would show is
+    not one to leave pixels out for."""
+    return float(np.median(setup.rounding.step)) / np.sqrt(12.0)
 
 
 def scale(problem: Problem, renders, least: float) -> float:
@@ -132,6 +133,8 @@ def find(problem: Problem, renders, least: float) -> tuple[Outliers, list[np.nda
             regions.append(Region(v, int(region.area), (int(x0), int(x1 - 1), int(y0), int(y1 - 1))))
         drop.append(dilation(found, square).ravel()[pixels] & kept)
     share = sum(r.pixels for r in regions) / max(fitted, 1)
+    if share >= MOST:  # the median of the residuals is then the regions': no scale to measure them by
+        return Outliers(0.0, sigma, fitted, len(problem.pixels)), [np.zeros_like(d) for d in drop]
     return Outliers(share, sigma, fitted, len(problem.pixels), tuple(regions)), drop
 
 
