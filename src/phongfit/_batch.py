@@ -231,5 +231,6 @@ def _result_row(row: Row, result, said: list[str]) -> dict:
         "compile_time": result.compile_time,
         "steps": result.num_steps,
         "message": result.message,
+        **({"outliers": plain(result.outliers)} if result.outliers is not None and result.outliers.regions else {}),
         **({"warnings": said} if said else {}),
     }
