@@ -9,10 +9,13 @@ handing the next its record:
     hold             -> [Held]      values near a bound held there and solved again, a small
                                     shininess tried at GL's 0, each fit's solution with the model
                                     and the unknowns' covariance there
+    leave_out        -> [Held]      under a robust loss, the regions of outliers left out and
+                                    the fits solved again (hold) without them
     finish           -> FitResult   values, standard errors, what the images do not determine
 
 `run` is the pipeline; `fit` and `fit_many` make the batch and call it."""
 
+import dataclasses
 import time
 
 import equinox as eqx
@@ -24,6 +27,7 @@ from ._evaluation import Evaluation, quality
 from ._finer import discretisation_shift
 from ._fits import Fits, Program
 from ._options import FitOptions
+from ._outliers import Outliers, find, fitted_rows, floor, left_out, without
 from ._problem import Setup
 from ._result import FitResult, Fitted, Quality, Stats, Uncertainty
 from ._search import EXPLORE_STEPS, Trials, coarse, place_steps, search_and_solve
@@ -90,9 +94,12 @@ def run(fits: Fits, optimiser, options: FitOptions) -> list[FitResult]:
         starts = place(fits, trials)
         searched = search(fits, programs, solve(programs, explore(programs, starts)), solver_name(optimiser), trials)
         held = hold(fits, programs, searched.solved, searched.solves)
+        found = [None] * len(held)
+        if fits.setups[0].problem.loss != "linear":
+            fits, held, found = leave_out(fits, programs, held)
         run_time = (time.perf_counter() - t0) / len(fits.setups)
     ran = Run(searched.message, programs.compile_time, run_time, list(recorder.costs))
-    return [finish(setup, h, searched.intervals, ran) for setup, h in zip(fits.setups, held)]
+    return [finish(*each, searched.intervals, ran) for each in zip(fits.setups, held, found)]
 
 
 def compile_programs(fits: Fits, optimiser, max_steps: int, session: int) -> Programs:
@@ -158,14 +165,15 @@ def search(fits: Fits, programs: Programs, solved: Solved, message: str, trials:
     )
 
 
-def hold(fits: Fits, programs: Programs, solved: Solved, solves: int) -> list[Held]:
+def hold(fits: Fits, programs: Programs, solved: Solved, solves: int, holds: np.ndarray | None = None) -> list[Held]:
     """Each fit's best start, then in at most ROUNDS rounds of the active set (`next_hold`) its
     values near a bound held there, those the KKT test lets go freed, and every fit of the batch
-    solved again while any moved: each fit's steps those of all its solves (`solves` before)."""
+    solved again while any moved: each fit's steps those of all its solves (`solves` before);
+    `holds`: the unknowns `solved` held (default: none)."""
     best = best_index(solved.cost, np)
     chosen = solved.map(lambda x: np.asarray(x)[np.arange(len(best)), best])
-    holds = np.zeros(chosen.z.shape)
-    held = _held(fits, holds, chosen, solved.at_solution, solves)
+    holds = np.zeros(chosen.z.shape) if holds is None else holds
+    held = _held(fits, holds, chosen, solved.at_solution if not np.any(holds) else None, solves)
     for _ in range(ROUNDS):
         moved = [next_hold(s.problem.parameters, h.hold, *_at_bounds(h)) for s, h in zip(fits.setups, held)]
         if all(np.array_equal(new, h.hold) and np.array_equal(z, h.solution.z) for (new, z), h in zip(moved, held)):
@@ -212,6 +220,30 @@ def at_zero(fits: Fits, programs: Programs, holds: np.ndarray, chosen: Solved, h
     return out
 
 
+def leave_out(fits: Fits, programs: Programs, held: list[Held]) -> tuple[Fits, list[Held], list]:
+    """Under a robust loss: each fit's regions of outliers at its solution (`_outliers.find`)
+    left out (weight 0), and, where any fit has some, the batch solved again from its solutions,
+    its held values held, and through the rounds of `hold`. Returns the fits as solved, their
+    `Held` and the `Outliers` each left out."""
+    found = [find(s.problem, h.evaluation.renders, floor(s)) for s, h in zip(fits.setups, held)]
+    if not any(outliers.regions for outliers, _ in found):
+        return fits, held, [None] * len(held)
+    setups = [dataclasses.replace(s, problem=without(s.problem, drop)) for s, (_, drop) in zip(fits.setups, found)]
+    problem = fits.layout([s.problem for s in setups])
+    fits = dataclasses.replace(fits, setups=setups, problem=problem)
+    solve = dataclasses.replace(programs.solve, problem=eqx.partition(problem, eqx.is_array)[0])
+    programs = dataclasses.replace(programs, solve=solve)
+    rows = [min(k, len(held) - 1) for k in range(len(fits.z_starts))]  # the batch's rows past the fits repeat the last
+    holds = np.stack([held[k].hold for k in rows])
+    z = np.stack([np.asarray(held[k].solution.z) for k in rows])
+    starts = np.broadcast_to(z[:, None], (len(z), solve.starts, z.shape[1]))
+    first = solve(starts, solve.holding(holds))
+    before = np.stack([np.asarray(held[k].solution.steps) for k in rows])
+    first = Solved(first.z, first.cost, first.result, np.asarray(first.steps) + before[:, None], first.at_solution)
+    again = hold(fits, programs, first, held[0].solves + 1, holds)
+    return fits, again, [outliers for outliers, _ in found]
+
+
 def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution, solves: int) -> list[Held]:
     """Each fit's `Held` at its `chosen` solution (B, ...), the unknowns `holds` marks held,
     after `solves` solves."""
@@ -222,7 +254,7 @@ def _held(fits: Fits, holds: np.ndarray, chosen: Solved, at_solution, solves: in
         values = {p.path: np.asarray(evaluation.values[p.path]) for p in setup.problem.parameters}
         rounding = setup.rounding if setup.eight_bit or setup.lossy else None
         compression = compression_covariance(setup, values, J)
-        around = spread(setup.problem, r, J, rounding, holds[k], setup.scenes[0], values, compression)
+        around = spread(*fitted_rows(setup.problem, rounding, r, J), holds[k], setup.scenes[0], values, compression)
         solution = Solved(*pick((chosen.z, chosen.cost, chosen.result, chosen.steps), k))
         held.append(Held(solution, evaluation, holds[k].copy(), r, J, values, around, solves))
     return held
@@ -242,10 +274,11 @@ def _as64(x) -> np.ndarray:
     return np.asarray(x, dtype=np.float64)
 
 
-def finish(setup: Setup, held: Held, intervals: dict, ran: Run) -> FitResult:
+def finish(setup: Setup, held: Held, found: Outliers | None, intervals: dict, ran: Run) -> FitResult:
     """A fit's `FitResult` from its `Held` solution: values, standard errors (and one-sided limits
     of the values held at a bound, intervals of the searched ones), what the images do not
-    determine, the solve's outcome and the fitted render's quality."""
+    determine, the solve's outcome and the fitted render's quality, its outliers among them
+    (those it left out, `found`, and those it kept)."""
     problem, evaluation, at_bound = setup.problem, held.evaluation, held.hold
     converged, message = verdict(held.solution.result, ran.message, held.residual, held.jacobian * (at_bound == 0))
     shift = lambda: discretisation_shift(
@@ -264,6 +297,7 @@ def finish(setup: Setup, held: Held, intervals: dict, ran: Run) -> FitResult:
             f"{cost:.6g} of the best shininess above 0 ({above:.4g}); no error is given"
         )
     psnr, ssim, saturated = quality(setup, evaluation, held.residual, held.jacobian)
+    outliers = left_out(found, find(problem, evaluation.renders, floor(setup))[0])
     r0 = _as64(evaluation.start_residual)
     solution = held.solution
     return FitResult(
@@ -282,7 +316,16 @@ def finish(setup: Setup, held: Held, intervals: dict, ran: Run) -> FitResult:
             history=ran.history,
             solves=held.solves,
         ),
-        quality=Quality(psnr, ssim, saturated, setup.eight_bit, setup.encoding, setup.lossy),
+        quality=Quality(
+            psnr,
+            ssim,
+            saturated,
+            setup.eight_bit,
+            setup.encoding,
+            setup.lossy,
+            outliers,
+            converged and not outliers.pulling,
+        ),
         uncertainty=Uncertainty(entangled + words, limits, intervals, mismatch),
         target=setup.shown,
     )
