@@ -360,3 +360,98 @@ def test_the_docs_quiz_excerpt_is_the_commands_output(highlight_answers):
     assert any("GL_SHININESS, 128)" in line for line in wanted)
     assert any("GL_SPECULAR, {0, 0, 0, 1})" in line for line in wanted)
     assert [line for line in wanted if _stable(line) not in map(_stable, output)] == []
+
+
+def torus_over_floor() -> dict:
+    """A torus over a floor under a point light and a spot, both specular, at 64×48; the floor
+    first, so that the object asked about is not the first by its place."""
+    return {
+        "camera": {"eye": [0.0, -7.0, 5.0], "center": [0.0, 0.0, 0.5], "up": [0, 0, 1], "width": 64, "height": 48},
+        "lights": [
+            {"position": [3.0, -3.0, 5.0, 1.0], "specular": [1.0, 1.0, 1.0, 1.0], "linear_attenuation": 0.05},
+            {
+                "position": [-2.0, -1.0, 4.0, 1.0],
+                "diffuse": [0.6, 0.6, 0.5, 1.0],
+                "specular": [0.7, 0.7, 0.7, 1.0],
+                "spot_direction": [0.4, 0.2, -1.0],
+                "spot_cutoff": 40.0,
+                "spot_exponent": 8.0,
+            },
+        ],
+        "objects": [
+            {
+                "name": "floor",
+                "mesh": {"primitive": "plane", "size": [10.0, 10.0], "subdivisions": 4},
+                "material": {
+                    "ambient_and_diffuse": [0.5, 0.6, 0.5, 1.0],
+                    "specular": [0.4] * 3 + [1.0],
+                    "shininess": 15.0,
+                },
+            },
+            {
+                "name": "torus",
+                "mesh": {"primitive": "torus", "major_radius": 1.2, "minor_radius": 0.45},
+                "model_matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1.0], [0, 0, 0, 1]],
+                "material": {
+                    "ambient_and_diffuse": [0.7, 0.3, 0.2, 1.0],
+                    "specular": [0.8] * 3 + [1.0],
+                    "shininess": 30.0,
+                },
+            },
+        ],
+    }
+
+
+def test_quiz_on_several_objects_asks_of_one_with_the_values_that_light_it():
+    """Q1 on a torus over a floor: asked of the torus (the brightest highlight), its targets
+    differ from the scene on the torus's pixels alone, and its candidates are the torus's
+    material and the lights it is drawn under, never the floor's material."""
+    from phongfit.tools import quiz as _quiz
+
+    data = torus_over_floor()
+    scene = _quiz.highlight_scene(phongfit.load_scene(data))
+    assert _quiz.highlighted_object(scene) == 1
+    lit = {f"lights.{i} {g}" for i in (0, 1) for g in ("position", "colours", "attenuation")}
+    assert set(_quiz.highlight_groups(scene, 1)) == lit | {"objects.torus colours", "objects.torus shininess"}
+    torus = internals.build_renderer(scene).shown_objects() == 1
+    image = _quiz._rgb(scene)
+    for change, (target, _) in _quiz.highlight_targets(scene, 1).items():
+        changed = np.abs(target - image).max(-1) > 1e-6
+        assert changed.any() and not (changed & ~torus).any(), change
+    data["objects"][1]["lights"] = [0]
+    alone = _quiz.highlight_scene(phongfit.load_scene(data))
+    assert not any(g.startswith(("lights.1", "objects.floor")) for g in _quiz.highlight_groups(alone, 1))
+
+
+def test_gl_calls_name_the_object_each_material_call_sets():
+    scene = phongfit.load_scene(torus_over_floor())
+    paths = {
+        "objects.floor.material.shininess": (np.float64(5.0), np.float64(0.0)),
+        "objects.torus.material.specular": (np.array([1.2, 1.2, 1.2]), np.array([0.8, 0.8, 0.8])),
+        "lights.1.specular": (np.array([0.3, 0.5, 1.0]), np.array([0.7, 0.7, 0.7])),
+    }
+    calls = internals.gl_calls(scene, {p: v for p, (v, _) in paths.items()}, {p: w for p, (_, w) in paths.items()})
+    assert calls == [
+        "glMaterialf(GL_FRONT_AND_BACK, GL_SHININESS, 5);  // floor: was 0",
+        "glMaterialfv(GL_FRONT_AND_BACK, GL_SPECULAR, {1.2, 1.2, 1.2, 1});  // torus: was {0.8, 0.8, 0.8, 1}",
+        "glLightfv(GL_LIGHT1, GL_SPECULAR, {0.3, 0.5, 1, 1});  // was {0.7, 0.7, 0.7, 1}",
+    ]
+
+
+def test_quiz_on_a_torus_over_a_floor_answers_each_highlight_change(tmp_path):
+    """Q1's four answers on a scene of two objects and two lights: the torus's shininess and its
+    specular colour, each material call naming the torus."""
+    from phongfit.tools import quiz as _quiz
+
+    path = tmp_path / "torus.toml"
+    phongfit.save_scene(phongfit.load_scene(torus_over_floor()), path)
+    answers = _quiz.question_highlight(phongfit.load_scene(path))
+    assert [a.question for a in answers][
+        0
+    ] == "Q1 (broader): how would you change torus in torus to make its highlight broader?"
+    assert all(a.ok for a in answers), _quiz.format_answers(answers)
+    assert answers[0].numbers["group"] == "objects.torus shininess"
+    assert all(
+        not g.startswith("objects.floor") for a in answers for g in [a.numbers["group"], *a.numbers["runners_up"]]
+    )
+    assert all("// torus: was" in line for a in answers for line in a.answer if "glMaterial" in line)

@@ -54,6 +54,14 @@ class Renderer(eqx.Module):
         covered[np.asarray(self.pixel)] = True
         return covered.reshape(self.shape)
 
+    def shown_objects(self) -> Int[np.ndarray, "H W"]:
+        """Which object each pixel shows (its position in the scene's objects), -1 where none."""
+        starts = np.cumsum([0] + [len(p.position) for p in self.points])
+        front = np.asarray(self.gather)[:, 0] % starts[-1]  # a back colour reads the table's second half
+        shown = np.full(self.shape[0] * self.shape[1], -1)
+        shown[np.asarray(self.pixel)] = np.searchsorted(starts, front, side="right") - 1
+        return shown.reshape(self.shape)
+
     def clear(self, lighting: Lighting) -> Float[Array, "4"]:
         """The clear colour as the image holds it: times the camera's exposure, as every pixel."""
         return self.clear_color * lighting.camera.gain()

@@ -6,7 +6,7 @@ from ._cache import LRUCache as LRUCache
 from ._cli import COMMANDS as COMMANDS, FLAGS as FLAGS, command as command, main as main
 from ._compilation_cache import default_folder as default_cache_folder  # noqa: F401 (the command's cache folder)
 from ._compile import PROGRAMS as PROGRAMS
-from ._explain import GOOD_REDUCTION as GOOD_REDUCTION, candidate_groups as candidate_groups
+from ._explain import GOOD_REDUCTION as GOOD_REDUCTION, candidate_groups as candidate_groups, gl_calls as gl_calls
 from ._fit import (
     QUANTUM as QUANTUM,
     best_index as best_index,

@@ -30,7 +30,8 @@ def gl_numbers(values) -> str:
 
 
 def gl_calls(scene: Scene, values: dict, before: dict) -> list[str]:
-    """The GL calls that make the change to `values`, each with the scene's value as a comment;
+    """The GL calls that make the change to `values`, each with the scene's value as a comment
+    (a material's after the name of the object it is set for, as GL's material calls name none);
     values that did not move are left out."""
     calls = []
     for path, value in values.items():
@@ -80,10 +81,10 @@ def _value_call(scene: Scene, target, value, was) -> str:
         )
     obj, side, key = scene.objects[target.index], keys.GL_SIDE[target.side], target.key
     if key == "shininess":
-        return f"glMaterialf({side}, GL_SHININESS, {float(value):.4g});  // was {float(was):.4g}"
+        return f"glMaterialf({side}, GL_SHININESS, {float(value):.4g});  // {obj.name}: was {float(was):.4g}"
     material = getattr(obj, target.side)
     alpha = getattr(material, "diffuse" if key == "ambient_and_diffuse" else key)[3]
     return (
         f"glMaterialfv({side}, {keys.GL_MATERIAL[key]}, {gl_numbers([*value, alpha])});"
-        f"  // was {gl_numbers([*was, alpha])}"
+        f"  // {obj.name}: was {gl_numbers([*was, alpha])}"
     )

@@ -15,7 +15,7 @@ from .._geometry import eye_normals, eye_positions, normalized
 from .._image import prepare
 from .._least_squares import solve
 from .._lighting import ShadingPoints, shade
-from .._params import parametrize
+from .._params import parametrize, parse
 from .._plain import fields
 from .._render import render
 from .._scene import Scene, default_scene, load_scene, with_camera
@@ -72,11 +72,36 @@ def highlight_scene(scene: Scene) -> Scene:
     return dataclasses.replace(scene, objects=tuple(dataclasses.replace(o, lighting="pixel") for o in scene.objects))
 
 
-def highlight_groups(scene: Scene) -> tuple[str, ...]:
-    """The groups that can change a highlight: the lights' positions, colours and attenuation,
-    the materials' colours and shininess."""
+def highlight_groups(scene: Scene, k: int = 0) -> tuple[str, ...]:
+    """The groups that can change the highlight of the scene's object `k`: the positions,
+    colours and attenuation of the lights it is drawn under, its materials' colours and
+    shininess. Another object's material, or a light the object is not lit by, does not
+    change its pixels."""
     kinds = (" position", " colours", " attenuation", " shininess")
-    return tuple(g.name for g in candidate_groups(scene) if g.name.endswith(kinds) and "ambient" not in g.name)
+    lights = scene.objects[k].lights
+
+    def lights_object(path: str) -> bool:
+        target = parse(scene, path)
+        return target.index == k if target.kind == "material" else target.kind == "light" and target.index in lights
+
+    return tuple(
+        g.name
+        for g in candidate_groups(scene)
+        if g.name.endswith(kinds) and "ambient" not in g.name and all(map(lights_object, g.paths))
+    )
+
+
+def highlighted_object(scene: Scene) -> int | None:
+    """The object with the brightest highlight in view: the largest specular term over the
+    pixels that show it, the render less the render under lights without GL_SPECULAR; None
+    where no pixel has one."""
+    shown = prepare(scene).shown_objects()
+    dull = dataclasses.replace(
+        scene, lights=tuple(dataclasses.replace(x, specular=x.specular * 0) for x in scene.lights)
+    )
+    specular = np.sum(_rgb(scene) - _rgb(dull), axis=-1)
+    peaks = [np.max(specular[shown == k], initial=0.0) for k in range(len(scene.objects))]
+    return int(np.argmax(peaks)) if max(peaks) > QUANTUM else None
 
 
 def _specular_lacking(scene: Scene) -> str | None:
@@ -90,43 +115,26 @@ def _specular_lacking(scene: Scene) -> str | None:
     return None if lit else "no specular highlight (no object with a non-zero GL_SPECULAR under a light with one)"
 
 
-def dichromatic(image: np.ndarray, covered: np.ndarray):
-    """Shafer's dichromatic split of an image into a body term β·D and a white highlight s:
-    pixel = β·D + s·(1, 1, 1), D the body colour (the chromaticity of the most saturated covered
-    pixel), β and s per pixel by least squares over the channels that are not clamped at 1.
-    Returns β·D, s and where both are known (covered, and at least two channels unclamped)."""
-    covered_pixels = image[covered]
-    saturation = (covered_pixels.max(-1) - covered_pixels.min(-1)) / np.maximum(covered_pixels.max(-1), 1e-6)
-    body = covered_pixels[np.argmax(saturation)]
-    body = body / np.linalg.norm(body)
-    unclamped = image < 1 - 0.5 / 255
-    known = covered & (unclamped.sum(-1) >= 2)
-    design = np.stack([np.broadcast_to(body, image.shape), np.ones_like(image)], axis=-1) * unclamped[..., None]
-    normal = np.einsum("hwck,hwcl->hwkl", design, design) + 1e-12 * np.eye(2)
-    coefficients = np.linalg.solve(normal, np.einsum("hwck,hwc->hwk", design, image)[..., None])[..., 0]
-    beta, s = coefficients[..., 0], np.maximum(coefficients[..., 1], 0.0)
-    return beta[..., None] * body, np.where(known, s, 0.0), known
-
-
-def highlight_targets(image: np.ndarray, covered: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray, str]]:
-    """The four asked-for changes, made to the base render by image operations only: each
-    (target, pixels to compare, what was done)."""
-    body, s, known = dichromatic(image, covered)
-    white = np.ones(3)
-    out = {
+def highlight_targets(scene: Scene, k: int) -> dict[str, tuple[np.ndarray, str]]:
+    """The four asked-for changes of object `k`'s highlight, rendered: each (target, what was
+    done). Only that object's specular term changes: its lobe cⁿ made c^(n/1.6²), whose width at
+    half maximum grows ×1.6 (broader), its GL_SPECULAR ×1.5 (brighter), tinted by `TINT` (another
+    colour) or 0 (gone); every other pixel is the scene's."""
+    material, at = scene.objects[k].material, f"objects.{k}.material"
+    changes = {
         "broader": (
-            body + s[..., None] ** (1 / 1.6**2) * white,
-            known,
-            (
-                "the highlight layer raised to the power 1/1.6² (a lobe cⁿ, c ≤ 1, whose width at half maximum "
-                "grows ×1.6); its peak rises too, as the lobe's base c stays under 1 on this cylinder"
-            ),
+            {f"{at}.shininess": material.shininess / 1.6**2},
+            f"the lobe's exponent over 1.6² (GL_SHININESS {material.shininess:.4g} -> "
+            f"{material.shininess / 1.6**2:.4g}: a lobe cⁿ whose width at half maximum grows ×1.6)",
         ),
-        "brighter": (body + 1.5 * s[..., None] * white, known, "the highlight ×1.5 (its peak specular contribution)"),
-        "colour": (body + s[..., None] * TINT, known, f"the highlight tinted to RGB {TINT.tolist()} (bluish)"),
-        "disappear": (body, known, "the highlight removed: the body term alone"),
+        "brighter": ({f"{at}.specular": 1.5 * material.specular[:3]}, "the highlight ×1.5 (GL_SPECULAR ×1.5)"),
+        "colour": (
+            {f"{at}.specular": TINT * material.specular[:3]},
+            f"the highlight tinted by RGB {TINT.tolist()} (bluish; GL_SPECULAR times it)",
+        ),
+        "disappear": ({f"{at}.specular": np.zeros(3)}, "the highlight removed (GL_SPECULAR 0)"),
     }
-    return {k: (np.clip(t, 0, 1), m, what) for k, (t, m, what) in out.items()}
+    return {c: (_rgb(_with_values(scene, values)), what) for c, (values, what) in changes.items()}
 
 
 def _specular(e: Explanation) -> tuple[np.ndarray, np.ndarray] | None:
@@ -164,7 +172,8 @@ def _check_highlight(change: str, explanations: list[Explanation]) -> bool:
         fitted, before = specular
         if change == "brighter" and np.all(fitted > 1.3 * before):
             return True
-        if change == "colour" and np.allclose(fitted / fitted.max(), TINT / TINT.max(), atol=0.1):
+        tint = fitted / np.maximum(before, 1e-6)  # a light's specular multiplies the material's
+        if change == "colour" and np.allclose(tint / tint.max(), TINT / TINT.max(), atol=0.1):
             return True
         if change == "disappear" and np.all(fitted < 0.05):
             return True
@@ -182,51 +191,63 @@ EXPECTED = {
 QUESTIONS = {"broader": "broader", "brighter": "brighter", "colour": "a different colour", "disappear": "disappear"}
 
 
+def _asked(scene: Scene, obj: str | None) -> dict[str, str]:
+    """Q1's four questions, of the scene's object `obj` where the scene has several."""
+    of = f"{obj} in {_name(scene)}" if obj is not None and len(scene.objects) > 1 else _name(scene)
+    whose = "its" if obj is not None and len(scene.objects) > 1 else "the"
+    return {c: f"Q1 ({c}): how would you change {of} to make {whose} highlight {q}?" for c, q in QUESTIONS.items()}
+
+
 def question_highlight(scene: Scene | None = None) -> list[Answer]:
-    """Q1: how to make the highlight broader, brighter, a different colour, or disappear."""
+    """Q1: how to make the highlight broader, brighter, a different colour, or disappear; on a
+    scene of several objects, the highlight of the one whose brightest pixel holds the most
+    specular light, changed by its own material and the lights it is drawn under."""
     scene = default_scene() if scene is None else scene
-    asked = {
-        c: f"Q1 ({c}): how would you change {_name(scene)} to make the highlight {q}?" for c, q in QUESTIONS.items()
-    }
     if lacks := _specular_lacking(scene):
-        return [_unasked(question, lacks) for question in asked.values()]
+        return [_unasked(question, lacks) for question in _asked(scene, None).values()]
     scene = highlight_scene(scene)
-    image = render(scene)[..., :3]
-    covered = prepare(scene).covered()
-    if not covered.any():
-        return [_unasked(question, "no object in view") for question in asked.values()]
+    k = highlighted_object(scene)
+    if k is None:
+        lacks = "no specular highlight in view" if prepare(scene).covered().any() else "no object in view"
+        return [_unasked(question, lacks) for question in _asked(scene, None).values()]
+    obj, image = scene.objects[k], _rgb(scene)
+    groups = highlight_groups(scene, k)
+    lights = ", ".join(f"GL_LIGHT{i}" for i in obj.lights)
+    solved = (
+        f"solved for the smallest change of the values that light {obj.name}: its material's and its lights' ({lights})"
+    )
     answers = []
-    for change, (target, mask, what) in highlight_targets(image, covered).items():
-        explanations = explain(scene, target, groups=highlight_groups(scene), mask=mask)
-        best = explanations[0]
+    for change, (target, what) in highlight_targets(scene, k).items():
+        images = (("the scene", image), (f"the target ({what})", target))
+        head = f"target: {what}; {solved}"
         answers.append(
-            Answer(
-                question=asked[change],
-                answer=(
-                    f"target: {what}; solved for the smallest change of the light's and the material's values",
-                    *format_explanations(explanations).splitlines(),
-                ),
-                numbers={
-                    "group": best.group,
-                    "cost_reduction": best.cost_reduction,
-                    "good": best.good,
-                    "values": {p: v if isinstance(v, str) else np.asarray(v).tolist() for p, v in best.values.items()},
-                    "before": {p: v if isinstance(v, str) else np.asarray(v).tolist() for p, v in best.before.items()},
-                    "runners_up": {e.group: e.bic - best.bic for e in explanations[1:]},
-                },
-                expected=EXPECTED[change],
-                ok=_check_highlight(change, explanations),
-                images=(
-                    ("the scene", image),
-                    (
-                        "the target (elsewhere the scene: only these pixels are compared)",
-                        np.where(mask[..., None], target, image),
-                    ),
-                    (f"the answer ({best.group})", _rgb(_with_values(scene, best.values))),
-                ),
+            _highlight_answer(
+                _asked(scene, obj.name)[change], change, head, explain(scene, target, groups=groups), scene, images
             )
         )
     return answers
+
+
+def _highlight_answer(question: str, change: str, head: str, explanations: list[Explanation], scene, images) -> Answer:
+    """Q1's answer to one change from its explanations, best first, with the answer's render
+    after the scene's and the target's `images`."""
+    best = explanations[0]
+    plain = lambda values: {p: v if isinstance(v, str) else np.asarray(v).tolist() for p, v in values.items()}  # noqa: E731
+    return Answer(
+        question=question,
+        answer=(head, *format_explanations(explanations).splitlines()),
+        numbers={
+            "group": best.group,
+            "cost_reduction": best.cost_reduction,
+            "good": best.good,
+            "values": plain(best.values),
+            "before": plain(best.before),
+            "runners_up": {e.group: e.bic - best.bic for e in explanations[1:]},
+        },
+        expected=EXPECTED[change],
+        ok=_check_highlight(change, explanations),
+        images=(*images, (f"the answer ({best.group})", _rgb(_with_values(scene, best.values)))),
+    )
 
 
 TRACKBALL = ((np.array([1.0, 0.0, 0.0]), 0.0), (np.array([1.0, 0.0, 0.0]), 40.0), (np.array([1.0, 1.0, 0.0]), -50.0))
