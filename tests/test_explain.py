@@ -6,6 +6,7 @@ import json
 import pathlib
 import re
 import tempfile
+import tomllib
 
 import numpy as np
 import pytest
@@ -363,43 +364,9 @@ def test_the_docs_quiz_excerpt_is_the_commands_output(highlight_answers):
 
 
 def torus_over_floor() -> dict:
-    """A torus over a floor under a point light and a spot, both specular, at 64×48; the floor
-    first, so that the object asked about is not the first by its place."""
-    return {
-        "camera": {"eye": [0.0, -7.0, 5.0], "center": [0.0, 0.0, 0.5], "up": [0, 0, 1], "width": 64, "height": 48},
-        "lights": [
-            {"position": [3.0, -3.0, 5.0, 1.0], "specular": [1.0, 1.0, 1.0, 1.0], "linear_attenuation": 0.05},
-            {
-                "position": [-2.0, -1.0, 4.0, 1.0],
-                "diffuse": [0.6, 0.6, 0.5, 1.0],
-                "specular": [0.7, 0.7, 0.7, 1.0],
-                "spot_direction": [0.4, 0.2, -1.0],
-                "spot_cutoff": 40.0,
-                "spot_exponent": 8.0,
-            },
-        ],
-        "objects": [
-            {
-                "name": "floor",
-                "mesh": {"primitive": "plane", "size": [10.0, 10.0], "subdivisions": 4},
-                "material": {
-                    "ambient_and_diffuse": [0.5, 0.6, 0.5, 1.0],
-                    "specular": [0.4] * 3 + [1.0],
-                    "shininess": 15.0,
-                },
-            },
-            {
-                "name": "torus",
-                "mesh": {"primitive": "torus", "major_radius": 1.2, "minor_radius": 0.45},
-                "model_matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 1.0], [0, 0, 0, 1]],
-                "material": {
-                    "ambient_and_diffuse": [0.7, 0.3, 0.2, 1.0],
-                    "specular": [0.8] * 3 + [1.0],
-                    "shininess": 30.0,
-                },
-            },
-        ],
-    }
+    """examples/torus_over_floor.toml as data: a torus over a floor under a point light and a
+    spot, both specular, at 64×48, the floor first."""
+    return tomllib.loads((ROOT / "examples" / "torus_over_floor.toml").read_text())
 
 
 def test_quiz_on_several_objects_asks_of_one_with_the_values_that_light_it():
@@ -438,20 +405,23 @@ def test_gl_calls_name_the_object_each_material_call_sets():
     ]
 
 
-def test_quiz_on_a_torus_over_a_floor_answers_each_highlight_change(tmp_path):
+@pytest.mark.slow
+def test_quiz_on_a_torus_over_a_floor_answers_each_highlight_change():
     """Q1's four answers on a scene of two objects and two lights: the torus's shininess and its
     specular colour, each material call naming the torus."""
     from phongfit.tools import quiz as _quiz
 
-    path = tmp_path / "torus.toml"
-    phongfit.save_scene(phongfit.load_scene(torus_over_floor()), path)
-    answers = _quiz.question_highlight(phongfit.load_scene(path))
-    assert [a.question for a in answers][
-        0
-    ] == "Q1 (broader): how would you change torus in torus to make its highlight broader?"
+    answers = _quiz.question_highlight(phongfit.load_scene(ROOT / "examples" / "torus_over_floor.toml"))
+    assert answers[0].question.endswith("how would you change torus in torus_over_floor to make its highlight broader?")
     assert all(a.ok for a in answers), _quiz.format_answers(answers)
     assert answers[0].numbers["group"] == "objects.torus shininess"
     assert all(
         not g.startswith("objects.floor") for a in answers for g in [a.numbers["group"], *a.numbers["runners_up"]]
     )
     assert all("// torus: was" in line for a in answers for line in a.answer if "glMaterial" in line)
+    data = torus_over_floor()
+    data["objects"][1]["material"]["shininess"] = 0.0  # a flat lobe: no broader one to ask for
+    flat = _quiz.question_highlight(phongfit.load_scene(data))[0]
+    assert flat.ok and flat.answer == (
+        "not asked of this scene: it has a GL_SHININESS of 0 on torus: its lobe is flat already.",
+    )

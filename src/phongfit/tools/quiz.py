@@ -216,14 +216,15 @@ def question_highlight(scene: Scene | None = None) -> list[Answer]:
     solved = (
         f"solved for the smallest change of the values that light {obj.name}: its material's and its lights' ({lights})"
     )
-    answers = []
+    answers, asked = [], _asked(scene, obj.name)
     for change, (target, what) in highlight_targets(scene, k).items():
+        if change == "broader" and obj.material.shininess == 0:
+            answers.append(_unasked(asked[change], f"a GL_SHININESS of 0 on {obj.name}: its lobe is flat already"))
+            continue
         images = (("the scene", image), (f"the target ({what})", target))
-        head = f"target: {what}; {solved}"
+        explanations = explain(scene, target, groups=groups)
         answers.append(
-            _highlight_answer(
-                _asked(scene, obj.name)[change], change, head, explain(scene, target, groups=groups), scene, images
-            )
+            _highlight_answer(asked[change], change, f"target: {what}; {solved}", explanations, scene, images)
         )
     return answers
 
