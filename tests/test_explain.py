@@ -408,12 +408,14 @@ def test_gl_calls_name_the_object_each_material_call_sets():
 @pytest.mark.slow
 def test_quiz_on_a_torus_over_a_floor_answers_each_highlight_change():
     """Q1's four answers on a scene of two objects and two lights: the torus's shininess and its
-    specular colour, each material call naming the torus."""
+    specular colour, each material call naming the torus, and no value the image cannot tell
+    from the scene's (the ambient colour, which the emission stands in for) in the calls."""
     from phongfit.tools import quiz as _quiz
 
     answers = _quiz.question_highlight(phongfit.load_scene(ROOT / "examples" / "torus_over_floor.toml"))
-    assert answers[0].question.endswith("how would you change torus in torus_over_floor to make its highlight broader?")
     assert all(a.ok for a in answers), _quiz.format_answers(answers)
+    assert answers[0].question.endswith("how would you change torus in torus_over_floor to make its highlight broader?")
+    assert not any("GL_AMBIENT" in line or "GL_EMISSION" in line for a in answers for line in a.answer)
     assert answers[0].numbers["group"] == "objects.torus shininess"
     assert all(
         not g.startswith("objects.floor") for a in answers for g in [a.numbers["group"], *a.numbers["runners_up"]]

@@ -37,6 +37,7 @@ class Explanation:
     difference (see `explain`). `converged`: the fit's stationary test (or its tolerances) holds
     after the last step. `gl`: the change as GL calls, one per value that moved, each
     value written as a person would: at a bound when it lies within 2 standard errors of it, else
+    as the scene's when it lies as near that (and then left out when the whole value is), else
     rounded to its standard error's leading digit (at most 4 significant digits).
     """
 
@@ -188,7 +189,11 @@ def _explanations(scene: Scene, layout: Layout, solutions: Solutions) -> list[Ex
                 good=bool(reduction >= GOOD_REDUCTION and bic0 - bic >= GOOD_EVIDENCE),
                 converged=bool(ok),
                 gl=tuple(
-                    gl_calls(scene, values | {p: written(values[p], stderr[p], layout.bounds(p)) for p in g.paths}, was)
+                    gl_calls(
+                        scene,
+                        values | {p: written(values[p], stderr[p], layout.bounds(p), was[p]) for p in g.paths},
+                        was,
+                    )
                 ),
             )
         )

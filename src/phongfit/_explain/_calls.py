@@ -5,21 +5,26 @@ import numpy as np
 from .._params import parse
 from .._scene import Scene, keys
 
-NEAR_BOUND = 2.0  # a fitted value within this many standard errors of a bound is written as the bound
+NEAR_BOUND = 2.0  # a fitted value within this many standard errors of a bound (or of the scene's) is written as it
 
 
-def written(value, stderr, bounds: tuple[float, float] | None) -> np.ndarray:
+def written(value, stderr, bounds: tuple[float, float] | None, was=None) -> np.ndarray:
     """The value as a person writes it: the bound where it lies within `NEAR_BOUND` standard
-    errors of one, else rounded to its standard error's leading digit (never past its own)."""
+    errors of one, else the scene's value `was` where it lies as near that (a move the image
+    cannot tell from none, as an ambient colour's that an emission stands in for), else rounded
+    to its standard error's leading digit (never past its own)."""
     v, s = np.asarray(value, np.float64), np.asarray(stderr, np.float64)
     known = np.isfinite(s) & (s > 0)
     digits = -np.floor(np.log10(np.where(known, s, 1.0)))
     digits = np.where(v != 0, np.maximum(digits, -np.floor(np.log10(np.abs(np.where(v != 0, v, 1.0))))), digits)
     out = np.where(known, [np.round(x, int(d)) for x, d in zip(v.ravel(), digits.ravel())], v.ravel()).reshape(v.shape)
+    noise = NEAR_BOUND * np.where(np.isnan(s), 0.0, s)
+    if was is not None:
+        out = np.where(np.abs(v - was) <= noise, was, out)
     if bounds is None:
         return out
     nearer = np.where(v - bounds[0] <= bounds[1] - v, bounds[0], bounds[1])
-    return np.where(np.abs(v - nearer) <= NEAR_BOUND * np.where(np.isnan(s), 0.0, s), nearer, out)
+    return np.where(np.abs(v - nearer) <= noise, nearer, out)
 
 
 def gl_numbers(values) -> str:
