@@ -139,13 +139,17 @@ def test_feedback_shaded_cylinder_vertex_colours_match_mesa():
 @pytest.mark.mesa
 @pytest.mark.slow
 def test_feedback_generated_scenes_vertex_colours_match_mesa():
-    """30 seeded scenes, 1–8 lights of every kind, every scene key (see the coverage test)."""
+    """30 seeded scenes, 1–8 lights of every kind, every scene key (see the coverage test).
+    phongfit's colours are computed operation by operation (`jax.disable_jit`): each scene is a
+    structure of its own, whose compiled program would serve it alone, while each operation is
+    compiled once for its shapes and used again by the scenes that share them."""
     total = {"vertices": 0, "compared": 0, "max": 0.0, "worst": None, "skipped": {}}
     failures = []
     back_differs = 0
     for seed in VERTEX_SEEDS:
         scene = phongfit.load_scene(_vertex_scene(seed))
-        stats = _compare_vertices(scene, f"seed {seed}")
+        with jax.disable_jit():
+            stats = _compare_vertices(scene, f"seed {seed}")
         _merge(total, stats)
         if stats["max"] > VERTEX_TOLERANCE:
             failures.append(stats["worst"] + (stats["max"],))
