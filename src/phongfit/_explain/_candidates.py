@@ -12,6 +12,7 @@ import numpy as np
 import optimistix as optx
 from jaxtyping import Array, Bool, Float, Int
 
+from .. import _programs
 from .._compile import PROGRAMS, structure
 from .._fit import SOLVERS, FitOptions
 from .._image import prepare
@@ -124,7 +125,7 @@ def _compiled(candidates: Candidates, steps: int):
     whether it converged (the fit's stationary test, or its tolerances, met after the last
     step), the residuals' and the values' Jacobians by δ, and the cost at the scene's values."""
     dynamic, key = structure(candidates)
-    static = key[0]
+    static, key = key[0], ("explain", key, steps)
     options = FitOptions()
     lm = SOLVERS["lm"](rtol=options.rtol, atol=options.atol, linear_solver=NORMAL_EQUATIONS)
     solver = eqx.tree_at(lambda s: s.solver.search, lm, EAGER)
@@ -146,9 +147,9 @@ def _compiled(candidates: Candidates, steps: int):
             zs, costs, ok = (jnp.concatenate(parts) for parts in list(zip(*solved))[:3])
             return zs, costs, ok, [b[3] for b in solved], [b[4] for b in solved], 0.5 * jnp.sum(r0 * r0)
 
-        return jax.jit(solve_all).lower(dynamic).compile()
+        return _programs.compiled(key, solve_all, (dynamic,))
 
-    return PROGRAMS.get(("explain", key, steps), build), dynamic
+    return PROGRAMS.get(key, build), dynamic
 
 
 def _candidates(scene: Scene, layout: Layout, image: Target, mask):
