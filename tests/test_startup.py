@@ -3,6 +3,7 @@ the command turns on (each run in a fresh process, as a user's would be)."""
 
 import os
 import pathlib
+import shutil
 import subprocess
 import sys
 
@@ -68,14 +69,19 @@ def _fit_twice(scene, target, folder) -> tuple[list[str], list[str]]:
     return run(), run()
 
 
-def test_a_second_process_loads_both_programs_from_the_folder(small, tmp_path):
+@pytest.fixture(scope="module")
+def fitted_twice(small, tmp_path_factory):
+    """The folder of `_fit_twice`'s cache, and the two processes' lines."""
+    folder = tmp_path_factory.mktemp("fitted") / "moved"
+    return folder, *_fit_twice(*small, folder)
+
+
+def test_a_second_process_loads_both_programs_from_the_folder(fitted_twice):
     """The exploration of the starts, and the solve that prints its steps (verbose): its steps
     are kept in the solver's state, not sent to Python, whose callbacks no cache keeps. The
     second process loads the traced programs from phongfit's store, and their compilations from
     JAX's cache, and fits the same values in the same steps."""
-    scene, target = small
-    folder = tmp_path / "moved"
-    first, second = _fit_twice(scene, target, folder)
+    folder, first, second = fitted_twice
     said = "(first run for this problem's structure)"
     assert first[0] == str(folder)
     assert first[1] == f"compiling the exploration of 8 starts {said}" and first[3] == f"compiling the solve {said}"
@@ -107,13 +113,12 @@ def test_a_warm_fit_runs_no_program_but_its_own(small, tmp_path):
     assert run() == [str(len(kept)), "0"]
 
 
-def test_a_damaged_program_in_the_store_is_traced_again(small, tmp_path):
-    scene, target = small
-    folder = tmp_path / "damaged"
-    first, _ = _fit_twice(scene, target, folder)
+def test_a_damaged_program_in_the_store_is_traced_again(small, fitted_twice, tmp_path):
+    kept, first, _ = fitted_twice
+    folder = shutil.copytree(kept, tmp_path / "damaged")
     for program in (folder / "phongfit-programs").iterdir():
         program.write_bytes(program.read_bytes()[:100])
-    again, after = _fit_twice(scene, target, folder)
+    again, after = _fit_twice(*small, folder)
     assert again[-1] == after[-1] == first[-1]
     assert after[2].startswith("  loaded from the compilation cache in ")
 
