@@ -8,6 +8,7 @@ that runs tests, each command the tests run ($PHONGFIT_CACHE_DIR), each script (
 Tests of what a first run does, or of how long one takes, give their processes a folder of their
 own (test_startup.py, test_bench.py) or none (`cache_off`)."""
 
+import collections
 import os
 import shutil
 import tempfile
@@ -28,6 +29,14 @@ def pytest_configure(config):
     os.environ["PHONGFIT_CACHE_DIR"] = os.environ[SESSION_CACHE]
     if _session_folder() is not None:  # and JAX's configuration in every process the tests start
         os.environ.update(dict.fromkeys(JAX_KEEPS_ALL, "0"), JAX_COMPILATION_CACHE_DIR=_session_folder())
+
+
+def pytest_collection_modifyitems(items):
+    """The files with the most slow tests first, each file's tests in its own order: pytest-xdist
+    (`--dist loadfile --no-loadscope-reorder`) gives the files out in this order, so that no
+    file of a few long tests is left to the end, where one worker runs it while the other waits."""
+    slow = collections.Counter(item.path for item in items if item.get_closest_marker("slow"))
+    items.sort(key=lambda item: -slow[item.path])
 
 
 def pytest_unconfigure(config):
