@@ -149,20 +149,22 @@ def test_a_foreign_target_is_fitted_from_its_file_with_honest_standard_errors(ri
 
 def test_standard_errors_cover_the_truth_on_noisy_8bit_targets():
     problem = load_problem(ROOT / "fitting" / "highlight_shininess_specular.toml")
-    seeds, covered, total, widened = range(40), 0, 0, []
+    seeds, zs, widened = range(40), [], []
     for seed in seeds:
         result = problem.solve(eight_bit=True, noise=0.01, seed=seed)
         widened.append(result.mismatch.widened)
         assert "model mismatch" not in result.report()
         for path in problem.free:
-            z = np.abs(result.values[path] - problem.truth[path]) / result.stderr[path]
-            covered += int(np.sum(z <= 3))
-            total += z.size
+            zs.extend(np.ravel(np.abs(result.values[path] - problem.truth[path]) / result.stderr[path]))
+    z = np.array(zs)
+    covered, total, rms = int(np.sum(z <= 3)), z.size, float(np.sqrt(np.mean(z**2)))
     print(
         f"\n{COUNTED}noisy 8-bit targets: truth within 3 standard errors for {covered} of {total} values "
-        f"over {len(seeds)} seeds; the residuals' correlation widened them by at most {max(widened):.3g}x"
+        f"over {len(seeds)} seeds, RMS z {rms:.2f}; the residuals' correlation widened them by at most "
+        f"{max(widened):.3g}x"
     )
     assert covered >= 0.95 * total
+    assert 0.7 <= rms <= 1.3  # calibrated both ways: errors neither too small nor too large
     assert max(widened) <= 2.0  # an in-model target's errors stay within 2x of the independent-noise model's
 
 
